@@ -1,0 +1,268 @@
+//! `camreg align`: ICP of a source cloud against a target cloud or mesh.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use serde::Serialize;
+
+use camreg::cloud::downsample::leaf_centroids;
+use camreg::cloud::normals::{estimate_normals, Orientation};
+use camreg::geometry::Iso3;
+use camreg::io::{self, json, Surface, Unit};
+use camreg::register::{
+    icp, CloudTarget, ConvergenceCriteria, IcpParams, MeshTarget, Method, Registration, Rejection,
+    RobustKernel, Target, Verdict,
+};
+
+use super::Global;
+
+pub const EXAMPLE: &str = "Example:
+  camreg align --source scan.ply --target ct_skin.ply --unit mm --out result.json
+  camreg align --source a.pcd --target b.pcd --unit m --init guess.json --method point-to-point --out r.json
+
+The result JSON holds \"T_target_source\" (4x4 row-major, mm), \"fitness\", \"inlier_rmse_mm\",
+\"iterations\", \"converged\" and \"verdict\". Exit code 1 when the verdict is not ok.";
+
+#[derive(Debug, Args)]
+pub struct AlignArgs {
+    /// Source cloud (moved onto the target).
+    #[arg(long)]
+    source: PathBuf,
+    /// Target: a mesh (PLY with faces, STL, OBJ) or a cloud (PLY, PCD).
+    #[arg(long)]
+    target: PathBuf,
+    /// Unit of both inputs' coordinates (overridden by --source-unit / --target-unit).
+    #[arg(long, value_enum, default_value = "mm")]
+    unit: Unit,
+    #[arg(long, value_enum)]
+    source_unit: Option<Unit>,
+    #[arg(long, value_enum)]
+    target_unit: Option<Unit>,
+    /// Initial T_target_source: a JSON file with a 4x4 row-major "T_target_source" (or
+    /// "matrix"), in mm. Identity when absent.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "point-to-plane")]
+    method: Method,
+    /// Pairs farther apart than this are never formed (mm).
+    #[arg(long, default_value_t = 10.0)]
+    max_correspondence_mm: f64,
+    /// Reject pairs farther than this multiple of the mean pair distance, each iteration (0: off).
+    #[arg(long, default_value_t = 2.5)]
+    rejection_factor: f64,
+    /// Robust kernel on residuals.
+    #[arg(long, value_enum, default_value = "none")]
+    kernel: KernelArg,
+    /// Kernel scale (mm): Huber's k or Tukey's c.
+    #[arg(long, default_value_t = 1.0)]
+    kernel_scale_mm: f64,
+    #[arg(long, default_value_t = 50)]
+    max_iterations: usize,
+    /// Downsample the source to one centroid per leaf of this size (mm) before ICP.
+    #[arg(long)]
+    voxel_mm: Option<f64>,
+    /// Neighbours for target normals when a target cloud has none (point-to-plane).
+    #[arg(long, default_value_t = 20)]
+    normals_k: usize,
+    /// Result JSON.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Also write the source moved into the target frame.
+    #[arg(long)]
+    aligned_out: Option<PathBuf>,
+    /// Replace outputs that exist.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum KernelArg {
+    None,
+    Huber,
+    Tukey,
+}
+
+#[derive(Serialize)]
+struct Report<'a> {
+    #[serde(flatten)]
+    registration: &'a Registration,
+    units: &'static str,
+    method: Method,
+    source: SourceInfo,
+    target: TargetInfo,
+    #[serde(rename = "T_target_source_init", serialize_with = "json::ser_iso")]
+    init: Iso3,
+    params: &'a IcpParams,
+}
+
+#[derive(Serialize)]
+struct SourceInfo {
+    path: String,
+    unit: Unit,
+    points: usize,
+    points_used: usize,
+    voxel_mm: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct TargetInfo {
+    path: String,
+    unit: Unit,
+    kind: &'static str,
+    description: String,
+    normals: String,
+}
+
+pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
+    // validate everything before reading or computing
+    io::check_output(&a.out, a.force)?;
+    if let Some(p) = &a.aligned_out {
+        io::check_output(p, a.force)?;
+        io::format_of(p)?;
+    }
+    let rejection = if a.rejection_factor == 0.0 {
+        Rejection::None
+    } else {
+        Rejection::MeanMultiple {
+            factor: a.rejection_factor,
+        }
+    };
+    let kernel = match a.kernel {
+        KernelArg::None => RobustKernel::None,
+        KernelArg::Huber => RobustKernel::Huber {
+            k_mm: a.kernel_scale_mm,
+        },
+        KernelArg::Tukey => RobustKernel::Tukey {
+            c_mm: a.kernel_scale_mm,
+        },
+    };
+    let params = IcpParams {
+        method: a.method,
+        max_correspondence_mm: a.max_correspondence_mm,
+        rejection,
+        kernel,
+        criteria: ConvergenceCriteria {
+            max_iterations: a.max_iterations,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let init = match &a.init {
+        Some(p) => json::read_transform(p, "T_target_source")
+            .with_context(|| format!("reading --init {}", p.display()))?,
+        None => Iso3::identity(),
+    };
+    let (su, tu) = (
+        a.source_unit.unwrap_or(a.unit),
+        a.target_unit.unwrap_or(a.unit),
+    );
+
+    let source = super::read_cloud(&a.source, su)?;
+    source.require_points(&a.source.display().to_string(), 1)?;
+    let used = match a.voxel_mm {
+        Some(v) => leaf_centroids(&source, v)?,
+        None => source.clone(),
+    };
+    let surface = io::read_surface(&a.target, tu)
+        .with_context(|| format!("reading {}", a.target.display()))?;
+    let (target, kind, normals): (Box<dyn Target>, _, String) = match surface {
+        Surface::Mesh(m) => {
+            tracing::info!(
+                "target {}: mesh of {} triangles, taken as {}",
+                a.target.display(),
+                m.faces.len(),
+                tu.name()
+            );
+            (
+                Box::new(MeshTarget::new(&m)?),
+                "mesh",
+                "face normals".into(),
+            )
+        }
+        Surface::Cloud(mut c) => {
+            c.require_points(&a.target.display().to_string(), 1)?;
+            tracing::info!(
+                "target {}: cloud of {} points, taken as {}",
+                a.target.display(),
+                c.len(),
+                tu.name()
+            );
+            let how = if c.normals.is_some() {
+                "from file".to_string()
+            } else if a.method == Method::PointToPlane {
+                tracing::info!(
+                    "target has no normals: estimating them from {} neighbours",
+                    a.normals_k
+                );
+                c.normals = Some(estimate_normals(&c, a.normals_k, Orientation::None)?);
+                format!("estimated, k = {}", a.normals_k)
+            } else {
+                "none".to_string()
+            };
+            (Box::new(CloudTarget::new(&c)?), "cloud", how)
+        }
+    };
+    let pb = camreg::progress::spinner("ICP", g.quiet);
+    let reg = icp(&used.points, target.as_ref(), &init, &params)?;
+    pb.finish_and_clear();
+
+    let report = Report {
+        registration: &reg,
+        units: "mm",
+        method: a.method,
+        source: SourceInfo {
+            path: a.source.display().to_string(),
+            unit: su,
+            points: source.len(),
+            points_used: used.len(),
+            voxel_mm: a.voxel_mm,
+        },
+        target: TargetInfo {
+            path: a.target.display().to_string(),
+            unit: tu,
+            kind,
+            description: target.describe(),
+            normals,
+        },
+        init,
+        params: &params,
+    };
+    json::write_json(&a.out, &report, a.force)?;
+    if let Some(p) = &a.aligned_out {
+        io::write_cloud(
+            p,
+            &source.transformed(&reg.target_from_source),
+            io::WriteOptions {
+                ascii: false,
+                force: a.force,
+            },
+        )?;
+    }
+    let moved = reg.target_from_source * init.inverse();
+    println!("registration  {}", a.out.display());
+    println!("  verdict     {}", reg.verdict);
+    println!(
+        "  fitness     {:.4}  ({} of {} source points within {} mm)",
+        reg.fitness,
+        reg.correspondences,
+        used.len(),
+        reg.max_correspondence_mm
+    );
+    println!("  inlier RMSE {:.4} mm", reg.inlier_rmse_mm);
+    println!(
+        "  iterations  {} ({})",
+        reg.iterations,
+        if reg.converged {
+            "converged"
+        } else {
+            "not converged"
+        }
+    );
+    println!(
+        "  moved from init by {:.4} deg, {:.4} mm",
+        moved.rotation.angle().to_degrees(),
+        moved.translation.vector.norm()
+    );
+    Ok(if reg.verdict == Verdict::Ok { 0 } else { 1 })
+}

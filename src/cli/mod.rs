@@ -1,0 +1,129 @@
+//! Command-line definitions: each option once, with its help; validated before work starts.
+
+mod align;
+mod cloud;
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Args, Parser, Subcommand};
+
+use camreg::io::Unit;
+
+/// Camera-based, markerless patient-to-image registration for surgical robotics.
+#[derive(Debug, Parser)]
+#[command(name = "camreg", version, about, long_about = None)]
+pub struct Cli {
+    #[command(flatten)]
+    pub global: Global,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Options every subcommand takes.
+#[derive(Debug, Args)]
+pub struct Global {
+    /// No progress bars, warnings and errors only.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+    /// More log output (-v info is the default; -vv debug).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Register a source cloud to a target cloud or mesh by ICP.
+    #[command(after_help = align::EXAMPLE)]
+    Align(align::AlignArgs),
+    /// Point-cloud operations: info, downsample, outliers, normals, plane, sphere, cluster, crop, convert.
+    #[command(subcommand)]
+    Cloud(cloud::CloudCommand),
+}
+
+/// An input file with its declared unit.
+#[derive(Debug, Args, Clone)]
+pub struct Input {
+    /// Input cloud or mesh (.ply, .pcd, .stl, .obj).
+    pub input: PathBuf,
+    /// Unit of the input's coordinates; camreg converts to mm.
+    #[arg(long, value_enum, default_value = "mm")]
+    pub unit: Unit,
+}
+
+/// An output file.
+#[derive(Debug, Args, Clone)]
+pub struct Output {
+    /// Output file (.ply or .pcd), written in mm.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// Replace the output if it exists.
+    #[arg(long)]
+    pub force: bool,
+    /// Write ASCII instead of binary.
+    #[arg(long)]
+    pub ascii: bool,
+}
+
+impl Output {
+    pub fn options(&self) -> camreg::io::WriteOptions {
+        camreg::io::WriteOptions {
+            ascii: self.ascii,
+            force: self.force,
+        }
+    }
+}
+
+pub fn init_logging(g: &Global) {
+    let level = if g.quiet {
+        "warn"
+    } else {
+        match g.verbose {
+            0 | 1 => "info",
+            2 => "debug",
+            _ => "trace",
+        }
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .init();
+}
+
+pub fn run(cli: Cli) -> Result<i32> {
+    match cli.command {
+        Command::Align(a) => align::run(a, &cli.global),
+        Command::Cloud(c) => cloud::run(c, &cli.global),
+    }
+}
+
+/// Reads a cloud and says which unit it assumed.
+pub fn read_cloud(path: &std::path::Path, unit: Unit) -> Result<camreg::cloud::PointCloud> {
+    use anyhow::Context;
+    let c = camreg::io::read_cloud(path, unit)
+        .with_context(|| format!("reading {}", path.display()))?;
+    tracing::info!(
+        "read {} ({} points), coordinates taken as {} (--unit)",
+        path.display(),
+        c.len(),
+        unit.name()
+    );
+    Ok(c)
+}
+
+/// Parses `a,b,c,...` into exactly `N` numbers.
+pub fn parse_numbers<const N: usize>(s: &str, what: &str) -> Result<[f64; N]> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("{what}: `{s}` is not a comma-separated list of numbers"))?;
+    if v.len() != N || v.iter().any(|x| !x.is_finite()) {
+        anyhow::bail!("{what}: expected {N} finite numbers, got `{s}`");
+    }
+    Ok(v.try_into().expect("length checked"))
+}

@@ -1,0 +1,29 @@
+//! camreg — camera-based, markerless patient-to-image registration for surgical robotics.
+//!
+//! A camera on a robot flange looks at the patient's head from many poses; camreg turns the views
+//! into a surface in the robot base frame and registers the pre-operative CT skin to it.
+//!
+//! The modules follow the pipeline (see `../shared/DESIGN.md` in the development tree):
+//!
+//! | module | stage |
+//! | --- | --- |
+//! | [`geometry`] | frames, rigid transforms, rotations, PCA, point-pair registration |
+//! | [`io`] | point-cloud and mesh formats (PLY, PCD, STL, OBJ) with declared units |
+//! | [`cloud`] | the cleaning stage: KD-tree, downsampling, outliers, normals, RANSAC, clusters |
+//! | [`mesh`] | triangle meshes, closest points on triangles through a BVH |
+//! | [`register`] | the registration engine: point-to-point / point-to-plane ICP with a quality report |
+//! | [`metrics`] | TRE, SRE, cloud-to-mesh distances, pose errors |
+//!
+//! Units are millimetres and radians everywhere inside. `T_a_b` (in code `a_from_b`) maps points
+//! in frame `b` into frame `a`: `p_a = T_a_b · p_b`.
+
+pub mod cloud;
+pub mod error;
+pub mod geometry;
+pub mod io;
+pub mod mesh;
+pub mod metrics;
+pub mod progress;
+pub mod register;
+
+pub use error::{Error, Result};

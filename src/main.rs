@@ -1,0 +1,22 @@
+//! The `camreg` command line: a thin layer over the library. Exit codes: 0 ok, 1 the result
+//! failed its acceptance (e.g. a registration whose verdict is not ok), 2 error.
+
+mod cli;
+
+use clap::Parser;
+
+fn main() {
+    let args = cli::Cli::parse();
+    cli::init_logging(&args.global);
+    let code = match cli::run(args) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            2
+        }
+    };
+    std::process::exit(code);
+}

@@ -1,0 +1,182 @@
+//! Error measures used to score every stage against truth (DESIGN §9).
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::geometry::{Iso3, Point3};
+use crate::mesh::Bvh;
+use crate::{Error, Result};
+
+/// Summary of a set of distances (mm).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DistanceStats {
+    pub count: usize,
+    pub mean_mm: f64,
+    pub sd_mm: f64,
+    pub rms_mm: f64,
+    pub median_mm: f64,
+    pub p95_mm: f64,
+    pub max_mm: f64,
+}
+
+impl DistanceStats {
+    /// Statistics of `values`; errors when empty or not finite.
+    pub fn of(values: &[f64]) -> Result<Self> {
+        if values.is_empty() {
+            return Err(Error::invalid("distances", "no values to summarise"));
+        }
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                "distances",
+                "contain NaN or infinite values",
+            ));
+        }
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let rms = (values.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
+        let mut s = values.to_vec();
+        s.sort_by(f64::total_cmp);
+        let q = |f: f64| s[((f * (s.len() - 1) as f64).round() as usize).min(s.len() - 1)];
+        Ok(DistanceStats {
+            count: values.len(),
+            mean_mm: mean,
+            sd_mm: sd,
+            rms_mm: rms,
+            median_mm: q(0.5),
+            p95_mm: q(0.95),
+            max_mm: s[s.len() - 1],
+        })
+    }
+}
+
+/// Unsigned distance of each point to the mesh surface (mm).
+pub fn cloud_to_mesh(points: &[Point3], mesh: &Bvh) -> Vec<f64> {
+    points
+        .par_iter()
+        .map(|p| {
+            mesh.closest(p, f64::INFINITY)
+                .map_or(f64::INFINITY, |h| h.distance)
+        })
+        .collect()
+}
+
+/// Surface registration error (seed `002` eq. 4): `sqrt(mean (nᵢ · (T pᵢ − qᵢ))²)`, with `qᵢ`
+/// the closest surface point to `T pᵢ` and `nᵢ` its normal, over points within `max_mm`.
+pub fn sre(points: &[Point3], mesh: &Bvh, mesh_from_points: &Iso3, max_mm: f64) -> Result<f64> {
+    let r: Vec<f64> = points
+        .par_iter()
+        .filter_map(|p| {
+            let tp = mesh_from_points * p;
+            mesh.closest(&tp, max_mm)
+                .map(|h| h.normal.dot(&(tp - h.point)))
+        })
+        .collect();
+    if r.is_empty() {
+        return Err(Error::invalid(
+            "SRE",
+            format!("no point lies within {max_mm} mm of the surface"),
+        ));
+    }
+    Ok((r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt())
+}
+
+/// Target registration error at internal targets.
+#[derive(Debug, Clone, Serialize)]
+pub struct Tre {
+    /// `sqrt(mean ‖t_base − T_base_ct · t_ct‖²)` (seed `002` eq. 3).
+    pub rms_mm: f64,
+    pub per_target_mm: Vec<f64>,
+    pub stats: DistanceStats,
+}
+
+/// TRE of `base_from_ct` at targets known in both frames (`targets_base[i]` is the true
+/// position of `targets_ct[i]`).
+pub fn tre(targets_ct: &[Point3], targets_base: &[Point3], base_from_ct: &Iso3) -> Result<Tre> {
+    if targets_ct.len() != targets_base.len() {
+        return Err(Error::invalid(
+            "targets",
+            format!(
+                "{} CT targets against {} base targets",
+                targets_ct.len(),
+                targets_base.len()
+            ),
+        ));
+    }
+    let d: Vec<f64> = targets_ct
+        .iter()
+        .zip(targets_base)
+        .map(|(c, b)| (b - base_from_ct * c).norm())
+        .collect();
+    let stats = DistanceStats::of(&d)?;
+    Ok(Tre {
+        rms_mm: stats.rms_mm,
+        per_target_mm: d,
+        stats,
+    })
+}
+
+/// Difference between an estimated and a true transform.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PoseError {
+    /// Angle of `R_true⁻¹ R_est` (degrees).
+    pub rotation_deg: f64,
+    /// `‖t_est − t_true‖` (mm): the displacement of the source origin.
+    pub translation_mm: f64,
+}
+
+/// Rotation and translation error of `estimate` against `truth` (same frames).
+pub fn pose_error(estimate: &Iso3, truth: &Iso3) -> PoseError {
+    PoseError {
+        rotation_deg: truth.rotation.angle_to(&estimate.rotation).to_degrees(),
+        translation_mm: (estimate.translation.vector - truth.translation.vector).norm(),
+    }
+}
+
+/// Largest displacement between `estimate` and `truth` over `points` (source frame), mm: the
+/// error that matters at the patient, unlike the origin-dependent translation error.
+pub fn max_displacement(estimate: &Iso3, truth: &Iso3, points: &[Point3]) -> f64 {
+    points
+        .iter()
+        .map(|p| (estimate * p - truth * p).norm())
+        .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Vector3;
+    use crate::mesh::uv_sphere;
+
+    #[test]
+    fn tre_and_pose_error() {
+        let truth = Iso3::new(Vector3::new(10.0, 0.0, 0.0), Vector3::new(0.0, 0.0, 0.1));
+        let ct = vec![
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(50.0, 0.0, 0.0),
+            Point3::new(0.0, 50.0, 20.0),
+        ];
+        let base: Vec<Point3> = ct.iter().map(|p| truth * p).collect();
+        let est = Iso3::translation(1.0, 0.0, 0.0) * truth;
+        let t = tre(&ct, &base, &est).unwrap();
+        assert!((t.rms_mm - 1.0).abs() < 1e-12 && t.per_target_mm.len() == 3);
+        let e = pose_error(&est, &truth);
+        assert!(e.rotation_deg < 1e-9 && (e.translation_mm - 1.0).abs() < 1e-12);
+        assert!(tre(&ct, &base[..2], &est).is_err());
+    }
+
+    #[test]
+    fn sre_and_distances_on_a_sphere() {
+        let m = uv_sphere(Point3::origin(), 50.0, 60, 120);
+        let bvh = Bvh::new(&m).unwrap();
+        let pts = m.sample_surface(2000, 9).unwrap().points;
+        assert!(sre(&pts, &bvh, &Iso3::identity(), 5.0).unwrap() < 1e-9);
+        // push points 0.5 mm outward: SRE and distances are 0.5 mm
+        let out: Vec<Point3> = pts.iter().map(|p| p + p.coords.normalize() * 0.5).collect();
+        let s = sre(&out, &bvh, &Iso3::identity(), 5.0).unwrap();
+        assert!((s - 0.5).abs() < 0.02, "{s}");
+        let st = DistanceStats::of(&cloud_to_mesh(&out, &bvh)).unwrap();
+        assert!((st.mean_mm - 0.5).abs() < 0.02);
+        assert!(DistanceStats::of(&[]).is_err());
+    }
+}

@@ -1,0 +1,14 @@
+//! The registration engine: ICP of a source cloud against a prepared target (a cloud with
+//! normals or a triangle mesh), returning a [`Registration`] that says how good it is.
+
+pub mod criteria;
+pub mod icp;
+pub mod kernel;
+pub mod result;
+pub mod target;
+
+pub use criteria::ConvergenceCriteria;
+pub use icp::{icp, IcpParams, Method, Rejection};
+pub use kernel::RobustKernel;
+pub use result::{evaluate, Fit, Registration, Verdict, VerdictThresholds};
+pub use target::{CloudTarget, Correspondence, MeshTarget, Target};
