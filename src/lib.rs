@@ -25,5 +25,6 @@ pub mod mesh;
 pub mod metrics;
 pub mod progress;
 pub mod register;
+pub mod sim;
 
 pub use error::{Error, Result};

@@ -116,20 +116,23 @@ pub fn tre(targets_ct: &[Point3], targets_base: &[Point3], base_from_ct: &Iso3) 
     })
 }
 
-/// Difference between an estimated and a true transform.
+/// Difference between an estimated and a true transform `T_a_b`, taken as the error transform
+/// `E = T_est · T_true⁻¹` in frame `a` (as `../shared/anchors` measures it).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PoseError {
-    /// Angle of `R_true⁻¹ R_est` (degrees).
+    /// Rotation angle of `E` (degrees).
     pub rotation_deg: f64,
-    /// `‖t_est − t_true‖` (mm): the displacement of the source origin.
+    /// Translation of `E` (mm): how far the origin of frame `a` is moved by the error. Put that
+    /// origin where the error matters (the CT origin, the head centre).
     pub translation_mm: f64,
 }
 
 /// Rotation and translation error of `estimate` against `truth` (same frames).
 pub fn pose_error(estimate: &Iso3, truth: &Iso3) -> PoseError {
+    let e = estimate * truth.inverse();
     PoseError {
-        rotation_deg: truth.rotation.angle_to(&estimate.rotation).to_degrees(),
-        translation_mm: (estimate.translation.vector - truth.translation.vector).norm(),
+        rotation_deg: e.rotation.angle().to_degrees(),
+        translation_mm: e.translation.vector.norm(),
     }
 }
 

@@ -41,7 +41,15 @@ fn scalar(e: &DefaultElement, key: &str) -> Option<f64> {
 /// Reads a PLY file: the vertex element as a cloud (units as stored) and any faces.
 pub fn read(path: &Path) -> Result<(PointCloud, Vec<[u32; 3]>)> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut reader = BufReader::new(file);
+    read_from(&mut BufReader::new(file), path)
+}
+
+/// Reads PLY from any reader; `path` names the source in errors.
+pub fn read_from(
+    reader: &mut impl std::io::Read,
+    path: &Path,
+) -> Result<(PointCloud, Vec<[u32; 3]>)> {
+    let mut reader = std::io::BufReader::new(reader);
     let ply = Parser::<DefaultElement>::new()
         .read_ply(&mut reader)
         .map_err(|e| Error::format(path, format!("not a valid PLY file: {e}")))?;

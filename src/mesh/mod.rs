@@ -155,6 +155,35 @@ impl TriangleMesh {
     }
 }
 
+impl TriangleMesh {
+    /// Splits every triangle into four at its edge midpoints (shared edges share the new
+    /// vertex), halving the edge length; the surface is unchanged.
+    pub fn subdivide_midpoint(&self) -> TriangleMesh {
+        use std::collections::HashMap;
+        let mut vertices = self.vertices.clone();
+        let mut mid: HashMap<(u32, u32), u32> = HashMap::new();
+        let mut midpoint = |a: u32, b: u32, vs: &mut Vec<Point3>| {
+            let key = (a.min(b), a.max(b));
+            *mid.entry(key).or_insert_with(|| {
+                vs.push(nalgebra::center(&vs[a as usize], &vs[b as usize]));
+                (vs.len() - 1) as u32
+            })
+        };
+        let mut faces = Vec::with_capacity(self.faces.len() * 4);
+        for &[a, b, c] in &self.faces {
+            let ab = midpoint(a, b, &mut vertices);
+            let bc = midpoint(b, c, &mut vertices);
+            let ca = midpoint(c, a, &mut vertices);
+            faces.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
+        }
+        TriangleMesh {
+            vertices,
+            faces,
+            vertex_normals: None,
+        }
+    }
+}
+
 /// A closed, outward-wound UV sphere: handy for tests and examples.
 pub fn uv_sphere(center: Point3, radius_mm: f64, stacks: usize, slices: usize) -> TriangleMesh {
     use std::f64::consts::PI;
@@ -213,6 +242,17 @@ mod tests {
             .iter()
             .all(|p| ((p - Point3::new(1.0, 2.0, 3.0)).norm() - 50.0).abs() < 0.2));
         assert_eq!(s, m.sample_surface(1000, 4).unwrap());
+    }
+
+    #[test]
+    fn subdivision_keeps_the_surface() {
+        let m = uv_sphere(Point3::origin(), 10.0, 6, 12);
+        let s = m.subdivide_midpoint();
+        assert_eq!(s.faces.len(), 4 * m.faces.len());
+        assert!((s.area() - m.area()).abs() < 1e-9);
+        // every edge is shared by two faces in a closed mesh: V - E + F = 2
+        let e = s.faces.len() * 3 / 2;
+        assert_eq!(s.vertices.len() + s.faces.len(), e + 2);
     }
 
     #[test]
