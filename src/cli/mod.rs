@@ -1,7 +1,9 @@
 //! Command-line definitions: each option once, with its help; validated before work starts.
 
 mod align;
+mod case;
 mod cloud;
+mod demo;
 
 use std::path::PathBuf;
 
@@ -36,6 +38,12 @@ pub enum Command {
     /// Register a source cloud to a target cloud or mesh by ICP.
     #[command(after_help = align::EXAMPLE)]
     Align(align::AlignArgs),
+    /// Write a synthetic head surface-registration case (truth known) in the peer-benchmark layout.
+    #[command(after_help = case::EXAMPLE)]
+    BenchCase(case::CaseArgs),
+    /// Run the whole job on a simulated head and score it against the truth.
+    #[command(after_help = demo::EXAMPLE)]
+    Demo(demo::DemoArgs),
     /// Point-cloud operations: info, downsample, outliers, normals, plane, sphere, cluster, crop, convert.
     #[command(subcommand)]
     Cloud(cloud::CloudCommand),
@@ -98,6 +106,8 @@ pub fn run(cli: Cli) -> Result<i32> {
     match cli.command {
         Command::Align(a) => align::run(a, &cli.global),
         Command::Cloud(c) => cloud::run(c, &cli.global),
+        Command::BenchCase(a) => case::run(a),
+        Command::Demo(a) => demo::run(a, &cli.global),
     }
 }
 

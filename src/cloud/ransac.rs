@@ -98,7 +98,7 @@ impl Model for Sphere {
         let (a, b, c) = (s[1] - s[0], s[2] - s[0], s[3] - s[0]);
         let vol = a.cross(&b).dot(&c).abs();
         let scale = a.norm() * b.norm() * c.norm();
-        if !(vol > 1e-6 * scale) {
+        if vol.is_nan() || vol <= 1e-6 * scale {
             return None;
         }
         Sphere::algebraic(s)

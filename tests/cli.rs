@@ -1,0 +1,531 @@
+//! The `camreg` binary: the result file's keys, exit codes, and bad input (each gives an error
+//! naming the file or value at fault, no panic, and no output file).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use camreg::geometry::Point3;
+use camreg::io::{write_cloud, WriteOptions};
+
+fn camreg(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_camreg"))
+        .args(args)
+        .output()
+        .expect("run camreg")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A small case written by `camreg bench-case`.
+fn case(dir: &Path) -> PathBuf {
+    let c = dir.join("case");
+    let o = camreg(&[
+        "bench-case",
+        "--out",
+        s(&c),
+        "--head-points",
+        "8000",
+        "--ct-points",
+        "30000",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    c
+}
+
+fn read_json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn align_writes_the_documented_result_and_refuses_to_overwrite() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = case(dir.path());
+    // --init takes "T_target_source" or "matrix": give it the case's start as "matrix"
+    let t = read_json(&c.join("transform.json"));
+    let init = dir.path().join("init.json");
+    std::fs::write(
+        &init,
+        serde_json::json!({ "matrix": t["T_init"] }).to_string(),
+    )
+    .unwrap();
+    let out = dir.path().join("result.json");
+    let (src, tgt) = (c.join("intraop.ply"), c.join("ct_skin_mesh.ply"));
+    let args = [
+        "align",
+        "--source",
+        s(&src),
+        "--target",
+        s(&tgt),
+        "--init",
+        s(&init),
+        "--out",
+        s(&out),
+        "-q",
+    ];
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = read_json(&out);
+    for key in [
+        "T_target_source",
+        "fitness",
+        "inlier_rmse_mm",
+        "iterations",
+        "converged",
+        "verdict",
+        "source",
+        "target",
+    ] {
+        assert!(r.get(key).is_some(), "result lacks {key}");
+    }
+    assert_eq!(r["verdict"], "ok");
+    assert_eq!(r["target"]["kind"], "mesh");
+    let est = camreg::io::json::iso_from_value(&r["T_target_source"], "result").unwrap();
+    let truth = camreg::io::json::iso_from_value(&t["T_ct_from_intraop"], "truth").unwrap();
+    let e = camreg::metrics::pose_error(&est, &truth);
+    assert!(e.rotation_deg < 0.1 && e.translation_mm < 0.1, "{e:?}");
+    // the same key works as --init, and an existing output is not replaced without --force
+    let before = std::fs::read(&out).unwrap();
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("exists"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&out).unwrap(), before);
+    let out2 = dir.path().join("again.json");
+    let o = camreg(&[
+        "align",
+        "--source",
+        s(&src),
+        "--target",
+        s(&tgt),
+        "--init",
+        s(&out),
+        "--out",
+        s(&out2),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
+#[test]
+fn metres_are_declared_and_converted() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = case(dir.path());
+    let conv = dir.path().join("in_m.ply");
+    // write the source in metres, then align it declaring --source-unit m
+    let cloud = camreg::io::read_cloud(&c.join("intraop.ply"), camreg::io::Unit::Mm).unwrap();
+    let mut m = cloud.clone();
+    m.scale(0.001);
+    write_cloud(&conv, &m, WriteOptions::default()).unwrap();
+    let t = read_json(&c.join("transform.json"));
+    let init = dir.path().join("init.json");
+    std::fs::write(
+        &init,
+        serde_json::json!({ "T_target_source": t["T_init"] }).to_string(),
+    )
+    .unwrap();
+    let out = dir.path().join("r.json");
+    let tgt = c.join("ct_skin.ply");
+    let o = camreg(&[
+        "align",
+        "--source",
+        s(&conv),
+        "--source-unit",
+        "m",
+        "--target",
+        s(&tgt),
+        "--init",
+        s(&init),
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("taken as m"),
+        "the CLI must say which unit it assumed: {}",
+        stderr(&o)
+    );
+    assert_eq!(read_json(&out)["source"]["unit"], "m");
+}
+
+fn expect_error(args: &[&str], out: &Path, must_contain: &str) {
+    let o = camreg(args);
+    assert_eq!(o.status.code(), Some(2), "args {args:?}: {}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains(must_contain),
+        "expected `{must_contain}` in: {e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(!out.exists(), "{} was written", out.display());
+}
+
+#[test]
+fn bad_input_is_a_clear_error_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let c = case(d);
+    let target = c.join("ct_skin_mesh.ply");
+    let source = c.join("intraop.ply");
+    let out = d.join("never.json");
+
+    // empty cloud
+    let empty = d.join("empty.ply");
+    std::fs::write(&empty, b"ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n").unwrap();
+    expect_error(
+        &[
+            "align",
+            "--source",
+            s(&empty),
+            "--target",
+            s(&target),
+            "--out",
+            s(&out),
+        ],
+        &out,
+        "empty.ply",
+    );
+
+    // NaN coordinates
+    let nan = d.join("nan.ply");
+    let mut b = b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    [f32::NAN, 0.0, 0.0]
+        .iter()
+        .for_each(|v| b.extend(v.to_le_bytes()));
+    std::fs::write(&nan, &b).unwrap();
+    expect_error(
+        &[
+            "align",
+            "--source",
+            s(&nan),
+            "--target",
+            s(&target),
+            "--out",
+            s(&out),
+        ],
+        &out,
+        "nan.ply",
+    );
+
+    // mesh without faces (an STL with zero triangles)
+    let stl = d.join("nofaces.stl");
+    let mut b = vec![0u8; 80];
+    b.extend(0u32.to_le_bytes());
+    std::fs::write(&stl, &b).unwrap();
+    expect_error(
+        &[
+            "align",
+            "--source",
+            s(&source),
+            "--target",
+            s(&stl),
+            "--out",
+            s(&out),
+        ],
+        &out,
+        "nofaces.stl",
+    );
+
+    // PLY with a truncated body, and with a wrong header
+    let bytes = std::fs::read(&source).unwrap();
+    let trunc = d.join("trunc.ply");
+    std::fs::write(&trunc, &bytes[..bytes.len() / 2]).unwrap();
+    expect_error(
+        &[
+            "align",
+            "--source",
+            s(&trunc),
+            "--target",
+            s(&target),
+            "--out",
+            s(&out),
+        ],
+        &out,
+        "trunc.ply",
+    );
+    let hdr = d.join("header.ply");
+    std::fs::write(
+        &hdr,
+        b"ply\nformat ascii 1.0\nelement vertex 1\nproperty flaot x\nend_header\n1\n",
+    )
+    .unwrap();
+    expect_error(
+        &[
+            "align",
+            "--source",
+            s(&hdr),
+            "--target",
+            s(&target),
+            "--out",
+            s(&out),
+        ],
+        &out,
+        "header.ply",
+    );
+
+    // source and target with no overlap (a cloud a metre away, identity start)
+    let far = d.join("far.ply");
+    write_cloud(
+        &far,
+        &camreg::cloud::PointCloud::from_points(
+            vec![Point3::new(5000.0, 0.0, 0.0); 10]
+                .iter()
+                .enumerate()
+                .map(|(i, p)| p + nalgebra::Vector3::new(i as f64, (i * i) as f64, 0.0))
+                .collect(),
+        ),
+        WriteOptions::default(),
+    )
+    .unwrap();
+    expect_error(
+        &[
+            "align",
+            "--source",
+            s(&far),
+            "--target",
+            s(&target),
+            "--out",
+            s(&out),
+        ],
+        &out,
+        "do not overlap",
+    );
+
+    // a singular init matrix, and one that is not a rotation
+    let sing = d.join("singular.json");
+    std::fs::write(
+        &sing,
+        r#"{"T_target_source": [[0,0,0,0],[0,0,0,0],[0,0,0,0],[0,0,0,1]]}"#,
+    )
+    .unwrap();
+    expect_error(
+        &[
+            "align",
+            "--source",
+            s(&source),
+            "--target",
+            s(&target),
+            "--init",
+            s(&sing),
+            "--out",
+            s(&out),
+        ],
+        &out,
+        "singular",
+    );
+    let scaled = d.join("scaled.json");
+    std::fs::write(
+        &scaled,
+        r#"{"T_target_source": [[2,0,0,0],[0,2,0,0],[0,0,2,0],[0,0,0,1]]}"#,
+    )
+    .unwrap();
+    expect_error(
+        &[
+            "align",
+            "--source",
+            s(&source),
+            "--target",
+            s(&target),
+            "--init",
+            s(&scaled),
+            "--out",
+            s(&out),
+        ],
+        &out,
+        "scaled.json",
+    );
+
+    // a parameter out of range
+    expect_error(
+        &[
+            "align",
+            "--source",
+            s(&source),
+            "--target",
+            s(&target),
+            "--max-correspondence-mm=-1",
+            "--out",
+            s(&out),
+        ],
+        &out,
+        "max_correspondence_mm",
+    );
+}
+
+#[test]
+fn cloud_ops_run_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let c = case(d);
+    let src = c.join("intraop.ply");
+    let ok = |args: &[&str]| {
+        let o = camreg(args);
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {}", stderr(&o));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let info = ok(&["cloud", "info", s(&src), "-q"]);
+    let v: serde_json::Value = serde_json::from_str(&info).unwrap();
+    assert!(v["points"].as_u64().unwrap() > 8000 && v["has_labels"] == true);
+    ok(&[
+        "cloud",
+        "downsample",
+        s(&src),
+        "--leaf-mm",
+        "2",
+        "--out",
+        s(&d.join("ds.ply")),
+        "-q",
+    ]);
+    ok(&[
+        "cloud",
+        "outliers",
+        s(&src),
+        "--k",
+        "16",
+        "--std-ratio",
+        "2",
+        "--out",
+        s(&d.join("so.ply")),
+        "-q",
+    ]);
+    ok(&[
+        "cloud",
+        "outliers",
+        s(&src),
+        "--radius-mm",
+        "3",
+        "--min-neighbors",
+        "3",
+        "--out",
+        s(&d.join("ro.ply")),
+        "-q",
+    ]);
+    let p = ok(&[
+        "cloud",
+        "plane",
+        s(&src),
+        "--threshold-mm",
+        "1.5",
+        "--seed",
+        "2",
+        "--out",
+        s(&d.join("nt.ply")),
+        "--inliers-out",
+        s(&d.join("table.ply")),
+        "-q",
+    ]);
+    assert!(p.contains("plane: normal"), "{p}");
+    ok(&[
+        "cloud",
+        "normals",
+        s(&d.join("ds.ply")),
+        "--k",
+        "12",
+        "--outward",
+        "--out",
+        s(&d.join("n.ply")),
+        "-q",
+    ]);
+    ok(&[
+        "cloud",
+        "sphere",
+        s(&d.join("nt.ply")),
+        "--threshold-mm",
+        "3",
+        "--seed",
+        "1",
+        "--out",
+        s(&d.join("head.ply")),
+        "-q",
+    ]);
+    ok(&[
+        "cloud",
+        "cluster",
+        s(&d.join("head.ply")),
+        "--tolerance-mm",
+        "4",
+        "--out",
+        s(&d.join("cl.ply")),
+        "-q",
+    ]);
+    ok(&[
+        "cloud",
+        "crop",
+        s(&src),
+        "--sphere",
+        "450,-120,300,200",
+        "--out",
+        s(&d.join("crop.pcd")),
+        "-q",
+    ]);
+    ok(&[
+        "cloud",
+        "convert",
+        s(&d.join("crop.pcd")),
+        "--out",
+        s(&d.join("crop.ply")),
+        "-q",
+    ]);
+    let table = camreg::io::read_cloud(&d.join("table.ply"), camreg::io::Unit::Mm).unwrap();
+    let labels = table.labels.unwrap();
+    let on_table = labels.iter().filter(|&&l| l == 1).count() as f64 / labels.len() as f64;
+    assert!(on_table > 0.95, "plane inliers are {on_table} table points");
+    // the same seed gives the same bytes
+    ok(&[
+        "cloud",
+        "plane",
+        s(&src),
+        "--threshold-mm",
+        "1.5",
+        "--seed",
+        "2",
+        "--out",
+        s(&d.join("nt2.ply")),
+        "-q",
+    ]);
+    assert_eq!(
+        std::fs::read(d.join("nt.ply")).unwrap(),
+        std::fs::read(d.join("nt2.ply")).unwrap()
+    );
+}
+
+#[test]
+fn demo_scores_against_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = camreg(&["demo", "--out", s(&out), "-q"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let result = read_json(&out.join("result.json"));
+    let truth = read_json(&out.join("truth.json"));
+    // re-score the written result from the truth file alone
+    let est = camreg::io::json::iso_from_value(&result["T_base_ct"], "result").unwrap();
+    let tru = camreg::io::json::iso_from_value(&truth["T_base_ct"], "truth").unwrap();
+    let targets: Vec<Point3> = truth["targets_base"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            Point3::new(
+                p[0].as_f64().unwrap(),
+                p[1].as_f64().unwrap(),
+                p[2].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    let targets_ct: Vec<Point3> = targets.iter().map(|p| tru.inverse() * p).collect();
+    let t = camreg::metrics::tre(&targets_ct, &targets, &est).unwrap();
+    assert!(t.rms_mm < 0.1, "TRE {}", t.rms_mm);
+    assert!(
+        (result["score_against_truth"]["tre_rms_mm"]
+            .as_f64()
+            .unwrap()
+            - t.rms_mm)
+            .abs()
+            < 1e-9
+    );
+}
