@@ -74,6 +74,7 @@ pub fn run(a: CaseArgs) -> Result<i32> {
     let t = json!({
         "T_ct_from_intraop": iso_rows(&case.ct_from_intraop),
         "T_init": iso_rows(&case.ct_from_intraop_init),
+        "table_plane_in_intraop_frame": case.table_plane_intraop(),
         "units": "mm",
         "seed": a.seed,
         "noise_mm": a.noise_mm,

@@ -157,6 +157,32 @@ pub fn check_points(points: &[Point3], what: &str, min: usize) -> Result<()> {
     Ok(())
 }
 
+/// Indices of `points` in Morton (z-curve) order over a grid of 64 cells per axis of the
+/// bounds: consecutive points are close in space, so batches of nearest-neighbour queries in
+/// this order reuse the same tree nodes from cache. Stable for equal keys (deterministic).
+pub fn spatial_order(points: &[Point3]) -> Vec<usize> {
+    let Some((lo, hi)) = bounds(points) else {
+        return Vec::new();
+    };
+    let ext = (hi - lo).max().max(1e-9);
+    let scale = 1023.0 / ext;
+    // interleave 10 bits of each axis: bit b of x, y, z goes to bits 3b, 3b+1, 3b+2
+    let spread = |v: f64| {
+        let x = v.clamp(0.0, 1023.0) as u64;
+        (0..10).fold(0u64, |acc, b| acc | (((x >> b) & 1) << (3 * b)))
+    };
+    let mut keyed: Vec<(u64, usize)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let c = (p - lo) * scale;
+            (spread(c.x) | (spread(c.y) << 1) | (spread(c.z) << 2), i)
+        })
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
 /// Axis-aligned bounds of points; `None` when empty.
 pub fn bounds(points: &[Point3]) -> Option<(Point3, Point3)> {
     let first = *points.first()?;

@@ -37,12 +37,14 @@ pub fn estimate_normals(
             .fold(Vector3::zeros(), |a, p| a + p.coords)
             / cloud.len() as f64,
     );
-    let normals = cloud
-        .points
+    // queries in spatial order (cache-friendly), results scattered back by index
+    let order = super::spatial_order(&cloud.points);
+    let computed: Vec<Vector3> = order
         .par_iter()
-        .map(|p| {
+        .map(|&i| {
+            let p = &cloud.points[i];
             let nn = tree.knn(p, k);
-            let n = pca_normal(nn.iter().map(|&(i, _)| &cloud.points[i]));
+            let n = pca_normal(nn.iter().map(|&(j, _)| &cloud.points[j]));
             let flip = match orientation {
                 Orientation::None => false,
                 Orientation::TowardViewpoint(v) => n.dot(&(v - p)) < 0.0,
@@ -55,6 +57,10 @@ pub fn estimate_normals(
             }
         })
         .collect();
+    let mut normals = vec![Vector3::zeros(); cloud.len()];
+    for (&i, n) in order.iter().zip(computed) {
+        normals[i] = n;
+    }
     Ok(normals)
 }
 
@@ -69,24 +75,59 @@ pub fn with_normals(
 }
 
 /// Smallest-variance direction of a neighbourhood; +z when degenerate (fewer than 3 points).
-fn pca_normal<'a>(pts: impl Iterator<Item = &'a Point3> + Clone) -> Vector3 {
-    let (mut sum, mut n) = (Vector3::zeros(), 0usize);
-    for p in pts.clone() {
-        sum += p.coords;
+fn pca_normal<'a>(pts: impl Iterator<Item = &'a Point3>) -> Vector3 {
+    // one pass: shift by the first point for numerical stability, accumulate sums
+    let mut it = pts.peekable();
+    let Some(&&origin) = it.peek() else {
+        return Vector3::z();
+    };
+    let (mut s, mut ss, mut n) = (Vector3::zeros(), Matrix3::zeros(), 0usize);
+    for p in it {
+        let d = p - origin;
+        s += d;
+        ss += d * d.transpose();
         n += 1;
     }
     if n < 3 {
         return Vector3::z();
     }
-    let mean = sum / n as f64;
-    let mut cov = Matrix3::zeros();
-    for p in pts {
-        let d = p.coords - mean;
-        cov += d * d.transpose();
+    let m = s / n as f64;
+    let cov = ss / n as f64 - m * m.transpose();
+    smallest_eigenvector(&cov)
+}
+
+/// Unit eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix: the eigenvalue in
+/// closed form (trigonometric solution of the characteristic cubic), the vector as the best
+/// cross product of two rows of `A − λI`. Falls back to the iterative solver when the two
+/// smallest eigenvalues coincide (a line-like neighbourhood), where no single direction exists.
+pub fn smallest_eigenvector(a: &Matrix3<f64>) -> Vector3 {
+    let p1 = a[(0, 1)].powi(2) + a[(0, 2)].powi(2) + a[(1, 2)].powi(2);
+    let q = a.trace() / 3.0;
+    let p2 = (a[(0, 0)] - q).powi(2) + (a[(1, 1)] - q).powi(2) + (a[(2, 2)] - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if p > 1e-300 {
+        let b = (a - Matrix3::identity() * q) / p;
+        let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+        let phi = r.acos() / 3.0;
+        let lambda = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+        let m = a - Matrix3::identity() * lambda;
+        let (r0, r1, r2) = (
+            m.row(0).transpose(),
+            m.row(1).transpose(),
+            m.row(2).transpose(),
+        );
+        let c = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
+        let best = c
+            .iter()
+            .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))
+            .expect("three");
+        let scale = m.norm_squared().max(1e-300);
+        if best.norm_squared() > 1e-12 * scale * scale {
+            return best.normalize();
+        }
     }
-    let eig = SymmetricEigen::new(cov);
-    let i = eig.eigenvalues.imin();
-    let v: Vector3 = eig.eigenvectors.column(i).into();
+    let eig = SymmetricEigen::new(*a);
+    let v: Vector3 = eig.eigenvectors.column(eig.eigenvalues.imin()).into();
     v.try_normalize(1e-12).unwrap_or_else(Vector3::z)
 }
 
@@ -116,6 +157,25 @@ mod tests {
         let toward =
             estimate_normals(&c, 12, Orientation::TowardViewpoint(Point3::origin())).unwrap();
         assert!(toward.iter().zip(&ns).all(|(a, b)| (a + b).norm() < 1e-9));
+    }
+
+    #[test]
+    fn closed_form_matches_the_iterative_solver() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..2000 {
+            let r =
+                nalgebra::Rotation3::from_euler_angles(rng.random(), rng.random(), rng.random());
+            let d = Vector3::new(
+                rng.random_range(1.0..100.0),
+                rng.random_range(0.1..10.0),
+                rng.random_range(0.0..0.05),
+            );
+            let a = r.matrix() * Matrix3::from_diagonal(&d) * r.matrix().transpose();
+            let truth = r * Vector3::z();
+            let v = smallest_eigenvector(&a);
+            assert!(v.dot(&truth).abs() > 1.0 - 1e-6, "{v} vs {truth}");
+        }
     }
 
     #[test]

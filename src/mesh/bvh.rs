@@ -41,6 +41,8 @@ pub struct Bvh {
     tris: Vec<[Point3; 3]>,
     normals: Vec<Vector3>,
     face_ids: Vec<u32>,
+    /// Inverse of `face_ids`: slot of each original face.
+    slot_of_face: Vec<u32>,
 }
 
 impl Bvh {
@@ -56,7 +58,12 @@ impl Bvh {
             .collect();
         let mut nodes = Vec::with_capacity(2 * mesh.faces.len() / LEAF_SIZE + 1);
         build(mesh, &centroids, &mut ids, 0, &mut nodes);
+        let mut slot_of_face = vec![0u32; ids.len()];
+        for (slot, &f) in ids.iter().enumerate() {
+            slot_of_face[f as usize] = slot as u32;
+        }
         Ok(Bvh {
+            slot_of_face,
             nodes,
             tris: ids.iter().map(|&i| mesh.triangle(i as usize)).collect(),
             normals: ids.iter().map(|&i| mesh.face_normal(i as usize)).collect(),
@@ -77,12 +84,32 @@ impl Bvh {
     /// Closest point on the surface to `p`, if one lies within `max_dist` (use `f64::INFINITY`
     /// for an unbounded query).
     pub fn closest(&self, p: &Point3, max_dist: f64) -> Option<ClosestHit> {
+        self.closest_with_hint(p, max_dist, None)
+    }
+
+    /// As [`Bvh::closest`], with the search bounded from the start by the distance to face
+    /// `hint` (e.g. the last answer for a nearby query). The answer does not depend on the hint.
+    pub fn closest_with_hint(
+        &self,
+        p: &Point3,
+        max_dist: f64,
+        hint: Option<usize>,
+    ) -> Option<ClosestHit> {
         let mut best_d2 = if max_dist.is_finite() {
             max_dist * max_dist
         } else {
             f64::INFINITY
         };
         let mut best: Option<(usize, Point3)> = None;
+        if let Some(&slot) = hint.and_then(|h| self.slot_of_face.get(h)) {
+            let [a, b, c] = &self.tris[slot as usize];
+            let q = closest_on_triangle(p, a, b, c);
+            let dq = (q - p).norm_squared();
+            if dq <= best_d2 {
+                best_d2 = dq;
+                best = Some((slot as usize, q));
+            }
+        }
         let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
         let root_d2 = box_dist2(&self.nodes[0], p);
         if root_d2 <= best_d2 {

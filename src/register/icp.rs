@@ -13,7 +13,8 @@ use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Translation3, UnitQuaternion, V
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{evaluate, ConvergenceCriteria, Registration, RobustKernel, Target, VerdictThresholds};
+use super::result::evaluate_with_hints;
+use super::{ConvergenceCriteria, Registration, RobustKernel, Target, VerdictThresholds};
 use crate::cloud::check_points;
 use crate::geometry::point_pair::rotation_from_cross_covariance;
 use crate::geometry::{Iso3, Point3, Vector3};
@@ -91,6 +92,14 @@ impl IcpParams {
     }
 }
 
+/// No partner last time.
+const NO_HINT: u32 = u32::MAX;
+
+/// The hint stored for a source point, if any.
+pub(crate) fn hint(h: u32) -> Option<usize> {
+    (h != NO_HINT).then_some(h as usize)
+}
+
 /// Relative size of the smallest to the largest eigenvalue of the scaled normal equations
 /// below which the problem is called degenerate.
 const DEGENERACY_RATIO: f64 = 1e-6;
@@ -128,26 +137,44 @@ pub fn icp(
         Method::PointToPlane => 6,
     };
     let scale = source_radius(source).max(1.0);
+    // work in a spatially coherent order: neighbouring queries touch the same tree nodes
+    let order = crate::cloud::spatial_order(source);
+    let source: Vec<Point3> = order.iter().map(|&i| source[i]).collect();
+    let mut hints = vec![NO_HINT; source.len()];
     let mut t = *init;
     let (mut converged, mut degenerate) = (false, false);
     let mut history = Vec::new();
     let mut iterations = 0;
     for it in 1..=params.criteria.max_iterations {
         iterations = it;
-        let mut pairs: Vec<Pair> = source
+        let found: Vec<Option<(Pair, u32)>> = source
             .par_iter()
-            .filter_map(|s| {
+            .zip(hints.par_iter())
+            .map(|(s, &h)| {
                 let p = t * s;
                 target
-                    .closest(&p, params.max_correspondence_mm)
-                    .map(|c| Pair {
-                        p,
-                        q: c.point,
-                        n: c.normal.unwrap_or_else(Vector3::zeros),
-                        d: c.distance,
+                    .closest(&p, params.max_correspondence_mm, hint(h))
+                    .map(|c| {
+                        let pair = Pair {
+                            p,
+                            q: c.point,
+                            n: c.normal.unwrap_or_else(Vector3::zeros),
+                            d: c.distance,
+                        };
+                        (pair, c.index as u32)
                     })
             })
             .collect();
+        let mut pairs = Vec::with_capacity(found.len());
+        for (h, f) in hints.iter_mut().zip(found) {
+            match f {
+                Some((pair, idx)) => {
+                    *h = idx;
+                    pairs.push(pair);
+                }
+                None => *h = NO_HINT,
+            }
+        }
         if let Rejection::MeanMultiple { factor } = params.rejection {
             let mean = pairs.iter().map(|x| x.d).sum::<f64>() / pairs.len().max(1) as f64;
             pairs.retain(|x| x.d <= factor * mean);
@@ -179,7 +206,13 @@ pub fn icp(
             break;
         }
     }
-    let fit = evaluate(source, target, &t, params.max_correspondence_mm);
+    let fit = evaluate_with_hints(
+        &source,
+        target,
+        &t,
+        params.max_correspondence_mm,
+        Some(&hints),
+    );
     Ok(Registration {
         target_from_source: t,
         fitness: fit.fitness,

@@ -70,11 +70,31 @@ pub fn evaluate(
     target_from_source: &Iso3,
     max_correspondence_mm: f64,
 ) -> Fit {
+    evaluate_with_hints(
+        source,
+        target,
+        target_from_source,
+        max_correspondence_mm,
+        None,
+    )
+}
+
+/// [`evaluate`] with a per-point hint of the likely partner (see [`Target::closest`]); hints
+/// only make it faster.
+pub(crate) fn evaluate_with_hints(
+    source: &[Point3],
+    target: &dyn Target,
+    target_from_source: &Iso3,
+    max_correspondence_mm: f64,
+    hints: Option<&[u32]>,
+) -> Fit {
     let d: Vec<f64> = source
         .par_iter()
-        .filter_map(|p| {
+        .enumerate()
+        .filter_map(|(i, p)| {
+            let hint = hints.and_then(|h| super::icp::hint(h[i]));
             target
-                .closest(&(target_from_source * p), max_correspondence_mm)
+                .closest(&(target_from_source * p), max_correspondence_mm, hint)
                 .map(|c| c.distance)
         })
         .collect();

@@ -8,6 +8,8 @@ use crate::Result;
 /// A closest point on the target.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Correspondence {
+    /// Index of the target element (point or face) that holds `point`.
+    pub index: usize,
     pub point: Point3,
     /// Unit surface normal at `point`, when the target has normals.
     pub normal: Option<Vector3>,
@@ -17,8 +19,10 @@ pub struct Correspondence {
 /// A nearest-neighbour source for ICP. Queries are bounded by `max_dist` so points without a
 /// partner (outliers, clutter, parts the target lacks) cost little.
 pub trait Target: Sync {
-    /// Closest target point to `p` within `max_dist`.
-    fn closest(&self, p: &Point3, max_dist: f64) -> Option<Correspondence>;
+    /// Closest target point to `p` within `max_dist`. `hint` is the index of an element that was
+    /// close before (the last iteration's partner): its distance bounds the search, which makes
+    /// queries after the first iterations cheap. The answer does not depend on the hint.
+    fn closest(&self, p: &Point3, max_dist: f64, hint: Option<usize>) -> Option<Correspondence>;
     /// True when every correspondence carries a normal (needed for point-to-plane).
     fn has_normals(&self) -> bool;
     /// Short description for reports ("mesh, 4062 triangles").
@@ -45,9 +49,15 @@ impl CloudTarget {
 }
 
 impl Target for CloudTarget {
-    fn closest(&self, p: &Point3, max_dist: f64) -> Option<Correspondence> {
-        let (i, d) = self.tree.nearest_within(p, max_dist)?;
+    fn closest(&self, p: &Point3, max_dist: f64, hint: Option<usize>) -> Option<Correspondence> {
+        // the hinted point bounds the search; widen by a hair so rounding cannot lose it
+        let hinted = hint
+            .and_then(|h| self.points.get(h).map(|q| (h, (q - p).norm())))
+            .filter(|&(_, d)| d <= max_dist);
+        let bound = hinted.map_or(max_dist, |(_, d)| (d * (1.0 + 1e-9) + 1e-12).min(max_dist));
+        let (i, d) = self.tree.nearest_within(p, bound).or(hinted)?;
         Some(Correspondence {
+            index: i,
             point: self.points[i],
             normal: self.normals.as_ref().map(|n| n[i]),
             distance: d,
@@ -84,9 +94,10 @@ impl MeshTarget {
 }
 
 impl Target for MeshTarget {
-    fn closest(&self, p: &Point3, max_dist: f64) -> Option<Correspondence> {
-        let hit = self.bvh.closest(p, max_dist)?;
+    fn closest(&self, p: &Point3, max_dist: f64, hint: Option<usize>) -> Option<Correspondence> {
+        let hit = self.bvh.closest_with_hint(p, max_dist, hint)?;
         Some(Correspondence {
+            index: hit.face,
             point: hit.point,
             normal: Some(hit.normal),
             distance: hit.distance,
@@ -97,5 +108,42 @@ impl Target for MeshTarget {
     }
     fn describe(&self) -> String {
         format!("mesh, {} triangles", self.bvh.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::uv_sphere;
+    use rand::{Rng, SeedableRng};
+
+    /// A hint only speeds the search up: any hint, good or bad, gives the same answer.
+    #[test]
+    fn hints_do_not_change_answers() {
+        let mesh = uv_sphere(Point3::origin(), 60.0, 20, 40);
+        let cloud = mesh.sample_surface(5000, 1).unwrap();
+        let targets: [Box<dyn Target>; 2] = [
+            Box::new(CloudTarget::new(&cloud).unwrap()),
+            Box::new(MeshTarget::new(&mesh).unwrap()),
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for t in &targets {
+            for _ in 0..500 {
+                let p = Point3::new(
+                    rng.random_range(-70.0..70.0),
+                    rng.random_range(-70.0..70.0),
+                    rng.random_range(-70.0..70.0),
+                );
+                let plain = t.closest(&p, 8.0, None);
+                let hint = Some(rng.random_range(0..mesh.faces.len().min(cloud.len())));
+                let hinted = t.closest(&p, 8.0, hint);
+                assert_eq!(
+                    plain.map(|c| c.distance),
+                    hinted.map(|c| c.distance),
+                    "{}",
+                    t.describe()
+                );
+            }
+        }
     }
 }

@@ -70,6 +70,8 @@ pub struct SurfaceCase {
     pub ct_from_intraop_init: Iso3,
     /// 13 internal targets in CT.
     pub targets_ct: Vec<Point3>,
+    /// The table plane in CT, `n · p + d = 0` as `[nx, ny, nz, d]`.
+    pub table_plane_ct: [f64; 4],
 }
 
 /// Generates a case; the same parameters give the same case.
@@ -184,10 +186,24 @@ pub fn surface_case(p: &SurfaceCaseParams) -> Result<SurfaceCase> {
         intraop,
         ct_from_intraop,
         ct_from_intraop_init: perturb * ct_from_intraop,
+        table_plane_ct: [0.0, 1.0, 0.0, -table_y],
     })
 }
 
 impl SurfaceCase {
+    /// The table plane in the intra-operative frame, `[nx, ny, nz, d]`.
+    pub fn table_plane_intraop(&self) -> [f64; 4] {
+        let [a, b, c, d] = self.table_plane_ct;
+        let intraop_from_ct = self.ct_from_intraop.inverse();
+        let n = intraop_from_ct.rotation * Vector3::new(a, b, c);
+        [
+            n.x,
+            n.y,
+            n.z,
+            d - n.dot(&intraop_from_ct.translation.vector),
+        ]
+    }
+
     /// Indices of the intra-operative points with `label`.
     pub fn indices_with(&self, label: i32) -> Vec<usize> {
         let l = self.intraop.labels.as_ref().expect("labelled");
@@ -214,6 +230,11 @@ mod tests {
         assert_eq!(a.indices_with(LABEL_TABLE).len(), 500);
         let n_out = a.indices_with(LABEL_OUTLIER).len() as f64;
         assert!((n_out / a.intraop.len() as f64 - 0.02).abs() < 0.001);
+        let [nx, ny, nz, d] = a.table_plane_intraop();
+        for i in a.indices_with(LABEL_TABLE) {
+            let p = a.intraop.points[i];
+            assert!((nx * p.x + ny * p.y + nz * p.z + d).abs() < 1.5);
+        }
         let e = crate::metrics::pose_error(&a.ct_from_intraop_init, &a.ct_from_intraop);
         assert!((e.rotation_deg - 5.0).abs() < 1e-9);
     }
