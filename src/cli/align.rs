@@ -43,6 +43,9 @@ pub struct AlignArgs {
     /// "matrix"), in mm. Identity when absent.
     #[arg(long)]
     init: Option<PathBuf>,
+    /// Key of the --init matrix when it is not "T_target_source" (e.g. "T_init" in a bench case).
+    #[arg(long, default_value = "T_target_source", requires = "init")]
+    init_key: String,
     #[arg(long, value_enum, default_value = "point-to-plane")]
     method: Method,
     /// Pairs farther apart than this are never formed (mm).
@@ -149,7 +152,7 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
         ..Default::default()
     };
     let init = match &a.init {
-        Some(p) => json::read_transform(p, "T_target_source")
+        Some(p) => json::read_transform(p, &a.init_key)
             .with_context(|| format!("reading --init {}", p.display()))?,
         None => Iso3::identity(),
     };

@@ -83,6 +83,15 @@ impl KdTree {
             .collect()
     }
 
+    /// Indices of the `k` nearest points, in no guaranteed order (no distances computed).
+    pub fn knn_indices(&self, p: &Point3, k: usize) -> impl Iterator<Item = usize> {
+        let found = match NonZeroUsize::new(k) {
+            Some(k) => self.tree.nearest_n::<SquaredEuclidean>(&[p.x, p.y, p.z], k),
+            None => Vec::new(),
+        };
+        found.into_iter().map(|n| n.item as usize)
+    }
+
     /// All points within `radius`, in no particular order.
     pub fn within(&self, p: &Point3, radius: f64) -> Vec<(usize, f64)> {
         self.tree

@@ -43,8 +43,7 @@ pub fn estimate_normals(
         .par_iter()
         .map(|&i| {
             let p = &cloud.points[i];
-            let nn = tree.knn(p, k);
-            let n = pca_normal(nn.iter().map(|&(j, _)| &cloud.points[j]));
+            let n = pca_normal(tree.knn_indices(p, k).map(|j| &cloud.points[j]));
             let flip = match orientation {
                 Orientation::None => false,
                 Orientation::TowardViewpoint(v) => n.dot(&(v - p)) < 0.0,
