@@ -17,6 +17,8 @@
 //! Units are millimetres and radians everywhere inside. `T_a_b` (in code `a_from_b`) maps points
 //! in frame `b` into frame `a`: `p_a = T_a_b · p_b`.
 
+pub mod camera;
+pub mod capture;
 pub mod cloud;
 pub mod error;
 pub mod geometry;
@@ -24,6 +26,7 @@ pub mod io;
 pub mod mesh;
 pub mod metrics;
 pub mod progress;
+pub mod reconstruct;
 pub mod register;
 pub mod sim;
 

@@ -63,14 +63,11 @@ pub fn run(a: CaseArgs) -> Result<i32> {
     io::write_cloud(&a.out.join("ct_skin.ply"), &case.ct_cloud, opts)?;
     io::write_cloud(&a.out.join("intraop.ply"), &case.intraop, opts)?;
     io::write_mesh(&a.out.join("ct_skin_mesh.ply"), &case.ct_mesh, opts)?;
-    camreg::io::atomic_write(&a.out.join("targets_ct.csv"), a.force, |w| {
-        let mut s = String::from("# coordinate_system: LPS\nname,x_mm,y_mm,z_mm\n");
-        for (i, p) in case.targets_ct.iter().enumerate() {
-            s += &format!("T{:02},{:.4},{:.4},{:.4}\n", i + 1, p.x, p.y, p.z);
-        }
-        w.write_all(s.as_bytes())
-            .map_err(|e| camreg::Error::io("targets_ct.csv", e))
-    })?;
+    io::points::write_csv(
+        &a.out.join("targets_ct.csv"),
+        &io::points::numbered(&case.targets_ct),
+        a.force,
+    )?;
     let t = json!({
         "T_ct_from_intraop": iso_rows(&case.ct_from_intraop),
         "T_init": iso_rows(&case.ct_from_intraop_init),

@@ -75,14 +75,11 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         .iter()
         .map(|p| base_from_ct_true * p)
         .collect();
-    io::atomic_write(&a.out.join("targets_ct.csv"), a.force, |w| {
-        let mut s = String::from("# coordinate_system: LPS\nname,x_mm,y_mm,z_mm\n");
-        for (i, p) in case.targets_ct.iter().enumerate() {
-            s += &format!("T{:02},{:.4},{:.4},{:.4}\n", i + 1, p.x, p.y, p.z);
-        }
-        w.write_all(s.as_bytes())
-            .map_err(|e| camreg::Error::io("targets_ct.csv", e))
-    })?;
+    io::points::write_csv(
+        &a.out.join("targets_ct.csv"),
+        &io::points::numbered(&case.targets_ct),
+        a.force,
+    )?;
     let truth = json!({
         "T_base_ct": iso_rows(&base_from_ct_true),
         "targets_base": targets_base.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(),

@@ -12,6 +12,14 @@ use crate::{Error, Result};
 /// Downsamples to one centroid per occupied `leaf_mm` cube. Output order follows the leaves'
 /// grid keys, so it is deterministic and independent of thread count.
 pub fn leaf_centroids(cloud: &PointCloud, leaf_mm: f64) -> Result<PointCloud> {
+    leaf_centroids_counted(cloud, leaf_mm).map(|(c, _)| c)
+}
+
+/// [`leaf_centroids`], with the number of input points behind each output point (its support).
+pub fn leaf_centroids_counted(
+    cloud: &PointCloud,
+    leaf_mm: f64,
+) -> Result<(PointCloud, Vec<usize>)> {
     if !(leaf_mm.is_finite() && leaf_mm > 0.0) {
         return Err(Error::param(
             "leaf_mm",
@@ -21,7 +29,7 @@ pub fn leaf_centroids(cloud: &PointCloud, leaf_mm: f64) -> Result<PointCloud> {
     }
     cloud.validate("cloud")?;
     if cloud.is_empty() {
-        return Ok(cloud.clone());
+        return Ok((cloud.clone(), Vec::new()));
     }
     let inv = 1.0 / leaf_mm;
     let (lo, hi) = cloud.bounds().expect("non-empty");
@@ -120,13 +128,17 @@ pub fn leaf_centroids(cloud: &PointCloud, leaf_mm: f64) -> Result<PointCloud> {
             (name.clone(), avg)
         })
         .collect();
-    Ok(PointCloud {
-        points,
-        normals,
-        colors,
-        labels,
-        scalars,
-    })
+    let support = groups.iter().map(|g| g.len()).collect();
+    Ok((
+        PointCloud {
+            points,
+            normals,
+            colors,
+            labels,
+            scalars,
+        },
+        support,
+    ))
 }
 
 #[cfg(test)]

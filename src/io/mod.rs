@@ -9,6 +9,7 @@ pub mod json;
 pub mod obj;
 pub mod pcd;
 pub mod ply;
+pub mod points;
 pub mod stl;
 
 use std::fs::File;

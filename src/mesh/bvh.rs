@@ -160,6 +160,116 @@ impl Bvh {
     }
 }
 
+/// The first surface a ray meets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayHit {
+    /// Face index in the original mesh.
+    pub face: usize,
+    /// Distance along the (unit) ray direction (mm).
+    pub t: f64,
+    pub point: Point3,
+    /// Barycentric coordinates (u, v) of the hit: `point = a + u (b − a) + v (c − a)`.
+    pub uv: (f64, f64),
+    /// Unit normal of the face.
+    pub normal: Vector3,
+}
+
+impl Bvh {
+    /// First intersection of the ray `origin + t · dir` (`dir` unit, `0 < t ≤ t_max`) with the
+    /// surface (Möller–Trumbore per triangle, slab test per box, nearer child first).
+    pub fn ray_cast(&self, origin: &Point3, dir: &Vector3, t_max: f64) -> Option<RayHit> {
+        let inv = Vector3::new(1.0 / dir.x, 1.0 / dir.y, 1.0 / dir.z);
+        let mut best_t = t_max;
+        let mut best: Option<(usize, f64, f64)> = None;
+        let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
+        if let Some(t0) = ray_box(&self.nodes[0], origin, &inv, best_t) {
+            stack.push((0, t0));
+        }
+        while let Some((ni, t_enter)) = stack.pop() {
+            if t_enter > best_t {
+                continue;
+            }
+            let node = &self.nodes[ni as usize];
+            if node.count > 0 {
+                let s = node.start_or_right as usize;
+                for t in s..s + node.count as usize {
+                    if let Some((tt, u, v)) = ray_triangle(origin, dir, &self.tris[t]) {
+                        if tt < best_t {
+                            best_t = tt;
+                            best = Some((t, u, v));
+                        }
+                    }
+                }
+            } else {
+                let (l, r) = (ni + 1, node.start_or_right);
+                let tl = ray_box(&self.nodes[l as usize], origin, &inv, best_t);
+                let tr = ray_box(&self.nodes[r as usize], origin, &inv, best_t);
+                match (tl, tr) {
+                    (Some(a), Some(b)) => {
+                        let (near, far) = if a <= b {
+                            ((l, a), (r, b))
+                        } else {
+                            ((r, b), (l, a))
+                        };
+                        stack.push(far);
+                        stack.push(near);
+                    }
+                    (Some(a), None) => stack.push((l, a)),
+                    (None, Some(b)) => stack.push((r, b)),
+                    (None, None) => {}
+                }
+            }
+        }
+        best.map(|(t, u, v)| RayHit {
+            face: self.face_ids[t] as usize,
+            t: best_t,
+            point: origin + dir * best_t,
+            uv: (u, v),
+            normal: self.normals[t],
+        })
+    }
+}
+
+/// Entry distance of a ray into a node's box, if it enters before `t_max`.
+fn ray_box(n: &Node, o: &Point3, inv: &Vector3, t_max: f64) -> Option<f64> {
+    let (mut t0, mut t1) = (0.0f64, t_max);
+    for k in 0..3 {
+        let a = (n.min[k] - o[k]) * inv[k];
+        let b = (n.max[k] - o[k]) * inv[k];
+        let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+        // NaN (a ray parallel to and on a slab face) leaves the interval unchanged
+        t0 = if lo > t0 { lo } else { t0 };
+        t1 = if hi < t1 { hi } else { t1 };
+        if t0 > t1 {
+            return None;
+        }
+    }
+    Some(t0)
+}
+
+/// Möller–Trumbore: `(t, u, v)` of the hit with triangle `[a, b, c]`, both sides, `t > 0`.
+fn ray_triangle(o: &Point3, d: &Vector3, [a, b, c]: &[Point3; 3]) -> Option<(f64, f64, f64)> {
+    let (e1, e2) = (b - a, c - a);
+    let pv = d.cross(&e2);
+    let det = e1.dot(&pv);
+    if det.abs() < 1e-14 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let tv = o - a;
+    let u = tv.dot(&pv) * inv;
+    if !(0.0..=1.0).contains(&u) {
+        return None;
+    }
+    let qv = tv.cross(&e1);
+    let v = d.dot(&qv) * inv;
+    if v < 0.0 || u + v > 1.0 {
+        return None;
+    }
+    let t = e2.dot(&qv) * inv;
+    (t > 1e-9).then_some((t, u, v))
+}
+
 fn build(
     mesh: &TriangleMesh,
     centroids: &[Point3],
@@ -329,6 +439,43 @@ mod tests {
             assert!(bvh.closest(&p, d * 0.99).is_none() || d == 0.0);
             assert!(bvh.closest(&p, d * 1.01 + 1e-12).is_some());
         }
+    }
+
+    #[test]
+    fn rays_hit_the_sphere_where_geometry_says() {
+        let c = Point3::new(5.0, -3.0, 2.0);
+        let mesh = uv_sphere(c, 80.0, 48, 96);
+        let bvh = Bvh::new(&mesh).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let o = Point3::new(0.0, 0.0, 400.0);
+        for _ in 0..300 {
+            let aim = c + Vector3::new(
+                rng.random_range(-60.0..60.0),
+                rng.random_range(-60.0..60.0),
+                0.0,
+            );
+            let d = (aim - o).normalize();
+            let hit = bvh
+                .ray_cast(&o, &d, 1e4)
+                .expect("aimed inside the silhouette");
+            // analytic sphere intersection (nearer root)
+            let oc = o - c;
+            let b = oc.dot(&d);
+            let t = -b - (b * b - (oc.norm_squared() - 80.0 * 80.0)).sqrt();
+            assert!((hit.t - t).abs() < 0.5, "{} vs {t}", hit.t); // faceted sphere
+            assert!(hit.normal.dot(&d) < 0.0, "front face");
+            // brute force over all triangles agrees exactly
+            let brute = (0..mesh.faces.len())
+                .filter_map(|i| ray_triangle(&o, &d, &mesh.triangle(i)))
+                .map(|x| x.0)
+                .fold(f64::INFINITY, f64::min);
+            assert!((hit.t - brute).abs() < 1e-9);
+        }
+        assert!(bvh.ray_cast(&o, &Vector3::z(), 1e4).is_none());
+        assert!(
+            bvh.ray_cast(&o, &-Vector3::z(), 100.0).is_none(),
+            "beyond t_max"
+        );
     }
 
     #[test]

@@ -9,7 +9,7 @@ use crate::cloud::PointCloud;
 use crate::geometry::{Iso3, Point3, Vector3};
 use crate::{Error, Result};
 
-pub use bvh::{Bvh, ClosestHit};
+pub use bvh::{Bvh, ClosestHit, RayHit};
 
 /// An indexed triangle mesh in millimetres; faces wind counter-clockwise seen from outside.
 #[derive(Debug, Clone, Default, PartialEq)]

@@ -1,0 +1,140 @@
+//! The camera model: pinhole with Brown–Conrady distortion (OpenCV's k1 k2 p1 p2 k3), in the
+//! camera frame `cam` (x right, y down, z forward). Pixel centres are at integer coordinates
+//! (OpenCV's convention).
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{Point3, Vector3};
+use crate::{Error, Result};
+
+/// Intrinsics of a pinhole camera with Brown–Conrady distortion.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Intrinsics {
+    pub width: u32,
+    pub height: u32,
+    /// Focal lengths and principal point (pixels).
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// `[k1, k2, p1, p2, k3]`.
+    #[serde(default)]
+    pub distortion: [f64; 5],
+}
+
+impl Intrinsics {
+    /// Checks sizes and focal lengths; `what` names the camera in errors.
+    pub fn validate(&self, what: &str) -> Result<()> {
+        if self.width == 0 || self.height == 0 {
+            return Err(Error::invalid(
+                what,
+                format!("image size {}×{} is empty", self.width, self.height),
+            ));
+        }
+        let vals = [self.fx, self.fy, self.cx, self.cy];
+        if vals.iter().chain(&self.distortion).any(|v| !v.is_finite())
+            || self.fx <= 0.0
+            || self.fy <= 0.0
+        {
+            return Err(Error::invalid(
+                what,
+                "focal lengths must be positive and all intrinsics finite",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Applies the distortion to normalised coordinates `(x, y) = (X/Z, Y/Z)`.
+    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = self.distortion;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        (
+            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+        )
+    }
+
+    /// Inverts [`Intrinsics::distort`] by fixed-point iteration (as OpenCV's `undistortPoints`).
+    pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = self.distortion;
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..30 {
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+            (x, y) = ((xd - dx) / radial, (yd - dy) / radial);
+        }
+        (x, y)
+    }
+
+    /// Pixel of a point in the camera frame; `None` behind the camera.
+    pub fn project(&self, p: &Point3) -> Option<(f64, f64)> {
+        if p.z <= 1e-9 {
+            return None;
+        }
+        let (x, y) = self.distort(p.x / p.z, p.y / p.z);
+        Some((self.fx * x + self.cx, self.fy * y + self.cy))
+    }
+
+    /// The point at depth `z` (along the optical axis, mm) seen at pixel `(u, v)`.
+    pub fn back_project(&self, u: f64, v: f64, z: f64) -> Point3 {
+        let (x, y) = self.undistort((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        Point3::new(x * z, y * z, z)
+    }
+
+    /// Undistorted normalised coordinates `(X/Z, Y/Z)` of every pixel, row-major: computed once
+    /// per camera, so back-projecting an image costs two multiplications a pixel.
+    pub fn undistortion_table(&self) -> Vec<(f64, f64)> {
+        use rayon::prelude::*;
+        let w = self.width as usize;
+        (0..w * self.height as usize)
+            .into_par_iter()
+            .map(|i| {
+                self.undistort(
+                    ((i % w) as f64 - self.cx) / self.fx,
+                    ((i / w) as f64 - self.cy) / self.fy,
+                )
+            })
+            .collect()
+    }
+
+    /// Unit viewing ray through pixel `(u, v)` in the camera frame.
+    pub fn ray(&self, u: f64, v: f64) -> Vector3 {
+        self.back_project(u, v, 1.0).coords.normalize()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cam() -> Intrinsics {
+        Intrinsics {
+            width: 640,
+            height: 480,
+            fx: 600.0,
+            fy: 605.0,
+            cx: 319.5,
+            cy: 241.0,
+            distortion: [-0.12, 0.05, 0.001, -0.0005, -0.01],
+        }
+    }
+
+    #[test]
+    fn projection_round_trips_through_distortion() {
+        let c = cam();
+        for (u, v) in [(0.0, 0.0), (639.0, 479.0), (320.0, 240.0), (100.0, 400.0)] {
+            let p = c.back_project(u, v, 350.0);
+            let (u2, v2) = c.project(&p).unwrap();
+            assert!(
+                (u - u2).abs() < 1e-6 && (v - v2).abs() < 1e-6,
+                "{u},{v} -> {u2},{v2}"
+            );
+            assert!((p.z - 350.0).abs() < 1e-12);
+        }
+        assert!(c.project(&Point3::new(0.0, 0.0, -1.0)).is_none());
+        assert!(Intrinsics { fx: 0.0, ..c }.validate("cam").is_err());
+    }
+}

@@ -1,0 +1,210 @@
+//! `manifest.json`: writing, and a reader that validates everything and names the frame at fault.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::Intrinsics;
+use crate::geometry::pose::{Base, Cam, Flange};
+use crate::geometry::Pose;
+use crate::{Error, Result};
+
+/// The `format` field of every camreg capture manifest.
+pub const FORMAT: &str = "camreg-capture";
+/// The manifest version this build reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// One frame: the images and the robot pose when they were taken.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    /// Colour image, relative to the capture folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rgb: Option<String>,
+    /// 16-bit depth image, relative to the capture folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<String>,
+    /// Millimetres per depth count.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_unit_mm: Option<f64>,
+    /// Flange pose in the robot base frame (row-major 4×4, mm).
+    #[serde(rename = "T_base_flange")]
+    pub base_from_flange: [[f64; 4]; 4],
+    /// Acquisition time (ns, any epoch).
+    #[serde(default)]
+    pub t_ns: u64,
+}
+
+/// Where a capture came from.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Provenance {
+    /// `sim`, `files`, a device name, …
+    pub source: String,
+    /// Program and version that wrote the manifest.
+    pub created_by: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub notes: String,
+}
+
+/// The manifest as stored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub format: String,
+    pub version: u32,
+    /// `pinhole-brown-conrady`.
+    pub camera_model: String,
+    pub intrinsics: Intrinsics,
+    /// Hand-eye calibration, when known (row-major 4×4, mm).
+    #[serde(
+        rename = "T_flange_cam",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub flange_from_cam: Option<[[f64; 4]; 4]>,
+    pub frames: Vec<Frame>,
+    pub provenance: Provenance,
+}
+
+/// A validated capture: the manifest with its poses parsed, rooted at its folder.
+#[derive(Debug, Clone)]
+pub struct Capture {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+    pub flange_from_cam: Option<Pose<Flange, Cam>>,
+    pub base_from_flange: Vec<Pose<Base, Flange>>,
+}
+
+impl Manifest {
+    /// A new manifest of the current version.
+    pub fn new(intrinsics: Intrinsics, provenance: Provenance) -> Self {
+        Manifest {
+            format: FORMAT.into(),
+            version: FORMAT_VERSION,
+            camera_model: "pinhole-brown-conrady".into(),
+            intrinsics,
+            flange_from_cam: None,
+            frames: Vec::new(),
+            provenance,
+        }
+    }
+
+    /// True when every frame has depth.
+    pub fn is_rgbd(&self) -> bool {
+        !self.frames.is_empty() && self.frames.iter().all(|f| f.depth.is_some())
+    }
+}
+
+impl Capture {
+    /// Reads and validates `dir/manifest.json`: format and version, camera, every pose
+    /// (orthonormal rotation), every file present with the camera's image size, depth 16-bit
+    /// with a positive unit. Errors name the frame and the file at fault.
+    pub fn open(dir: &Path) -> Result<Capture> {
+        let path = dir.join("manifest.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|e| Error::format(&path, e.to_string()))?;
+        if manifest.format != FORMAT {
+            return Err(Error::format(
+                &path,
+                format!("format is `{}`, expected `{FORMAT}`", manifest.format),
+            ));
+        }
+        if manifest.version != FORMAT_VERSION {
+            return Err(Error::format(
+                &path,
+                format!(
+                    "version {} is not one this camreg reads (it reads {FORMAT_VERSION})",
+                    manifest.version
+                ),
+            ));
+        }
+        if manifest.camera_model != "pinhole-brown-conrady" {
+            return Err(Error::format(
+                &path,
+                format!("camera model `{}` is unknown", manifest.camera_model),
+            ));
+        }
+        manifest
+            .intrinsics
+            .validate(&format!("{} intrinsics", path.display()))?;
+        if manifest.frames.is_empty() {
+            return Err(Error::format(&path, "no frames"));
+        }
+        let flange_from_cam = manifest
+            .flange_from_cam
+            .as_ref()
+            .map(|m| Pose::from_rows(m, &format!("{} T_flange_cam", path.display())))
+            .transpose()?;
+        let (w, h) = (manifest.intrinsics.width, manifest.intrinsics.height);
+        let mut poses = Vec::with_capacity(manifest.frames.len());
+        for (i, f) in manifest.frames.iter().enumerate() {
+            let at = |what: &str| format!("{} frame {i} {what}", path.display());
+            poses.push(Pose::from_rows(&f.base_from_flange, &at("T_base_flange"))?);
+            if f.rgb.is_none() && f.depth.is_none() {
+                return Err(Error::invalid(
+                    at(""),
+                    "has neither an rgb nor a depth image",
+                ));
+            }
+            for (kind, file) in [("rgb", &f.rgb), ("depth", &f.depth)] {
+                let Some(file) = file else { continue };
+                let p = dir.join(file);
+                let (iw, ih) = image::image_dimensions(&p)
+                    .map_err(|e| Error::invalid(at(kind), format!("{}: {e}", p.display())))?;
+                if (iw, ih) != (w, h) {
+                    return Err(Error::invalid(
+                        at(kind),
+                        format!("{} is {iw}×{ih}, the camera is {w}×{h}", p.display()),
+                    ));
+                }
+            }
+            if let Some(d) = &f.depth {
+                match f.depth_unit_mm {
+                    Some(u) if u.is_finite() && u > 0.0 => {}
+                    other => {
+                        return Err(Error::invalid(
+                            at("depth_unit_mm"),
+                            format!("must be a positive number, got {other:?}"),
+                        ))
+                    }
+                }
+                let p = dir.join(d);
+                let color = image::ImageReader::open(&p)
+                    .and_then(|r| r.with_guessed_format())
+                    .map_err(|e| Error::io(&p, e))?
+                    .into_decoder()
+                    .map(|dec| image::ImageDecoder::color_type(&dec))
+                    .map_err(|e| Error::invalid(at("depth"), format!("{}: {e}", p.display())))?;
+                if color != image::ColorType::L16 {
+                    return Err(Error::invalid(
+                        at("depth"),
+                        format!("{} is {color:?}, depth must be 16-bit grey", p.display()),
+                    ));
+                }
+            }
+        }
+        Ok(Capture {
+            dir: dir.to_path_buf(),
+            manifest,
+            flange_from_cam,
+            base_from_flange: poses,
+        })
+    }
+
+    /// `T_base_cam` of frame `i`; errors when the capture has no hand-eye calibration.
+    pub fn base_from_cam(&self, i: usize) -> Result<Pose<Base, Cam>> {
+        let x = self.flange_from_cam.ok_or_else(|| {
+            Error::invalid(
+                self.dir.join("manifest.json").display().to_string(),
+                "has no T_flange_cam: calibrate hand-eye first",
+            )
+        })?;
+        Ok(self.base_from_flange[i] * x)
+    }
+}
+
+/// Writes a manifest atomically into `dir` (refusing to replace one unless `force`).
+pub fn write(dir: &Path, manifest: &Manifest, force: bool) -> Result<()> {
+    crate::io::json::write_json(&dir.join("manifest.json"), manifest, force)
+}

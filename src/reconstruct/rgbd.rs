@@ -1,0 +1,173 @@
+//! RGB-D fusion: back-project every depth pixel with the intrinsics, move it into the base frame
+//! with `T_base_cam = T_base_flange · T_flange_cam`, reject flying pixels at depth
+//! discontinuities, and fuse by leaf-centroid averaging of points, colours and normals. Normals
+//! come from each depth image (cross product of central differences, facing the camera), so
+//! the fused cloud needs no neighbour search: fusion stays linear in the number of pixels.
+
+use image::GenericImageView;
+use rayon::prelude::*;
+
+use crate::capture::Capture;
+use crate::cloud::downsample::leaf_centroids_counted;
+use crate::cloud::PointCloud;
+use crate::geometry::{Point3, Vector3};
+
+use crate::{Error, Result};
+
+/// A back-projected pixel: base-frame point, colour, normal.
+type Sample = (Point3, [u8; 3], Vector3);
+
+/// Fusion parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FusionParams {
+    /// Leaf size of the fused cloud (mm).
+    pub voxel_mm: f64,
+    /// Depths outside this range are ignored (mm).
+    pub min_depth_mm: f64,
+    pub max_depth_mm: f64,
+    /// A pixel farther than `edge_abs_mm + edge_rel · z` from the median of its 3×3 neighbourhood
+    /// is a flying pixel or a depth edge and is dropped.
+    pub edge_abs_mm: f64,
+    pub edge_rel: f64,
+    /// Pixels a leaf needs behind it to be kept.
+    pub min_support: usize,
+}
+
+impl Default for FusionParams {
+    fn default() -> Self {
+        FusionParams {
+            voxel_mm: 1.0,
+            min_depth_mm: 100.0,
+            max_depth_mm: 1500.0,
+            edge_abs_mm: 1.5,
+            edge_rel: 0.005,
+            min_support: 2,
+        }
+    }
+}
+
+/// Fuses every frame of an RGB-D capture into one cloud in the base frame (mm), with colours
+/// and normals. Errors when the capture has no depth or no hand-eye calibration.
+pub fn fuse_rgbd(capture: &Capture, p: &FusionParams) -> Result<PointCloud> {
+    if !capture.manifest.is_rgbd() {
+        return Err(Error::invalid(
+            capture.dir.display().to_string(),
+            "not an RGB-D capture: some frames have no depth",
+        ));
+    }
+    let table = capture.manifest.intrinsics.undistortion_table();
+    let per_frame: Vec<Result<Vec<Sample>>> = (0..capture.manifest.frames.len())
+        .into_par_iter()
+        .map(|i| {
+            let f = &capture.manifest.frames[i];
+            let base_from_cam = capture.base_from_cam(i)?;
+            let dpath = capture.dir.join(f.depth.as_ref().expect("rgbd"));
+            let depth = image::open(&dpath)
+                .map_err(|e| {
+                    Error::invalid(
+                        format!("frame {i} depth"),
+                        format!("{}: {e}", dpath.display()),
+                    )
+                })?
+                .into_luma16();
+            let rgb = match &f.rgb {
+                Some(r) => {
+                    let rp = capture.dir.join(r);
+                    Some(image::open(&rp).map_err(|e| {
+                        Error::invalid(format!("frame {i} rgb"), format!("{}: {e}", rp.display()))
+                    })?)
+                }
+                None => None,
+            };
+            let unit = f.depth_unit_mm.expect("validated");
+            let (w, h) = depth.dimensions();
+            let z_at = |x: u32, y: u32| depth.get_pixel(x, y).0[0] as f64 * unit;
+            // pass 1: validated camera-frame points (flying pixels and depth edges dropped)
+            let mut pts: Vec<Option<Point3>> = vec![None; (w * h) as usize];
+            let mut neigh = Vec::with_capacity(9);
+            for y in 0..h {
+                for x in 0..w {
+                    let z = z_at(x, y);
+                    if !(z >= p.min_depth_mm && z <= p.max_depth_mm) {
+                        continue;
+                    }
+                    neigh.clear();
+                    for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                        for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                            let zz = z_at(xx, yy);
+                            if zz > 0.0 {
+                                neigh.push(zz);
+                            }
+                        }
+                    }
+                    let mid = neigh.len() / 2;
+                    neigh.select_nth_unstable_by(mid, f64::total_cmp);
+                    if neigh.len() < 5 || (z - neigh[mid]).abs() > p.edge_abs_mm + p.edge_rel * z {
+                        continue;
+                    }
+                    let (xn, yn) = table[(y * w + x) as usize];
+                    pts[(y * w + x) as usize] = Some(Point3::new(xn * z, yn * z, z));
+                }
+            }
+            // pass 2: normals from the image neighbours two pixels away (central differences),
+            // facing the camera; pixels without a full stencil get none and are skipped
+            let at = |x: i64, y: i64| -> Option<Point3> {
+                (x >= 0 && y >= 0 && x < w as i64 && y < h as i64)
+                    .then(|| pts[(y as u32 * w + x as u32) as usize])
+                    .flatten()
+            };
+            let mut out = Vec::new();
+            for y in 0..h as i64 {
+                for x in 0..w as i64 {
+                    let Some(pc) = at(x, y) else { continue };
+                    let (Some(l), Some(r), Some(u), Some(d)) =
+                        (at(x - 2, y), at(x + 2, y), at(x, y - 2), at(x, y + 2))
+                    else {
+                        continue;
+                    };
+                    let Some(mut n) = (r - l).cross(&(d - u)).try_normalize(1e-12) else {
+                        continue;
+                    };
+                    if n.dot(&pc.coords) > 0.0 {
+                        n = -n;
+                    }
+                    let col = rgb.as_ref().map_or([200, 200, 200], |im| {
+                        let px = im.get_pixel(x as u32, y as u32).0;
+                        [px[0], px[1], px[2]]
+                    });
+                    out.push((
+                        base_from_cam.transform_point(&pc),
+                        col,
+                        base_from_cam.transform_vector(&n),
+                    ));
+                }
+            }
+            Ok(out)
+        })
+        .collect();
+    let mut cloud = PointCloud {
+        normals: Some(Vec::new()),
+        colors: Some(Vec::new()),
+        ..Default::default()
+    };
+    for frame in per_frame {
+        for (pt, c, v) in frame? {
+            cloud.points.push(pt);
+            cloud.colors.as_mut().expect("set").push(c);
+            cloud.normals.as_mut().expect("set").push(v);
+        }
+    }
+    if cloud.len() < 3 {
+        return Err(Error::invalid(
+            capture.dir.display().to_string(),
+            "no valid depth pixels in any frame",
+        ));
+    }
+    tracing::debug!("back-projected {} points", cloud.len());
+    // leaf averaging of points, colours and image normals; a leaf backed by one pixel only is a
+    // straggler (a flying pixel that passed the edge test, or a grazing view) and is dropped
+    let (fused, support) = leaf_centroids_counted(&cloud, p.voxel_mm)?;
+    let keep: Vec<bool> = support.iter().map(|&s| s >= p.min_support).collect();
+    let fused = fused.filter(&keep);
+    Ok(fused)
+}

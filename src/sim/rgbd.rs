@@ -1,0 +1,320 @@
+//! Simulated RGB-D captures: the head on a table, seen from robot poses on two arcs, rendered
+//! by ray casting through a BVH, with the noise a RealSense-like sensor adds. Everything follows
+//! from the seed, so the same parameters give the same images.
+
+use std::path::Path;
+
+use image::{ImageBuffer, Luma, Rgb};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+
+use super::head::{fsaverage_head, internal_targets};
+use crate::camera::Intrinsics;
+use crate::capture::manifest::{self, Frame, Manifest, Provenance};
+use crate::geometry::pose::{Base, Cam, Ct, Flange};
+use crate::geometry::{Iso3, Point3, Pose, Vector3};
+use crate::mesh::{Bvh, TriangleMesh};
+use crate::{Error, Result};
+
+/// Depth counts per mm in the written 16-bit images (0.1 mm a count, up to 6.5 m).
+pub const DEPTH_UNIT_MM: f64 = 0.1;
+
+/// What to simulate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RgbdParams {
+    pub views: usize,
+    pub width: u32,
+    pub height: u32,
+    /// Depth noise sd = `depth_noise_base_mm + depth_noise_per_m2 · z²` (z in m): it grows
+    /// with the square of the distance, as structured-light and active-stereo sensors' does.
+    pub depth_noise_base_mm: f64,
+    pub depth_noise_per_m2_mm: f64,
+    /// Share of valid pixels replaced by a "flying pixel" between foreground and background.
+    pub flying_pixel_fraction: f64,
+    /// Camera distance from the head centre (mm).
+    pub distance_mm: f64,
+    pub seed: u64,
+}
+
+impl Default for RgbdParams {
+    fn default() -> Self {
+        RgbdParams {
+            views: 20,
+            width: 640,
+            height: 480,
+            depth_noise_base_mm: 0.1,
+            depth_noise_per_m2_mm: 1.5,
+            flying_pixel_fraction: 0.01,
+            distance_mm: 350.0,
+            seed: 1,
+        }
+    }
+}
+
+/// Ground truth of a simulated capture.
+#[derive(Debug, Clone)]
+pub struct RgbdTruth {
+    pub base_from_ct: Pose<Base, Ct>,
+    pub flange_from_cam: Pose<Flange, Cam>,
+    pub base_from_cam: Vec<Pose<Base, Cam>>,
+    /// The head surface in CT.
+    pub head_ct: TriangleMesh,
+    pub targets_ct: Vec<Point3>,
+}
+
+/// Material of a scene triangle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Material {
+    Skin,
+    Table,
+}
+
+/// Camera poses on two arcs over a head centred at `c` (base frame, z up): one of `~180°` across
+/// the head from ear to ear, one of `~90°` along it (seed `002` Fig. 2), looking at the centre.
+pub fn arc_views(c: &Point3, distance_mm: f64, n: usize) -> Vec<Pose<Base, Cam>> {
+    let n1 = (n * 2).div_ceil(3).max(1);
+    let n2 = n - n1.min(n);
+    let mut eyes = Vec::new();
+    for i in 0..n1 {
+        // across: angle from −80° to +80° about the base x axis (head axis)
+        let a = (-80.0 + 160.0 * (i as f64 + 0.5) / n1 as f64).to_radians();
+        eyes.push(c + Vector3::new(0.0, a.sin(), a.cos()) * distance_mm);
+    }
+    for i in 0..n2 {
+        // along: −45° to +45° about the base y axis, tilted 20° off the first arc
+        let a = (-45.0 + 90.0 * (i as f64 + 0.5) / n2.max(1) as f64).to_radians();
+        let t = 20f64.to_radians();
+        eyes.push(
+            c + Vector3::new(a.sin(), t.sin() * a.cos(), t.cos() * a.cos()).normalize()
+                * distance_mm,
+        );
+    }
+    eyes.iter().map(|e| look_at(e, c)).collect()
+}
+
+/// `T_base_cam` of a camera at `eye` looking at `at` (z forward, y down as close to −z_base as
+/// the view allows).
+pub fn look_at(eye: &Point3, at: &Point3) -> Pose<Base, Cam> {
+    let z = (at - eye).normalize();
+    let up = if z.cross(&Vector3::x()).norm() > 1e-3 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let x = up.cross(&z).normalize();
+    let y = z.cross(&x);
+    let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
+    Pose::from_iso(Iso3::from_parts(
+        nalgebra::Translation3::from(eye.coords),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+    ))
+}
+
+/// A RealSense-like colour/depth camera at `width × height` (≈ 69° horizontal field of view).
+pub fn default_intrinsics(width: u32, height: u32) -> Intrinsics {
+    let f = 0.72 * width as f64;
+    Intrinsics {
+        width,
+        height,
+        fx: f,
+        fy: f,
+        cx: (width as f64 - 1.0) / 2.0 + 1.3,
+        cy: (height as f64 - 1.0) / 2.0 - 0.8,
+        distortion: [0.02, -0.01, 0.0005, -0.0003, 0.0],
+    }
+}
+
+/// Procedural skin texture: smooth value noise over 3-D position, so stereo has detail.
+fn skin_albedo(p: &Point3) -> [f64; 3] {
+    let n = value_noise(&(p.coords * 0.35)) * 0.6 + value_noise(&(p.coords * 1.3)) * 0.4;
+    let k = 0.75 + 0.35 * (n - 0.5);
+    [0.86 * k, 0.67 * k, 0.56 * k]
+}
+
+fn hash3(x: i64, y: i64, z: i64) -> f64 {
+    let mut h = (x.wrapping_mul(73_856_093)
+        ^ y.wrapping_mul(19_349_663)
+        ^ z.wrapping_mul(83_492_791)) as u64;
+    h ^= h >> 33;
+    h = h.wrapping_mul(0xff51_afd7_ed55_8ccd);
+    h ^= h >> 33;
+    (h & 0xffff) as f64 / 65535.0
+}
+
+fn value_noise(p: &Vector3) -> f64 {
+    let (fx, fy, fz) = (p.x.floor(), p.y.floor(), p.z.floor());
+    let (tx, ty, tz) = (p.x - fx, p.y - fy, p.z - fz);
+    let s = |t: f64| t * t * (3.0 - 2.0 * t);
+    let (sx, sy, sz) = (s(tx), s(ty), s(tz));
+    let (ix, iy, iz) = (fx as i64, fy as i64, fz as i64);
+    let mut acc = 0.0;
+    for (dx, wx) in [(0, 1.0 - sx), (1, sx)] {
+        for (dy, wy) in [(0, 1.0 - sy), (1, sy)] {
+            for (dz, wz) in [(0, 1.0 - sz), (1, sz)] {
+                acc += wx * wy * wz * hash3(ix + dx, iy + dy, iz + dz);
+            }
+        }
+    }
+    acc
+}
+
+/// Simulates a supine head on a table and writes an RGB-D capture folder into `dir`.
+pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTruth> {
+    if p.views == 0 || p.width < 16 || p.height < 16 {
+        return Err(Error::param(
+            "views/size",
+            p.views,
+            "need at least one view of at least 16×16 pixels",
+        ));
+    }
+    let mut head = fsaverage_head()?;
+    for _ in 0..2 {
+        head = head.subdivide_midpoint();
+    }
+    let targets_ct = internal_targets(&head, 13);
+    // supine: the back of the head (LPS +y, posterior) rests on the table (base z = 0), the
+    // patient's superior axis along base +x, face up (+z)
+    let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+        Vector3::new(0.0, 1.0, 0.0),  // ct x (patient left) → base +y
+        Vector3::new(0.0, 0.0, -1.0), // ct y (posterior) → base −z
+        Vector3::new(1.0, 0.0, 0.0),  // ct z (superior) → base +x
+    ]));
+    let (lo, hi) = crate::cloud::bounds(&head.vertices).expect("validated");
+    let rq = nalgebra::UnitQuaternion::from_rotation_matrix(&rot);
+    // lift so the lowest point of the head touches z = 0, then place in the robot's workspace
+    let lowest = head
+        .vertices
+        .iter()
+        .map(|v| (rq * v.coords).z)
+        .fold(f64::INFINITY, f64::min);
+    let centre_ct = nalgebra::center(&lo, &hi);
+    let shift = Vector3::new(600.0, 0.0, 0.0) - rq * Vector3::new(centre_ct.x, centre_ct.y, 0.0)
+        + Vector3::new(0.0, 0.0, -lowest);
+    let base_from_ct: Pose<Base, Ct> = Pose::from_parts(rq, shift);
+    let head_base = head.transformed(base_from_ct.iso());
+    // scene: head + table
+    let mut scene = head_base.clone();
+    let mut materials = vec![Material::Skin; scene.faces.len()];
+    let c = nalgebra::center(
+        &crate::cloud::bounds(&head_base.vertices).unwrap().0,
+        &crate::cloud::bounds(&head_base.vertices).unwrap().1,
+    );
+    let v0 = scene.vertices.len() as u32;
+    for (dx, dy) in [
+        (-300.0, -300.0),
+        (300.0, -300.0),
+        (300.0, 300.0),
+        (-300.0, 300.0),
+    ] {
+        scene.vertices.push(Point3::new(c.x + dx, c.y + dy, -0.5));
+    }
+    scene
+        .faces
+        .extend([[v0, v0 + 1, v0 + 2], [v0, v0 + 2, v0 + 3]]);
+    materials.extend([Material::Table, Material::Table]);
+    let bvh = Bvh::new(&scene)?;
+
+    let intr = default_intrinsics(p.width, p.height);
+    let flange_from_cam: Pose<Flange, Cam> = Pose::from_iso(Iso3::new(
+        Vector3::new(32.0, -48.0, 95.0),
+        Vector3::new(0.02, -0.03, 1.2),
+    ));
+    let views = arc_views(&c, p.distance_mm, p.views);
+    let rays = intr.undistortion_table();
+    std::fs::create_dir_all(dir.join("rgb")).map_err(|e| Error::io(dir.join("rgb"), e))?;
+    std::fs::create_dir_all(dir.join("depth")).map_err(|e| Error::io(dir.join("depth"), e))?;
+    let light = Vector3::new(0.3, 0.2, 1.0).normalize();
+    let mut manifest = Manifest::new(
+        intr,
+        Provenance {
+            source: "sim".into(),
+            created_by: format!("camreg {}", env!("CARGO_PKG_VERSION")),
+            seed: Some(p.seed),
+            notes: "simulated supine head on a table, RGB-D".into(),
+        },
+    );
+    manifest.flange_from_cam = Some(flange_from_cam.to_rows());
+    for (k, base_from_cam) in views.iter().enumerate() {
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(p.seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
+        let (w, h) = (p.width as usize, p.height as usize);
+        let origin = Point3::from(base_from_cam.iso().translation.vector);
+        let table = &rays;
+        // ray cast every pixel in parallel (row chunks); noise afterwards, serially from the seed
+        let hits: Vec<Option<(f64, [f64; 3])>> = (0..w * h)
+            .into_par_iter()
+            .map(|i| {
+                let (xn, yn) = table[i];
+                let d_cam = Vector3::new(xn, yn, 1.0).normalize();
+                let d = base_from_cam.transform_vector(&d_cam);
+                let hit = bvh.ray_cast(&origin, &d, 5000.0)?;
+                let z = hit.t * d_cam.z;
+                let shade = 0.35 + 0.65 * hit.normal.dot(&light).abs();
+                let albedo = match materials[hit.face] {
+                    Material::Skin => {
+                        skin_albedo(&base_from_ct.inverse().transform_point(&hit.point))
+                    }
+                    Material::Table => [0.55, 0.58, 0.62],
+                };
+                Some((z, albedo.map(|a| a * shade)))
+            })
+            .collect();
+        let mut depth = ImageBuffer::<Luma<u16>, Vec<u16>>::new(p.width, p.height);
+        let mut rgb = ImageBuffer::<Rgb<u8>, Vec<u8>>::new(p.width, p.height);
+        let pix_noise = Normal::new(0.0, 2.0).expect("sd");
+        for (i, hit) in hits.iter().enumerate() {
+            let (x, y) = ((i % w) as u32, (i / w) as u32);
+            if let Some((z, col)) = hit {
+                let sd = p.depth_noise_base_mm + p.depth_noise_per_m2_mm * (z / 1000.0).powi(2);
+                let mut zn = z + Normal::new(0.0, sd).expect("sd").sample(&mut rng);
+                if rng.random::<f64>() < p.flying_pixel_fraction {
+                    zn = z * rng.random_range(1.02..1.6);
+                }
+                depth.put_pixel(
+                    x,
+                    y,
+                    Luma([(zn / DEPTH_UNIT_MM).round().clamp(0.0, 65535.0) as u16]),
+                );
+                let c = col.map(|v| {
+                    (v * 255.0 + pix_noise.sample(&mut rng))
+                        .round()
+                        .clamp(0.0, 255.0) as u8
+                });
+                rgb.put_pixel(x, y, Rgb(c));
+            }
+        }
+        let (rn, dn) = (format!("rgb/{k:03}.png"), format!("depth/{k:03}.png"));
+        save_png(&dir.join(&rn), |p| rgb.save(p), force)?;
+        save_png(&dir.join(&dn), |p| depth.save(p), force)?;
+        let base_from_flange: Pose<Base, Flange> = *base_from_cam * flange_from_cam.inverse();
+        manifest.frames.push(Frame {
+            rgb: Some(rn),
+            depth: Some(dn),
+            depth_unit_mm: Some(DEPTH_UNIT_MM),
+            base_from_flange: base_from_flange.to_rows(),
+            t_ns: k as u64 * 500_000_000,
+        });
+    }
+    manifest::write(dir, &manifest, force)?;
+    Ok(RgbdTruth {
+        base_from_ct,
+        flange_from_cam,
+        base_from_cam: views,
+        head_ct: head,
+        targets_ct,
+    })
+}
+
+/// Saves an image atomically (temporary name, then rename), refusing to replace one unless `force`.
+fn save_png(
+    path: &Path,
+    save: impl FnOnce(&Path) -> image::ImageResult<()>,
+    force: bool,
+) -> Result<()> {
+    crate::io::check_output(path, force)?;
+    let tmp = path.with_extension("tmp.png");
+    save(&tmp).map_err(|e| Error::io(&tmp, std::io::Error::other(e.to_string())))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}

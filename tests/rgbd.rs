@@ -1,0 +1,136 @@
+//! Simulated RGB-D capture → fusion, scored against the true head surface.
+
+use camreg::capture::Capture;
+use camreg::geometry::Point3;
+use camreg::mesh::Bvh;
+use camreg::metrics::{cloud_to_mesh, DistanceStats};
+use camreg::reconstruct::{fuse_rgbd, FusionParams};
+use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
+
+#[test]
+fn fused_head_is_accurate_and_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = RgbdParams::default();
+    let t0 = std::time::Instant::now();
+    let truth = simulate_rgbd(dir.path(), &params, false).unwrap();
+    eprintln!("simulate: {:.2} s", t0.elapsed().as_secs_f64());
+    let capture = Capture::open(dir.path()).unwrap();
+    assert_eq!(capture.manifest.frames.len(), 20);
+    let t0 = std::time::Instant::now();
+    let cloud = fuse_rgbd(&capture, &FusionParams::default()).unwrap();
+    eprintln!(
+        "fuse: {:.2} s, {} points",
+        t0.elapsed().as_secs_f64(),
+        cloud.len()
+    );
+
+    let head_base = truth.head_ct.transformed(truth.base_from_ct.iso());
+    let bvh = Bvh::new(&head_base).unwrap();
+    // head points: above the table
+    let head_pts: Vec<Point3> = cloud.points.iter().copied().filter(|p| p.z > 3.0).collect();
+    let d = cloud_to_mesh(&head_pts, &bvh);
+    let st = DistanceStats::of(&d).unwrap();
+    let sd_at_350 = params.depth_noise_base_mm + params.depth_noise_per_m2_mm * 0.35f64.powi(2);
+    eprintln!("distance to truth: mean {:.3} mm, median {:.3}, p95 {:.3}, max {:.3} (per-pixel sd {sd_at_350:.3})", st.mean_mm, st.median_mm, st.p95_mm, st.max_mm);
+    assert!(
+        st.mean_mm <= sd_at_350,
+        "mean {} > noise {sd_at_350}",
+        st.mean_mm
+    );
+    // fused normals face outward and agree with the true surface
+    let normals = cloud.normals.as_ref().unwrap();
+    let angles: Vec<f64> = cloud
+        .points
+        .iter()
+        .zip(normals)
+        .filter(|(p, _)| p.z > 3.0)
+        .filter_map(|(p, n)| {
+            bvh.closest(p, 2.0)
+                .map(|h| n.dot(&h.normal).clamp(-1.0, 1.0).acos().to_degrees())
+        })
+        .collect();
+    let na = DistanceStats::of(&angles).unwrap();
+    eprintln!(
+        "normal error: mean {:.2} deg, p95 {:.2} deg",
+        na.mean_mm, na.p95_mm
+    );
+    assert!(na.mean_mm < 10.0 && na.p95_mm < 25.0);
+
+    // completeness: share of the visible true surface with a reconstructed point within 2 mm
+    let scene_rays = Bvh::new(&head_base).unwrap();
+    let samples = head_base.sample_surface(20_000, 3).unwrap();
+    let recon = camreg::cloud::KdTree::new(&cloud.points).unwrap();
+    let intr = capture.manifest.intrinsics;
+    let (mut visible, mut covered) = (0usize, 0usize);
+    for (p, n) in samples.points.iter().zip(samples.normals.as_ref().unwrap()) {
+        let seen = truth.base_from_cam.iter().any(|bc| {
+            let eye = Point3::from(bc.iso().translation.vector);
+            let pc = bc.inverse().transform_point(p);
+            let Some((u, v)) = intr.project(&pc) else {
+                return false;
+            };
+            let inside = u >= 0.0
+                && v >= 0.0
+                && u <= intr.width as f64 - 1.0
+                && v <= intr.height as f64 - 1.0;
+            let dir = (p - eye).normalize();
+            inside
+                && n.dot(&dir) < -0.2
+                && scene_rays
+                    .ray_cast(&eye, &dir, 1e4)
+                    .is_some_and(|h| (h.point - p).norm() < 0.5)
+        });
+        if seen && p.z > 5.0 {
+            visible += 1;
+            if recon.nearest_within(p, 2.0).is_some() {
+                covered += 1;
+            }
+        }
+    }
+    let completeness = covered as f64 / visible as f64;
+    eprintln!("completeness {completeness:.4} of {visible} visible samples");
+    assert!(completeness >= 0.95, "completeness {completeness}");
+}
+
+#[test]
+fn bad_manifests_name_the_frame_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = RgbdParams {
+        views: 3,
+        width: 64,
+        height: 48,
+        ..Default::default()
+    };
+    simulate_rgbd(dir.path(), &p, false).unwrap();
+    let mpath = dir.path().join("manifest.json");
+    let good = std::fs::read_to_string(&mpath).unwrap();
+    let check = |edit: &dyn Fn(&mut serde_json::Value), must: &str| {
+        let mut v: serde_json::Value = serde_json::from_str(&good).unwrap();
+        edit(&mut v);
+        std::fs::write(&mpath, v.to_string()).unwrap();
+        let e = Capture::open(dir.path()).unwrap_err().to_string();
+        assert!(e.contains(must), "expected `{must}` in: {e}");
+    };
+    check(
+        &|v| v["frames"][1]["rgb"] = "rgb/missing.png".into(),
+        "frame 1 rgb",
+    );
+    check(
+        &|v| v["frames"][2]["T_base_flange"][0][0] = 3.0.into(),
+        "frame 2 T_base_flange",
+    );
+    check(&|v| v["version"] = 99.into(), "version 99");
+    check(
+        &|v| v["frames"][0]["depth"] = "rgb/001.png".into(),
+        "frame 0 depth",
+    );
+    // a depth image of the wrong size
+    check(&|v| v["intrinsics"]["width"] = 65.into(), "frame 0");
+    std::fs::write(&mpath, &good).unwrap();
+    assert!(Capture::open(dir.path()).is_ok());
+    // an existing capture is not overwritten without being asked
+    assert!(simulate_rgbd(dir.path(), &p, false)
+        .unwrap_err()
+        .to_string()
+        .contains("exists"));
+}
