@@ -529,3 +529,77 @@ fn demo_scores_against_the_truth() {
             < 1e-9
     );
 }
+
+#[test]
+fn simulate_then_reconstruct_rgbd() {
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("cap");
+    let o = camreg(&[
+        "simulate",
+        "--rgbd",
+        "--views",
+        "4",
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--out",
+        s(&cap),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let truth = read_json(&cap.join("truth.json"));
+    for key in ["T_base_ct", "T_flange_cam", "targets_base"] {
+        assert!(truth.get(key).is_some(), "truth lacks {key}");
+    }
+    assert_eq!(truth["targets_base"].as_array().unwrap().len(), 13);
+    let out = dir.path().join("head.ply");
+    let o = camreg(&["reconstruct", s(&cap), "--out", s(&out), "-q"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let c = camreg::io::read_cloud(&out, camreg::io::Unit::Mm).unwrap();
+    assert!(c.len() > 1000 && c.normals.is_some() && c.colors.is_some());
+    // the same seed renders the same images
+    let cap2 = dir.path().join("cap2");
+    let o = camreg(&[
+        "simulate",
+        "--rgbd",
+        "--views",
+        "4",
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--out",
+        s(&cap2),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    assert_eq!(
+        std::fs::read(cap.join("depth/002.png")).unwrap(),
+        std::fs::read(cap2.join("depth/002.png")).unwrap()
+    );
+    // an RGB-only capture is refused with a reason, nothing written
+    let rgb = dir.path().join("rgb");
+    assert_eq!(
+        camreg(&[
+            "simulate",
+            "--views",
+            "2",
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--out",
+            s(&rgb),
+            "-q"
+        ])
+        .status
+        .code(),
+        Some(0)
+    );
+    let out2 = dir.path().join("never.ply");
+    let o = camreg(&["reconstruct", s(&rgb), "--out", s(&out2)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("RGB-only"));
+    assert!(!out2.exists());
+}

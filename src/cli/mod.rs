@@ -4,6 +4,7 @@ mod align;
 mod case;
 mod cloud;
 mod demo;
+mod sim;
 
 use std::path::PathBuf;
 
@@ -44,6 +45,11 @@ pub enum Command {
     /// Run the whole job on a simulated head and score it against the truth.
     #[command(after_help = demo::EXAMPLE)]
     Demo(demo::DemoArgs),
+    /// Simulate a capture of a head whose truth is known (RGB or RGB-D).
+    #[command(after_help = sim::SIMULATE_EXAMPLE)]
+    Simulate(sim::SimulateArgs),
+    /// Reconstruct a capture folder into a cloud in the base frame (RGB-D fusion).
+    Reconstruct(sim::ReconstructArgs),
     /// Point-cloud operations: info, downsample, outliers, normals, plane, sphere, cluster, crop, convert.
     #[command(subcommand)]
     Cloud(cloud::CloudCommand),
@@ -109,6 +115,8 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Cloud(c) => cloud::run(c, &cli.global),
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),
+        Command::Simulate(a) => sim::simulate(a, &cli.global),
+        Command::Reconstruct(a) => sim::reconstruct(a, &cli.global),
     }
 }
 

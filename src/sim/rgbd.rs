@@ -35,6 +35,8 @@ pub struct RgbdParams {
     pub flying_pixel_fraction: f64,
     /// Camera distance from the head centre (mm).
     pub distance_mm: f64,
+    /// Write depth images (an RGB-D capture); without, an RGB-only capture.
+    pub depth: bool,
     pub seed: u64,
 }
 
@@ -48,6 +50,7 @@ impl Default for RgbdParams {
             depth_noise_per_m2_mm: 1.5,
             flying_pixel_fraction: 0.01,
             distance_mm: 350.0,
+            depth: true,
             seed: 1,
         }
     }
@@ -224,7 +227,9 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
     let views = arc_views(&c, p.distance_mm, p.views);
     let rays = intr.undistortion_table();
     std::fs::create_dir_all(dir.join("rgb")).map_err(|e| Error::io(dir.join("rgb"), e))?;
-    std::fs::create_dir_all(dir.join("depth")).map_err(|e| Error::io(dir.join("depth"), e))?;
+    if p.depth {
+        std::fs::create_dir_all(dir.join("depth")).map_err(|e| Error::io(dir.join("depth"), e))?;
+    }
     let light = Vector3::new(0.3, 0.2, 1.0).normalize();
     let mut manifest = Manifest::new(
         intr,
@@ -287,12 +292,14 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
         }
         let (rn, dn) = (format!("rgb/{k:03}.png"), format!("depth/{k:03}.png"));
         save_png(&dir.join(&rn), |p| rgb.save(p), force)?;
-        save_png(&dir.join(&dn), |p| depth.save(p), force)?;
+        if p.depth {
+            save_png(&dir.join(&dn), |p| depth.save(p), force)?;
+        }
         let base_from_flange: Pose<Base, Flange> = *base_from_cam * flange_from_cam.inverse();
         manifest.frames.push(Frame {
             rgb: Some(rn),
-            depth: Some(dn),
-            depth_unit_mm: Some(DEPTH_UNIT_MM),
+            depth: p.depth.then_some(dn),
+            depth_unit_mm: p.depth.then_some(DEPTH_UNIT_MM),
             base_from_flange: base_from_flange.to_rows(),
             t_ns: k as u64 * 500_000_000,
         });
@@ -305,6 +312,50 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
         head_ct: head,
         targets_ct,
     })
+}
+
+impl RgbdTruth {
+    /// Writes `truth.json` (`T_base_ct`, `T_flange_cam`, `targets_base`, the noise settings),
+    /// `targets_ct.csv` (LPS) and `ct_skin.ply` (the head surface in CT) into `dir`.
+    pub fn write(&self, dir: &Path, p: &RgbdParams, force: bool) -> Result<()> {
+        use crate::io::json::iso_rows;
+        let targets_base: Vec<[f64; 3]> = self
+            .targets_ct
+            .iter()
+            .map(|t| self.base_from_ct.transform_point(t))
+            .map(|q| [q.x, q.y, q.z])
+            .collect();
+        let truth = serde_json::json!({
+            "T_base_ct": iso_rows(self.base_from_ct.iso()),
+            "T_flange_cam": iso_rows(self.flange_from_cam.iso()),
+            "T_base_cam": self.base_from_cam.iter().map(|t| iso_rows(t.iso())).collect::<Vec<_>>(),
+            "targets_base": targets_base,
+            "noise": {
+                "depth_noise_base_mm": p.depth_noise_base_mm,
+                "depth_noise_per_m2_mm": p.depth_noise_per_m2_mm,
+                "flying_pixel_fraction": p.flying_pixel_fraction,
+                "image_noise_sd_counts": 2.0,
+                "robot_pose_noise": "none",
+                "hand_eye_error": "none",
+            },
+            "seed": p.seed,
+            "units": "mm",
+        });
+        crate::io::json::write_json(&dir.join("truth.json"), &truth, force)?;
+        crate::io::points::write_csv(
+            &dir.join("targets_ct.csv"),
+            &crate::io::points::numbered(&self.targets_ct),
+            force,
+        )?;
+        crate::io::write_mesh(
+            &dir.join("ct_skin.ply"),
+            &self.head_ct,
+            crate::io::WriteOptions {
+                ascii: false,
+                force,
+            },
+        )
+    }
 }
 
 /// Saves an image atomically (temporary name, then rename), refusing to replace one unless `force`.

@@ -1,0 +1,132 @@
+//! `camreg simulate` and `camreg reconstruct`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use camreg::capture::Capture;
+use camreg::io;
+use camreg::reconstruct::{fuse_rgbd, FusionParams};
+use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
+
+use super::Global;
+
+pub const SIMULATE_EXAMPLE: &str = "Example:
+  camreg simulate --rgbd --views 20 --seed 3 --out sim1
+  camreg reconstruct sim1 --out sim1/head.ply
+
+Writes a capture folder (manifest.json, rgb/, depth/), truth.json (\"T_base_ct\",
+\"T_flange_cam\", \"targets_base\"), targets_ct.csv (LPS) and ct_skin.ply (the head surface in CT).
+Today: a supine head on a table; the CT volume, the drawn mark, clutter and the other patient
+positions come with the registration work.";
+
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Output folder for the capture.
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[arg(long, default_value_t = 20)]
+    views: usize,
+    /// Also render 16-bit depth (an RGB-D capture).
+    #[arg(long)]
+    rgbd: bool,
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
+    /// Replace an earlier simulation in the folder.
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn simulate(a: SimulateArgs, g: &Global) -> Result<i32> {
+    let p = RgbdParams {
+        views: a.views,
+        width: a.width,
+        height: a.height,
+        depth: a.rgbd,
+        seed: a.seed,
+        ..Default::default()
+    };
+    for f in [
+        "manifest.json",
+        "truth.json",
+        "targets_ct.csv",
+        "ct_skin.ply",
+    ] {
+        io::check_output(&a.out.join(f), a.force)?;
+    }
+    let t = Instant::now();
+    let pb = camreg::progress::spinner("rendering", g.quiet);
+    let truth = simulate_rgbd(&a.out, &p, a.force)?;
+    truth.write(&a.out, &p, a.force)?;
+    pb.finish_and_clear();
+    println!(
+        "simulated {} {} views of {}×{} in {:.2} s into {}",
+        a.views,
+        if a.rgbd { "RGB-D" } else { "RGB" },
+        a.width,
+        a.height,
+        t.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(0)
+}
+
+#[derive(Debug, Args)]
+pub struct ReconstructArgs {
+    /// Capture folder (with manifest.json).
+    capture: PathBuf,
+    /// Output cloud (.ply or .pcd), base frame, mm, with colours and normals.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Leaf size of the fused cloud (mm).
+    #[arg(long, default_value_t = 1.0)]
+    voxel_mm: f64,
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn reconstruct(a: ReconstructArgs, g: &Global) -> Result<i32> {
+    io::check_output(&a.out, a.force)?;
+    io::format_of(&a.out)?;
+    let capture = Capture::open(&a.capture)
+        .with_context(|| format!("opening capture {}", a.capture.display()))?;
+    if !capture.manifest.is_rgbd() {
+        anyhow::bail!(
+            "{}: an RGB-only capture; multi-view stereo (PMVS) for RGB captures is not in this build yet — capture with depth (--rgbd) or wait for the MVS stage",
+            a.capture.display()
+        );
+    }
+    let t = Instant::now();
+    let pb = camreg::progress::spinner("fusing depth", g.quiet);
+    let cloud = fuse_rgbd(
+        &capture,
+        &FusionParams {
+            voxel_mm: a.voxel_mm,
+            ..Default::default()
+        },
+    )?;
+    pb.finish_and_clear();
+    let fuse_s = t.elapsed().as_secs_f64();
+    io::write_cloud(
+        &a.out,
+        &cloud,
+        io::WriteOptions {
+            ascii: false,
+            force: a.force,
+        },
+    )?;
+    println!(
+        "fused {} frames into {} points ({} mm leaves) in {fuse_s:.2} s: {}",
+        capture.manifest.frames.len(),
+        cloud.len(),
+        a.voxel_mm,
+        a.out.display()
+    );
+    Ok(0)
+}
