@@ -153,6 +153,20 @@ fn metres_are_declared_and_converted() {
     assert_eq!(read_json(&out)["source"]["unit"], "m");
 }
 
+/// `camreg align --source S --target T EXTRA… --out OUT` must fail with `must_contain`.
+fn expect_align_error(
+    source: &Path,
+    target: &Path,
+    extra: &[&str],
+    out: &Path,
+    must_contain: &str,
+) {
+    let mut args = vec!["align", "--source", s(source), "--target", s(target)];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--out", s(out)]);
+    expect_error(&args, out, must_contain);
+}
+
 fn expect_error(args: &[&str], out: &Path, must_contain: &str) {
     let o = camreg(args);
     assert_eq!(o.status.code(), Some(2), "args {args:?}: {}", stderr(&o));
@@ -177,19 +191,7 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     // empty cloud
     let empty = d.join("empty.ply");
     std::fs::write(&empty, b"ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n").unwrap();
-    expect_error(
-        &[
-            "align",
-            "--source",
-            s(&empty),
-            "--target",
-            s(&target),
-            "--out",
-            s(&out),
-        ],
-        &out,
-        "empty.ply",
-    );
+    expect_align_error(&empty, &target, &[], &out, "empty.ply");
 
     // NaN coordinates
     let nan = d.join("nan.ply");
@@ -198,75 +200,27 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
         .iter()
         .for_each(|v| b.extend(v.to_le_bytes()));
     std::fs::write(&nan, &b).unwrap();
-    expect_error(
-        &[
-            "align",
-            "--source",
-            s(&nan),
-            "--target",
-            s(&target),
-            "--out",
-            s(&out),
-        ],
-        &out,
-        "nan.ply",
-    );
+    expect_align_error(&nan, &target, &[], &out, "nan.ply");
 
     // mesh without faces (an STL with zero triangles)
     let stl = d.join("nofaces.stl");
     let mut b = vec![0u8; 80];
     b.extend(0u32.to_le_bytes());
     std::fs::write(&stl, &b).unwrap();
-    expect_error(
-        &[
-            "align",
-            "--source",
-            s(&source),
-            "--target",
-            s(&stl),
-            "--out",
-            s(&out),
-        ],
-        &out,
-        "nofaces.stl",
-    );
+    expect_align_error(&source, &stl, &[], &out, "nofaces.stl");
 
     // PLY with a truncated body, and with a wrong header
     let bytes = std::fs::read(&source).unwrap();
     let trunc = d.join("trunc.ply");
     std::fs::write(&trunc, &bytes[..bytes.len() / 2]).unwrap();
-    expect_error(
-        &[
-            "align",
-            "--source",
-            s(&trunc),
-            "--target",
-            s(&target),
-            "--out",
-            s(&out),
-        ],
-        &out,
-        "trunc.ply",
-    );
+    expect_align_error(&trunc, &target, &[], &out, "trunc.ply");
     let hdr = d.join("header.ply");
     std::fs::write(
         &hdr,
         b"ply\nformat ascii 1.0\nelement vertex 1\nproperty flaot x\nend_header\n1\n",
     )
     .unwrap();
-    expect_error(
-        &[
-            "align",
-            "--source",
-            s(&hdr),
-            "--target",
-            s(&target),
-            "--out",
-            s(&out),
-        ],
-        &out,
-        "header.ply",
-    );
+    expect_align_error(&hdr, &target, &[], &out, "header.ply");
 
     // source and target with no overlap (a cloud a metre away, identity start)
     let far = d.join("far.ply");
@@ -282,19 +236,7 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
         WriteOptions::default(),
     )
     .unwrap();
-    expect_error(
-        &[
-            "align",
-            "--source",
-            s(&far),
-            "--target",
-            s(&target),
-            "--out",
-            s(&out),
-        ],
-        &out,
-        "do not overlap",
-    );
+    expect_align_error(&far, &target, &[], &out, "do not overlap");
 
     // a singular init matrix, and one that is not a rotation
     let sing = d.join("singular.json");
@@ -303,55 +245,26 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
         r#"{"T_target_source": [[0,0,0,0],[0,0,0,0],[0,0,0,0],[0,0,0,1]]}"#,
     )
     .unwrap();
-    expect_error(
-        &[
-            "align",
-            "--source",
-            s(&source),
-            "--target",
-            s(&target),
-            "--init",
-            s(&sing),
-            "--out",
-            s(&out),
-        ],
-        &out,
-        "singular",
-    );
+    expect_align_error(&source, &target, &["--init", s(&sing)], &out, "singular");
     let scaled = d.join("scaled.json");
     std::fs::write(
         &scaled,
         r#"{"T_target_source": [[2,0,0,0],[0,2,0,0],[0,0,2,0],[0,0,0,1]]}"#,
     )
     .unwrap();
-    expect_error(
-        &[
-            "align",
-            "--source",
-            s(&source),
-            "--target",
-            s(&target),
-            "--init",
-            s(&scaled),
-            "--out",
-            s(&out),
-        ],
+    expect_align_error(
+        &source,
+        &target,
+        &["--init", s(&scaled)],
         &out,
         "scaled.json",
     );
 
     // a parameter out of range
-    expect_error(
-        &[
-            "align",
-            "--source",
-            s(&source),
-            "--target",
-            s(&target),
-            "--max-correspondence-mm=-1",
-            "--out",
-            s(&out),
-        ],
+    expect_align_error(
+        &source,
+        &target,
+        &["--max-correspondence-mm=-1"],
         &out,
         "max_correspondence_mm",
     );

@@ -253,15 +253,7 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
         reg.max_correspondence_mm
     );
     println!("  inlier RMSE {:.4} mm", reg.inlier_rmse_mm);
-    println!(
-        "  iterations  {} ({})",
-        reg.iterations,
-        if reg.converged {
-            "converged"
-        } else {
-            "not converged"
-        }
-    );
+    println!("  iterations  {} ({})", reg.iterations, reg.convergence());
     println!(
         "  moved from init by {:.4} deg, {:.4} mm",
         moved.rotation.angle().to_degrees(),

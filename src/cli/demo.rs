@@ -159,11 +159,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         reg.fitness,
         reg.inlier_rmse_mm,
         reg.iterations,
-        if reg.converged {
-            "converged"
-        } else {
-            "not converged"
-        }
+        reg.convergence()
     );
     println!(
         "  TRE (13 internal targets, vs truth): {:.3} mm RMS, {:.3} mm max",

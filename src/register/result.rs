@@ -138,6 +138,15 @@ pub struct Registration {
 }
 
 impl Registration {
+    /// "converged" or "not converged", for reports.
+    pub fn convergence(&self) -> &'static str {
+        if self.converged {
+            "converged"
+        } else {
+            "not converged"
+        }
+    }
+
     /// Judges a result from its numbers.
     pub fn judge(
         fit: &Fit,
