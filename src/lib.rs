@@ -20,6 +20,7 @@
 pub mod camera;
 pub mod capture;
 pub mod cloud;
+pub mod ct;
 pub mod error;
 pub mod geometry;
 pub mod io;

@@ -1,0 +1,104 @@
+//! CT (and MR) volumes: voxels with the index → patient (LPS, mm) affine their header gives.
+//! Readers: MetaImage ([`metaimage`], `.mha`/`.mhd` incl. multi-file slices) and NIfTI-1
+//! ([`nifti`], `.nii`/`.nii.gz`, RAS converted to LPS).
+
+pub mod metaimage;
+pub mod nifti;
+
+use std::path::Path;
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::geometry::Point3;
+use crate::{Error, Result};
+
+/// A scalar volume. `data[x + nx·(y + ny·z)]` is voxel `(x, y, z)`; its centre lies at
+/// `origin + direction · diag(spacing) · (x, y, z)` in LPS mm.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Volume {
+    pub dims: [usize; 3],
+    pub spacing_mm: [f64; 3],
+    /// Centre of voxel (0, 0, 0), LPS mm.
+    pub origin_lps: Point3,
+    /// Columns: the LPS directions of the index axes i, j, k (unit, orthogonal).
+    pub direction: Matrix3<f64>,
+    pub data: Vec<f32>,
+}
+
+impl Volume {
+    /// Checks sizes, spacing and direction; `what` names the volume in errors.
+    pub fn validate(&self, what: &str) -> Result<()> {
+        let n: usize = self.dims.iter().product();
+        if n == 0 || self.data.len() != n {
+            return Err(Error::invalid(
+                what,
+                format!("{:?} voxels but {} values", self.dims, self.data.len()),
+            ));
+        }
+        if self.spacing_mm.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(Error::invalid(
+                what,
+                format!("spacing {:?} must be positive", self.spacing_mm),
+            ));
+        }
+        let dev = (self.direction.transpose() * self.direction - Matrix3::identity())
+            .abs()
+            .max();
+        if dev.is_nan() || dev >= 1e-3 {
+            return Err(Error::invalid(
+                what,
+                "direction cosines are not orthonormal",
+            ));
+        }
+        Ok(())
+    }
+
+    /// LPS position (mm) of a continuous voxel index.
+    pub fn index_to_lps(&self, ijk: &Vector3<f64>) -> Point3 {
+        self.origin_lps + self.direction * ijk.component_mul(&Vector3::from(self.spacing_mm))
+    }
+
+    /// Value of voxel `(x, y, z)`.
+    pub fn at(&self, x: usize, y: usize, z: usize) -> f32 {
+        self.data[x + self.dims[0] * (y + self.dims[1] * z)]
+    }
+
+    /// The patient direction (unit, LPS) of each index axis, named as the header gives it:
+    /// e.g. `["L", "P", "S"]` for an LPS-ordered volume. The largest LPS component decides.
+    pub fn axis_codes(&self) -> [&'static str; 3] {
+        let mut out = ["?"; 3];
+        for (k, code) in out.iter_mut().enumerate() {
+            let c = self.direction.column(k);
+            let i = c.iamax();
+            *code = match (i, c[i] > 0.0) {
+                (0, true) => "L",
+                (0, false) => "R",
+                (1, true) => "P",
+                (1, false) => "A",
+                (2, true) => "S",
+                _ => "I",
+            };
+        }
+        out
+    }
+}
+
+/// Reads a volume by extension: `.mha`, `.mhd`, `.nii`, `.nii.gz`.
+pub fn read_volume(path: &Path) -> Result<Volume> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let v = if name.ends_with(".mha") || name.ends_with(".mhd") {
+        metaimage::read(path)?
+    } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        nifti::read(path)?
+    } else {
+        return Err(Error::UnsupportedFormat {
+            path: path.into(),
+            message: "expected .mha, .mhd, .nii or .nii.gz".into(),
+        });
+    };
+    v.validate(&path.display().to_string())?;
+    Ok(v)
+}
