@@ -70,3 +70,54 @@ fn bad_volumes_name_the_file() {
         .contains("short.nii"));
     assert!(read_volume(&dir.path().join("x.dcm")).is_err());
 }
+
+#[test]
+fn headsq_skin_is_a_closed_head_surface() {
+    use camreg::ct::skin::{skin_surface, SkinParams};
+    let Some(data) = common::shared_data() else {
+        return;
+    };
+    let v = read_volume(&data.join("head-ct-vtk-headsq/headsq_quarter.mhd")).unwrap();
+    let t = std::time::Instant::now();
+    let m = skin_surface(
+        &v,
+        &SkinParams {
+            threshold: 500.0,
+            smoothing_iterations: 10,
+        },
+    )
+    .unwrap();
+    eprintln!(
+        "skin: {} triangles in {:.2} s",
+        m.faces.len(),
+        t.elapsed().as_secs_f64()
+    );
+    let (lo, hi) = camreg::cloud::bounds(&m.vertices).unwrap();
+    let ext = hi - lo;
+    // a head: 15–21 cm across in-plane, within the 204.8 × 204.8 × 139.5 mm field of view
+    assert!(
+        ext.x > 140.0 && ext.x < 205.0 && ext.y > 140.0 && ext.y < 205.0 && ext.z > 80.0,
+        "{ext}"
+    );
+    let c = nalgebra::center(&lo, &hi);
+    let vol: f64 = (0..m.faces.len())
+        .map(|i| {
+            let [a, b, d] = m.triangle(i);
+            (a - c).dot(&(b - c).cross(&(d - c))) / 6.0
+        })
+        .sum();
+    assert!(vol > 1.0e6, "outward-wound head volume {vol} mm³");
+    // vertices sit near the iso-level: the median trilinear value is close to 500
+    // (values span 0–3926 and change by thousands across one 3.2 mm voxel at the skin)
+    let mut err: Vec<f64> = m
+        .vertices
+        .iter()
+        .filter_map(|p| v.sample_lps(p))
+        .map(|x| (x as f64 - 500.0).abs())
+        .collect();
+    assert!(err.len() as f64 > 0.9 * m.vertices.len() as f64);
+    err.sort_by(f64::total_cmp);
+    let median = err[err.len() / 2];
+    eprintln!("median |value − 500| at vertices: {median:.1}");
+    assert!(median < 150.0, "{median}");
+}

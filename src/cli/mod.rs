@@ -3,6 +3,7 @@
 mod align;
 mod case;
 mod cloud;
+mod ct;
 mod demo;
 mod sim;
 
@@ -50,6 +51,9 @@ pub enum Command {
     Simulate(sim::SimulateArgs),
     /// Reconstruct a capture folder into a cloud in the base frame (RGB-D fusion).
     Reconstruct(sim::ReconstructArgs),
+    /// CT volumes: info, skin surface.
+    #[command(subcommand)]
+    Ct(ct::CtCommand),
     /// Point-cloud operations: info, downsample, outliers, normals, plane, sphere, cluster, crop, convert.
     #[command(subcommand)]
     Cloud(cloud::CloudCommand),
@@ -113,6 +117,7 @@ pub fn run(cli: Cli) -> Result<i32> {
     match cli.command {
         Command::Align(a) => align::run(a, &cli.global),
         Command::Cloud(c) => cloud::run(c, &cli.global),
+        Command::Ct(c) => ct::run(c),
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),
         Command::Simulate(a) => sim::simulate(a, &cli.global),

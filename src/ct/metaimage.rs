@@ -94,7 +94,13 @@ pub fn read(path: &Path) -> Result<Volume> {
                 m.len()
             )))
         }
-        None => Matrix3::identity(),
+        None => {
+            tracing::warn!(
+                "{}: no TransformMatrix: index axes taken as L, P, S (MetaImage's default)",
+                path.display()
+            );
+            Matrix3::identity()
+        }
     };
     let msb = ["ElementByteOrderMSB", "BinaryDataByteOrderMSB"]
         .iter()

@@ -4,6 +4,7 @@
 
 pub mod metaimage;
 pub mod nifti;
+pub mod skin;
 
 use std::path::Path;
 
@@ -56,6 +57,35 @@ impl Volume {
     /// LPS position (mm) of a continuous voxel index.
     pub fn index_to_lps(&self, ijk: &Vector3<f64>) -> Point3 {
         self.origin_lps + self.direction * ijk.component_mul(&Vector3::from(self.spacing_mm))
+    }
+
+    /// Trilinear value at an LPS position; `None` outside the voxel grid.
+    pub fn sample_lps(&self, p: &Point3) -> Option<f32> {
+        let ijk = (self.direction.transpose() * (p - self.origin_lps))
+            .component_div(&Vector3::from(self.spacing_mm));
+        let [nx, ny, nz] = self.dims;
+        let f = [ijk.x.floor(), ijk.y.floor(), ijk.z.floor()];
+        if f.iter()
+            .zip([nx, ny, nz])
+            .any(|(&v, n)| v < 0.0 || v as usize + 1 >= n)
+        {
+            return None;
+        }
+        let (x, y, z) = (f[0] as usize, f[1] as usize, f[2] as usize);
+        let (tx, ty, tz) = (
+            (ijk.x - f[0]) as f32,
+            (ijk.y - f[1]) as f32,
+            (ijk.z - f[2]) as f32,
+        );
+        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+        let plane = |z: usize| {
+            lerp(
+                lerp(self.at(x, y, z), self.at(x + 1, y, z), tx),
+                lerp(self.at(x, y + 1, z), self.at(x + 1, y + 1, z), tx),
+                ty,
+            )
+        };
+        Some(lerp(plane(z), plane(z + 1), tz))
     }
 
     /// Value of voxel `(x, y, z)`.

@@ -1,0 +1,411 @@
+//! Skin surface from a CT: threshold, keep the largest 6-connected component, fill enclosed
+//! holes, extract the iso-surface (naive surface nets: one vertex per boundary cell at the mean of
+//! its edge crossings, one quad per crossing edge), Taubin-smooth, and map to LPS mm.
+//! Written here: the iso-surface crates work on signed-distance closures in their own frames;
+//! camreg needs the volume's affine, the component and hole logic, and a watertight result.
+
+use std::collections::VecDeque;
+
+use nalgebra::Vector3;
+
+use super::Volume;
+use crate::geometry::Point3;
+use crate::mesh::TriangleMesh;
+use crate::{Error, Result};
+
+/// Skin extraction parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SkinParams {
+    /// Iso-level between air and skin (HU for CT; −400 HU sits between air and soft tissue).
+    pub threshold: f32,
+    /// Taubin smoothing iterations (λ = 0.5, μ = −0.53): smooths without shrinking.
+    pub smoothing_iterations: usize,
+}
+
+impl Default for SkinParams {
+    fn default() -> Self {
+        SkinParams {
+            threshold: -400.0,
+            smoothing_iterations: 10,
+        }
+    }
+}
+
+/// The skin surface of `volume` as a closed mesh in LPS mm, outward-wound.
+pub fn skin_surface(volume: &Volume, p: &SkinParams) -> Result<TriangleMesh> {
+    volume.validate("volume")?;
+    let [nx, ny, nz] = volume.dims;
+    let idx = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
+    let inside: Vec<bool> = volume.data.iter().map(|&v| v > p.threshold).collect();
+    let mask = largest_component(&inside, volume.dims);
+    let count = mask.iter().filter(|&&m| m).count();
+    if count == 0 {
+        return Err(Error::invalid(
+            "CT",
+            format!(
+                "no voxel above the skin threshold {}: is this a CT, and in HU?",
+                p.threshold
+            ),
+        ));
+    }
+    let mask = fill_holes(&mask, volume.dims);
+    // padded occupancy: outside the volume is air, so the surface closes
+    let occ = |x: i64, y: i64, z: i64| -> bool {
+        x >= 0
+            && y >= 0
+            && z >= 0
+            && (x as usize) < nx
+            && (y as usize) < ny
+            && (z as usize) < nz
+            && mask[idx(x as usize, y as usize, z as usize)]
+    };
+    let val = |x: i64, y: i64, z: i64| -> f32 {
+        if x >= 0 && y >= 0 && z >= 0 && (x as usize) < nx && (y as usize) < ny && (z as usize) < nz
+        {
+            let v = volume.data[idx(x as usize, y as usize, z as usize)];
+            if mask[idx(x as usize, y as usize, z as usize)] {
+                v.max(p.threshold + 1e-3)
+            } else {
+                v.min(p.threshold)
+            }
+        } else {
+            f32::MIN
+        }
+    };
+    // cells are indexed by their lowest corner, from −1 to n−1 on each axis
+    let (cx, cy, cz) = (nx + 1, ny + 1, nz + 1);
+    let cell = |x: i64, y: i64, z: i64| {
+        ((x + 1) as usize) + cx * (((y + 1) as usize) + cy * ((z + 1) as usize))
+    };
+    let mut vert_of_cell = vec![u32::MAX; cx * cy * cz];
+    let mut vertices: Vec<Point3> = Vec::new();
+    const CORNERS: [(i64, i64, i64); 8] = [
+        (0, 0, 0),
+        (1, 0, 0),
+        (0, 1, 0),
+        (1, 1, 0),
+        (0, 0, 1),
+        (1, 0, 1),
+        (0, 1, 1),
+        (1, 1, 1),
+    ];
+    const EDGES: [(usize, usize); 12] = [
+        (0, 1),
+        (2, 3),
+        (4, 5),
+        (6, 7),
+        (0, 2),
+        (1, 3),
+        (4, 6),
+        (5, 7),
+        (0, 4),
+        (1, 5),
+        (2, 6),
+        (3, 7),
+    ];
+    for z in -1..nz as i64 {
+        for y in -1..ny as i64 {
+            for x in -1..nx as i64 {
+                let o: Vec<bool> = CORNERS
+                    .iter()
+                    .map(|&(a, b, c)| occ(x + a, y + b, z + c))
+                    .collect();
+                if o.iter().all(|&b| b) || o.iter().all(|&b| !b) {
+                    continue;
+                }
+                let v: Vec<f32> = CORNERS
+                    .iter()
+                    .map(|&(a, b, c)| val(x + a, y + b, z + c))
+                    .collect();
+                let (mut sum, mut n) = (Vector3::zeros(), 0.0);
+                for &(a, b) in &EDGES {
+                    if o[a] != o[b] {
+                        let (va, vb) = (v[a].max(-1e6) as f64, v[b].max(-1e6) as f64);
+                        let t = ((p.threshold as f64 - va) / (vb - va)).clamp(0.0, 1.0);
+                        let pa = Vector3::new(
+                            CORNERS[a].0 as f64,
+                            CORNERS[a].1 as f64,
+                            CORNERS[a].2 as f64,
+                        );
+                        let pb = Vector3::new(
+                            CORNERS[b].0 as f64,
+                            CORNERS[b].1 as f64,
+                            CORNERS[b].2 as f64,
+                        );
+                        sum += pa + (pb - pa) * t;
+                        n += 1.0;
+                    }
+                }
+                let ijk = Vector3::new(x as f64, y as f64, z as f64) + sum / n;
+                vert_of_cell[cell(x, y, z)] = vertices.len() as u32;
+                vertices.push(Point3::from(ijk));
+            }
+        }
+    }
+    // one quad per voxel edge whose ends differ, between the four cells around the edge
+    let mut faces = Vec::new();
+    for z in 0..=nz as i64 {
+        for y in 0..=ny as i64 {
+            for x in 0..=nx as i64 {
+                let here = occ(x, y, z);
+                // edges from (x, y, z) toward +x, +y, +z; the cells around each edge
+                let around: [((i64, i64, i64), [(i64, i64, i64); 4]); 3] = [
+                    ((1, 0, 0), [(0, -1, -1), (0, 0, -1), (0, 0, 0), (0, -1, 0)]),
+                    ((0, 1, 0), [(-1, 0, -1), (-1, 0, 0), (0, 0, 0), (0, 0, -1)]),
+                    ((0, 0, 1), [(-1, -1, 0), (0, -1, 0), (0, 0, 0), (-1, 0, 0)]),
+                ];
+                for (d, cells) in around {
+                    let there = occ(x + d.0, y + d.1, z + d.2);
+                    if here == there {
+                        continue;
+                    }
+                    let q: Vec<u32> = cells
+                        .iter()
+                        .map(|&(a, b, c)| {
+                            let (ux, uy, uz) = (x + a, y + b, z + c);
+                            if ux < -1
+                                || uy < -1
+                                || uz < -1
+                                || ux >= nx as i64
+                                || uy >= ny as i64
+                                || uz >= nz as i64
+                            {
+                                u32::MAX
+                            } else {
+                                vert_of_cell[cell(ux, uy, uz)]
+                            }
+                        })
+                        .collect();
+                    if q.contains(&u32::MAX) {
+                        continue;
+                    }
+                    // winding: outward = from inside toward outside
+                    if here {
+                        faces.push([q[0], q[1], q[2]]);
+                        faces.push([q[0], q[2], q[3]]);
+                    } else {
+                        faces.push([q[0], q[2], q[1]]);
+                        faces.push([q[0], q[3], q[2]]);
+                    }
+                }
+            }
+        }
+    }
+    let mut mesh = TriangleMesh {
+        vertices,
+        faces,
+        vertex_normals: None,
+    };
+    taubin(&mut mesh, p.smoothing_iterations);
+    // index → LPS (a proper or improper affine; fix the winding if it mirrors)
+    let a = volume.direction * nalgebra::Matrix3::from_diagonal(&Vector3::from(volume.spacing_mm));
+    for v in mesh.vertices.iter_mut() {
+        *v = volume.origin_lps + a * v.coords;
+    }
+    if a.determinant() < 0.0 {
+        mesh.faces.iter_mut().for_each(|f| f.swap(1, 2));
+    }
+    mesh.vertex_normals = Some(mesh.compute_vertex_normals());
+    mesh.validate("skin surface")?;
+    Ok(mesh)
+}
+
+/// The largest 6-connected component of `mask`.
+pub fn largest_component(mask: &[bool], dims: [usize; 3]) -> Vec<bool> {
+    let [nx, ny, nz] = dims;
+    let mut label = vec![0u32; mask.len()];
+    let (mut best, mut best_size, mut next) = (0u32, 0usize, 0u32);
+    let mut queue = VecDeque::new();
+    for start in 0..mask.len() {
+        if !mask[start] || label[start] != 0 {
+            continue;
+        }
+        next += 1;
+        label[start] = next;
+        queue.push_back(start);
+        let mut size = 0;
+        while let Some(i) = queue.pop_front() {
+            size += 1;
+            for j in neighbours6(i, nx, ny, nz) {
+                if mask[j] && label[j] == 0 {
+                    label[j] = next;
+                    queue.push_back(j);
+                }
+            }
+        }
+        if size > best_size {
+            (best, best_size) = (next, size);
+        }
+    }
+    label.iter().map(|&l| l != 0 && l == best).collect()
+}
+
+/// Fills background regions not connected (6-neighbourhood) to the volume's border.
+pub fn fill_holes(mask: &[bool], dims: [usize; 3]) -> Vec<bool> {
+    let [nx, ny, nz] = dims;
+    let mut outside = vec![false; mask.len()];
+    let mut queue = VecDeque::new();
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                let border =
+                    x == 0 || y == 0 || z == 0 || x == nx - 1 || y == ny - 1 || z == nz - 1;
+                let i = x + nx * (y + ny * z);
+                if border && !mask[i] {
+                    outside[i] = true;
+                    queue.push_back(i);
+                }
+            }
+        }
+    }
+    while let Some(i) = queue.pop_front() {
+        for j in neighbours6(i, nx, ny, nz) {
+            if !mask[j] && !outside[j] {
+                outside[j] = true;
+                queue.push_back(j);
+            }
+        }
+    }
+    outside.iter().map(|&o| !o).collect()
+}
+
+fn neighbours6(i: usize, nx: usize, ny: usize, nz: usize) -> impl Iterator<Item = usize> {
+    let (x, y, z) = (i % nx, (i / nx) % ny, i / (nx * ny));
+    let mut out = [usize::MAX; 6];
+    if x > 0 {
+        out[0] = i - 1;
+    }
+    if x + 1 < nx {
+        out[1] = i + 1;
+    }
+    if y > 0 {
+        out[2] = i - nx;
+    }
+    if y + 1 < ny {
+        out[3] = i + nx;
+    }
+    if z > 0 {
+        out[4] = i - nx * ny;
+    }
+    if z + 1 < nz {
+        out[5] = i + nx * ny;
+    }
+    out.into_iter().filter(|&j| j != usize::MAX)
+}
+
+/// Taubin λ|μ smoothing over the mesh's vertex neighbours (in index space, before the affine).
+fn taubin(mesh: &mut TriangleMesh, iterations: usize) {
+    if iterations == 0 {
+        return;
+    }
+    let n = mesh.vertices.len();
+    let mut nbrs: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for f in &mesh.faces {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            nbrs[a as usize].push(b);
+            nbrs[b as usize].push(a);
+        }
+    }
+    for l in nbrs.iter_mut() {
+        l.sort_unstable();
+        l.dedup();
+    }
+    for _ in 0..iterations {
+        for factor in [0.5, -0.53] {
+            let cur = mesh.vertices.clone();
+            for (i, l) in nbrs.iter().enumerate() {
+                if l.is_empty() {
+                    continue;
+                }
+                let mean = l
+                    .iter()
+                    .fold(Vector3::zeros(), |a, &j| a + cur[j as usize].coords)
+                    / l.len() as f64;
+                mesh.vertices[i] = cur[i] + (mean - cur[i].coords) * factor;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Rotation3};
+
+    /// A ball of radius 40 mm in a rotated, anisotropic volume (values: 1000 inside, −1000 out,
+    /// linear across the boundary), with a cavity inside and a speck outside.
+    fn ball() -> Volume {
+        let dims = [70, 64, 56];
+        let spacing = [1.5, 1.4, 1.8];
+        let direction: Matrix3<f64> = *Rotation3::from_euler_angles(0.2, -0.3, 0.5).matrix();
+        let origin = Point3::new(-40.0, 20.0, 5.0);
+        let mut v = Volume {
+            dims,
+            spacing_mm: spacing,
+            origin_lps: origin,
+            direction,
+            data: vec![0.0; dims.iter().product()],
+        };
+        let centre = v.index_to_lps(&Vector3::new(35.0, 32.0, 28.0));
+        for z in 0..dims[2] {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    let p = v.index_to_lps(&Vector3::new(x as f64, y as f64, z as f64));
+                    let r = (p - centre).norm();
+                    let mut val = ((40.0 - r) * 500.0).clamp(-1000.0, 1000.0);
+                    if r < 10.0 || (x < 3 && y < 3 && z < 3) {
+                        val = if r < 10.0 { -1000.0 } else { 1000.0 };
+                    }
+                    v.data[x + dims[0] * (y + dims[1] * z)] = val as f32;
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn ball_surface_is_closed_outward_and_on_the_radius() {
+        let v = ball();
+        let centre = v.index_to_lps(&Vector3::new(35.0, 32.0, 28.0));
+        let m = skin_surface(
+            &v,
+            &SkinParams {
+                threshold: 0.0,
+                smoothing_iterations: 5,
+            },
+        )
+        .unwrap();
+        for p in &m.vertices {
+            let r = (p - centre).norm();
+            assert!((r - 40.0).abs() < 0.6, "vertex at radius {r}");
+        }
+        // watertight: every edge in exactly two faces; outward: positive volume
+        let mut edges = std::collections::HashMap::new();
+        for f in &m.faces {
+            for k in 0..3 {
+                let (a, b) = (f[k].min(f[(k + 1) % 3]), f[k].max(f[(k + 1) % 3]));
+                *edges.entry((a, b)).or_insert(0) += 1;
+            }
+        }
+        assert!(edges.values().all(|&c| c == 2));
+        let vol: f64 = (0..m.faces.len())
+            .map(|i| {
+                let [a, b, c] = m.triangle(i);
+                (a - centre).dot(&(b - centre).cross(&(c - centre))) / 6.0
+            })
+            .sum();
+        let truth = 4.0 / 3.0 * std::f64::consts::PI * 40f64.powi(3);
+        assert!((vol - truth).abs() / truth < 0.02, "{vol} vs {truth}");
+    }
+
+    #[test]
+    fn no_skin_is_an_error() {
+        let mut v = ball();
+        v.data.iter_mut().for_each(|x| *x = -1000.0);
+        assert!(skin_surface(&v, &SkinParams::default())
+            .unwrap_err()
+            .to_string()
+            .contains("threshold"));
+    }
+}
