@@ -13,6 +13,9 @@ use crate::geometry::Point3;
 use crate::mesh::TriangleMesh;
 use crate::{Error, Result};
 
+/// A voxel or cell offset.
+type Offset = (i64, i64, i64);
+
 /// Skin extraction parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SkinParams {
@@ -149,7 +152,7 @@ pub fn skin_surface(volume: &Volume, p: &SkinParams) -> Result<TriangleMesh> {
             for x in 0..=nx as i64 {
                 let here = occ(x, y, z);
                 // edges from (x, y, z) toward +x, +y, +z; the cells around each edge
-                let around: [((i64, i64, i64), [(i64, i64, i64); 4]); 3] = [
+                let around: [(Offset, [Offset; 4]); 3] = [
                     ((1, 0, 0), [(0, -1, -1), (0, 0, -1), (0, 0, 0), (0, -1, 0)]),
                     ((0, 1, 0), [(-1, 0, -1), (-1, 0, 0), (0, 0, 0), (0, 0, -1)]),
                     ((0, 0, 1), [(-1, -1, 0), (0, -1, 0), (0, 0, 0), (-1, 0, 0)]),
