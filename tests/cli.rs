@@ -432,14 +432,16 @@ fn demo_scores_against_the_truth() {
         .collect();
     let targets_ct: Vec<Point3> = targets.iter().map(|p| tru.inverse() * p).collect();
     let t = camreg::metrics::tre(&targets_ct, &targets, &est).unwrap();
-    assert!(t.rms_mm < 0.1, "TRE {}", t.rms_mm);
+    assert!(t.rms_mm < 1.5, "TRE {}", t.rms_mm);
+    assert_eq!(result["verdict"], "ok");
+    // the demo scores from targets_ct.csv (0.1 µm rounding), this from the truth transform
     assert!(
         (result["score_against_truth"]["tre_rms_mm"]
             .as_f64()
             .unwrap()
             - t.rms_mm)
             .abs()
-            < 1e-9
+            < 1e-3
     );
 }
 
@@ -515,4 +517,58 @@ fn simulate_then_reconstruct_rgbd() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("RGB-only"));
     assert!(!out2.exists());
+}
+
+#[test]
+fn register_without_a_head_is_not_a_confident_answer() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // a table and a few scattered points, no head
+    let mut pts = Vec::new();
+    for i in 0..200 {
+        for j in 0..200 {
+            pts.push(Point3::new(
+                i as f64 * 2.0,
+                j as f64 * 2.0,
+                ((i * 7 + j * 13) % 5) as f64 * 0.05,
+            ));
+        }
+    }
+    for k in 0..300 {
+        pts.push(Point3::new(
+            (k * 37 % 400) as f64,
+            (k * 91 % 400) as f64,
+            5.0 + (k * 53 % 100) as f64,
+        ));
+    }
+    let cloud = d.join("table.ply");
+    write_cloud(
+        &cloud,
+        &camreg::cloud::PointCloud::from_points(pts),
+        WriteOptions::default(),
+    )
+    .unwrap();
+    let skin = d.join("skin.ply");
+    camreg::io::write_mesh(
+        &skin,
+        &camreg::sim::fsaverage_head().unwrap(),
+        WriteOptions::default(),
+    )
+    .unwrap();
+    let out = d.join("r.json");
+    let o = camreg(&[
+        "register",
+        "--cloud",
+        s(&cloud),
+        "--ct",
+        s(&skin),
+        "--out",
+        s(&out),
+        "-q",
+    ]);
+    // either an error naming the problem, or a result whose verdict is not ok: never exit 0
+    assert_ne!(o.status.code(), Some(0), "{}", stderr(&o));
+    if out.exists() {
+        assert_ne!(read_json(&out)["verdict"], "ok");
+    }
 }

@@ -10,7 +10,15 @@ use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
 #[test]
 fn fused_head_is_accurate_and_complete() {
     let dir = tempfile::tempdir().unwrap();
-    let params = RgbdParams::default();
+    // depth noise and flying pixels only: robot and hand-eye errors move the whole cloud and are
+    // scored by the registration tests
+    let params = RgbdParams {
+        robot_noise_mm: 0.0,
+        robot_noise_deg: 0.0,
+        hand_eye_error_mm: 0.0,
+        hand_eye_error_deg: 0.0,
+        ..Default::default()
+    };
     let t0 = std::time::Instant::now();
     let truth = simulate_rgbd(dir.path(), &params, false).unwrap();
     eprintln!("simulate: {:.2} s", t0.elapsed().as_secs_f64());

@@ -1,25 +1,23 @@
 //! `camreg demo`: the whole job on a simulated head, scored against the truth.
 //!
-//! Today's pipeline: simulate a head surface case (the bundled fsaverage scalp as the CT skin,
-//! an intra-operative cloud in the robot base frame with noise, table and outliers) → clean
-//! (RANSAC table plane, statistical outliers) → point-to-plane ICP against the CT skin mesh
-//! from a start 5° / 5 mm off → TRE at 13 internal targets and SRE, from the truth file.
-//! Image simulation, reconstruction and mark-based coarse registration join as they land.
+//! Simulate an RGB-D capture of a supine head on a table from 20 robot poses on two arcs →
+//! reconstruct (depth fusion in the base frame) → register the CT skin to it (table removal,
+//! mark-free global search, point-to-plane ICP) → TRE at 13 internal targets and SRE, with the
+//! TRE computed from `truth.json`, never from the registration's own estimate.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
-use serde_json::json;
 
-use camreg::cloud::outliers::statistical_inliers;
-use camreg::cloud::ransac::{ransac, Plane, RansacParams};
-use camreg::io::{self, json::iso_rows, WriteOptions};
-use camreg::mesh::Bvh;
-use camreg::metrics::{sre, tre};
-use camreg::register::{icp, IcpParams, MeshTarget, Verdict};
-use camreg::sim::{surface_case, SurfaceCaseParams};
+use camreg::capture::Capture;
+use camreg::geometry::Point3;
+use camreg::io::{self, WriteOptions};
+use camreg::metrics::tre;
+use camreg::reconstruct::{fuse_rgbd, FusionParams};
+use camreg::register::pipeline::{register_head, PipelineParams};
+use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
 
 use super::Global;
 
@@ -27,9 +25,9 @@ pub const EXAMPLE: &str = "Example:
   camreg demo                    # writes camreg-demo/
   camreg demo --out run1 --seed 7
 
-Leaves intraop.ply (base frame), ct_skin_mesh.ply, targets_ct.csv, truth.json and result.json
-(\"T_base_ct\") in the folder, so anyone can re-score it. Exit code 1 when TRE ≥ 1.5 mm or the
-registration verdict is not ok.";
+Leaves the capture (manifest.json, rgb/, depth/), truth.json, targets_ct.csv, ct_skin.ply,
+head.ply (the reconstruction) and result.json (\"T_base_ct\") in the folder, so anyone can
+re-score it. Exit code 1 when TRE ≥ 1.5 mm or the verdict is not ok.";
 
 #[derive(Debug, Args)]
 pub struct DemoArgs {
@@ -44,131 +42,113 @@ pub struct DemoArgs {
 }
 
 pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
-    let names = [
-        "intraop.ply",
-        "ct_skin_mesh.ply",
-        "targets_ct.csv",
+    for f in [
+        "manifest.json",
         "truth.json",
+        "targets_ct.csv",
+        "ct_skin.ply",
+        "head.ply",
         "result.json",
-    ];
-    for f in names {
+    ] {
         io::check_output(&a.out.join(f), a.force)?;
     }
-    let mut rows: Vec<(String, f64)> = Vec::new();
+    let mut rows: Vec<(&str, f64)> = Vec::new();
     let pb = camreg::progress::bar(4, "demo", g.quiet);
+    let t0 = Instant::now();
 
     let t = Instant::now();
-    let case = surface_case(&SurfaceCaseParams {
+    let params = RgbdParams {
         seed: a.seed,
         ..Default::default()
-    })?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let opts = WriteOptions {
-        ascii: false,
-        force: a.force,
     };
-    io::write_cloud(&a.out.join("intraop.ply"), &case.intraop, opts)?;
-    io::write_mesh(&a.out.join("ct_skin_mesh.ply"), &case.ct_mesh, opts)?;
-    let base_from_ct_true = case.ct_from_intraop.inverse();
-    let targets_base: Vec<_> = case
-        .targets_ct
-        .iter()
-        .map(|p| base_from_ct_true * p)
-        .collect();
-    io::points::write_csv(
-        &a.out.join("targets_ct.csv"),
-        &io::points::numbered(&case.targets_ct),
-        a.force,
-    )?;
-    let truth = json!({
-        "T_base_ct": iso_rows(&base_from_ct_true),
-        "targets_base": targets_base.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(),
-        "noise_mm": 0.3,
-        "seed": a.seed,
-    });
-    io::json::write_json(&a.out.join("truth.json"), &truth, a.force)?;
-    rows.push(("simulate".into(), t.elapsed().as_secs_f64()));
+    let truth = simulate_rgbd(&a.out, &params, a.force)?;
+    truth.write(&a.out, &params, a.force)?;
+    rows.push(("simulate", t.elapsed().as_secs_f64()));
     pb.inc(1);
 
     let t = Instant::now();
-    let plane = ransac::<Plane>(
-        &case.intraop.points,
-        &RansacParams {
-            threshold_mm: 1.5,
-            iterations: 500,
+    let capture = Capture::open(&a.out)?;
+    let cloud = fuse_rgbd(&capture, &FusionParams::default())?;
+    rows.push(("reconstruct", t.elapsed().as_secs_f64()));
+    pb.inc(1);
+
+    let t = Instant::now();
+    let reg = register_head(
+        &cloud,
+        &truth.head_ct,
+        &PipelineParams {
             seed: a.seed,
+            ..Default::default()
         },
     )?;
-    let mut keep = vec![true; case.intraop.len()];
-    plane.inliers.iter().for_each(|&i| keep[i] = false);
-    let no_table = case.intraop.filter(&keep);
-    let head = no_table.select(&statistical_inliers(&no_table, 16, 2.0)?);
-    rows.push(("clean".into(), t.elapsed().as_secs_f64()));
+    rows.push(("register", t.elapsed().as_secs_f64()));
     pb.inc(1);
 
-    let t = Instant::now();
-    let target = MeshTarget::new(&case.ct_mesh)?;
-    let reg = icp(
-        &head.points,
-        &target,
-        &case.ct_from_intraop_init,
-        &IcpParams::default(),
-    )?;
-    rows.push(("register".into(), t.elapsed().as_secs_f64()));
-    pb.inc(1);
-
-    // scoring uses the truth, never the registration's own estimate
-    let t = Instant::now();
-    let base_from_ct = reg.target_from_source.inverse();
-    let tre = tre(&case.targets_ct, &targets_base, &base_from_ct)?;
-    let sre = sre(
-        &head.points,
-        &Bvh::new(&case.ct_mesh)?,
-        &reg.target_from_source,
-        reg.max_correspondence_mm,
-    )?;
-    let result = json!({
-        "T_base_ct": iso_rows(&base_from_ct),
-        "T_ct_base": iso_rows(&reg.target_from_source),
-        "fitness": reg.fitness,
-        "inlier_rmse_mm": reg.inlier_rmse_mm,
-        "iterations": reg.iterations,
-        "converged": reg.converged,
-        "verdict": reg.verdict,
-        "score_against_truth": { "tre_rms_mm": tre.rms_mm, "tre_max_mm": tre.stats.max_mm, "sre_mm": sre },
+    // score from the files, as anyone re-scoring the folder would
+    let truth_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.out.join("truth.json"))?)?;
+    let targets_base: Vec<Point3> = truth_json["targets_base"]
+        .as_array()
+        .map(|v| {
+            v.iter()
+                .filter_map(|p| Some(Point3::new(p[0].as_f64()?, p[1].as_f64()?, p[2].as_f64()?)))
+                .collect()
+        })
+        .unwrap_or_default();
+    let targets_ct: Vec<Point3> = io::points::read_csv(&a.out.join("targets_ct.csv"))?
+        .into_iter()
+        .map(|p| p.position)
+        .collect();
+    let base_from_ct = reg.ct_from_base.inverse();
+    let tre = tre(&targets_ct, &targets_base, &base_from_ct)?;
+    let extra = serde_json::json!({
+        "score_against_truth": { "tre_rms_mm": tre.rms_mm, "tre_max_mm": tre.stats.max_mm, "tre_per_target_mm": tre.per_target_mm },
     });
-    io::json::write_json(&a.out.join("result.json"), &result, a.force)?;
-    rows.push(("score".into(), t.elapsed().as_secs_f64()));
+    io::write_cloud(
+        &a.out.join("head.ply"),
+        &cloud,
+        WriteOptions {
+            ascii: false,
+            force: a.force,
+        },
+    )?;
+    io::json::write_json(
+        &a.out.join("result.json"),
+        &super::register::result_json(&reg, reg.sre_mm, extra),
+        a.force,
+    )?;
     pb.finish_and_clear();
 
     println!(
-        "camreg demo (seed {}): simulated supine head, base frame → CT",
+        "camreg demo (seed {}): RGB-D capture of a supine head, 20 views → CT registration",
         a.seed
     );
-    println!("  {:<10} {:>8}", "stage", "time s");
+    println!("  {:<12} {:>7}", "stage", "time s");
     for (s, secs) in &rows {
-        println!("  {s:<10} {secs:>8.2}");
+        println!("  {s:<12} {secs:>7.2}");
     }
+    println!("  {:<12} {:>7.2}", "total", t0.elapsed().as_secs_f64());
     println!(
-        "  points: {} captured, {} after cleaning (table and outliers removed)",
-        case.intraop.len(),
-        head.len()
+        "  cloud: {} points, {} on the head after table removal",
+        cloud.len(),
+        reg.points_head
     );
     println!(
-        "  ICP: fitness {:.3}, inlier RMSE {:.3} mm, {} iterations, {}",
-        reg.fitness,
-        reg.inlier_rmse_mm,
-        reg.iterations,
-        reg.convergence()
+        "  registration: fitness {:.3}, inlier RMSE {:.3} mm, {} iterations, {}, {} coarse candidate(s)",
+        reg.fine.fitness,
+        reg.fine.inlier_rmse_mm,
+        reg.fine.iterations,
+        reg.fine.convergence(),
+        reg.candidates.len()
     );
     println!(
-        "  TRE (13 internal targets, vs truth): {:.3} mm RMS, {:.3} mm max",
+        "  TRE (13 internal targets, vs truth.json): {:.3} mm RMS, {:.3} mm max",
         tre.rms_mm, tre.stats.max_mm
     );
-    println!("  SRE: {:.3} mm", sre);
+    println!("  SRE: {:.3} mm", reg.sre_mm);
     println!("  verdict: {}", reg.verdict);
-    println!("  files: {}", a.out.display());
-    Ok(if reg.verdict == Verdict::Ok && tre.rms_mm < 1.5 {
+    println!("  files: {} (result.json holds T_base_ct)", a.out.display());
+    Ok(if reg.verdict == "ok" && tre.rms_mm < 1.5 {
         0
     } else {
         1

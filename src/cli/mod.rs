@@ -5,6 +5,7 @@ mod case;
 mod cloud;
 mod ct;
 mod demo;
+mod register;
 mod sim;
 
 use std::path::PathBuf;
@@ -46,6 +47,9 @@ pub enum Command {
     /// Run the whole job on a simulated head and score it against the truth.
     #[command(after_help = demo::EXAMPLE)]
     Demo(demo::DemoArgs),
+    /// Register the CT skin to the intra-operative head surface (T_base_ct with a quality report).
+    #[command(after_help = register::EXAMPLE)]
+    Register(register::RegisterArgs),
     /// Simulate a capture of a head whose truth is known (RGB or RGB-D).
     #[command(after_help = sim::SIMULATE_EXAMPLE)]
     Simulate(sim::SimulateArgs),
@@ -120,6 +124,7 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Ct(c) => ct::run(c),
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),
+        Command::Register(a) => register::run(a, &cli.global),
         Command::Simulate(a) => sim::simulate(a, &cli.global),
         Command::Reconstruct(a) => sim::reconstruct(a, &cli.global),
     }

@@ -2,8 +2,11 @@
 //! normals or a triangle mesh), returning a [`Registration`] that says how good it is.
 
 pub mod criteria;
+pub mod fpfh;
+pub mod global;
 pub mod icp;
 pub mod kernel;
+pub mod pipeline;
 pub mod result;
 pub mod target;
 

@@ -93,6 +93,13 @@ impl MeshTarget {
     }
 }
 
+impl MeshTarget {
+    /// The hierarchy, for other queries on the same surface (SRE, distances).
+    pub fn bvh(&self) -> &Bvh {
+        &self.bvh
+    }
+}
+
 impl Target for MeshTarget {
     fn closest(&self, p: &Point3, max_dist: f64, hint: Option<usize>) -> Option<Correspondence> {
         let hit = self.bvh.closest_with_hint(p, max_dist, hint)?;

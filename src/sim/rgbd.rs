@@ -35,6 +35,13 @@ pub struct RgbdParams {
     pub flying_pixel_fraction: f64,
     /// Camera distance from the head centre (mm).
     pub distance_mm: f64,
+    /// Error of each recorded flange pose: isotropic Gaussian sd of its translation (mm) and of
+    /// its rotation vector (degrees); the images are rendered from the true poses.
+    pub robot_noise_mm: f64,
+    pub robot_noise_deg: f64,
+    /// Error of the hand-eye transform written to the manifest: a fixed offset of this size.
+    pub hand_eye_error_mm: f64,
+    pub hand_eye_error_deg: f64,
     /// Write depth images (an RGB-D capture); without, an RGB-only capture.
     pub depth: bool,
     pub seed: u64,
@@ -50,6 +57,10 @@ impl Default for RgbdParams {
             depth_noise_per_m2_mm: 1.5,
             flying_pixel_fraction: 0.01,
             distance_mm: 350.0,
+            robot_noise_mm: 0.1,
+            robot_noise_deg: 0.02,
+            hand_eye_error_mm: 0.3,
+            hand_eye_error_deg: 0.05,
             depth: true,
             seed: 1,
         }
@@ -240,7 +251,15 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
             notes: "simulated supine head on a table, RGB-D".into(),
         },
     );
-    manifest.flange_from_cam = Some(flange_from_cam.to_rows());
+    // the calibration the robot side believes in: off by a fixed hand-eye error
+    let he_dir = Vector3::new(0.6, -0.3, 0.74).normalize();
+    let he_axis = Vector3::new(-0.2, 0.9, 0.4).normalize();
+    let he_err = Iso3::new(
+        he_dir * p.hand_eye_error_mm,
+        he_axis * p.hand_eye_error_deg.to_radians(),
+    );
+    manifest.flange_from_cam =
+        Some(Pose::<Flange, Cam>::from_iso(flange_from_cam.iso() * he_err).to_rows());
     for (k, base_from_cam) in views.iter().enumerate() {
         let mut rng =
             ChaCha8Rng::seed_from_u64(p.seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
@@ -295,7 +314,27 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
         if p.depth {
             save_png(&dir.join(&dn), |p| depth.save(p), force)?;
         }
+        // the pose the robot reports: the true one with a small random error
         let base_from_flange: Pose<Base, Flange> = *base_from_cam * flange_from_cam.inverse();
+        let nt = Normal::new(0.0, p.robot_noise_mm.max(1e-12)).expect("sd");
+        let nr = Normal::new(0.0, p.robot_noise_deg.max(1e-12).to_radians()).expect("sd");
+        let mut g = || {
+            [
+                nt.sample(&mut rng),
+                nt.sample(&mut rng),
+                nt.sample(&mut rng),
+                nr.sample(&mut rng),
+                nr.sample(&mut rng),
+                nr.sample(&mut rng),
+            ]
+        };
+        let e = g();
+        let pose_err = Iso3::new(
+            Vector3::new(e[0], e[1], e[2]),
+            Vector3::new(e[3], e[4], e[5]),
+        );
+        let base_from_flange: Pose<Base, Flange> =
+            Pose::from_iso(base_from_flange.iso() * pose_err);
         manifest.frames.push(Frame {
             rgb: Some(rn),
             depth: p.depth.then_some(dn),
@@ -335,8 +374,10 @@ impl RgbdTruth {
                 "depth_noise_per_m2_mm": p.depth_noise_per_m2_mm,
                 "flying_pixel_fraction": p.flying_pixel_fraction,
                 "image_noise_sd_counts": 2.0,
-                "robot_pose_noise": "none",
-                "hand_eye_error": "none",
+                "robot_noise_mm": p.robot_noise_mm,
+                "robot_noise_deg": p.robot_noise_deg,
+                "hand_eye_error_mm": p.hand_eye_error_mm,
+                "hand_eye_error_deg": p.hand_eye_error_deg,
             },
             "seed": p.seed,
             "units": "mm",

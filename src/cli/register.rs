@@ -1,0 +1,197 @@
+//! `camreg register`: CT skin to the intra-operative head surface, with a quality report.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use serde_json::json;
+
+use camreg::capture::Capture;
+use camreg::ct::skin::{skin_surface, SkinParams};
+use camreg::io::{self, json::iso_rows, Unit};
+use camreg::mesh::TriangleMesh;
+use camreg::reconstruct::{fuse_rgbd, FusionParams};
+use camreg::register::pipeline::{register_head, HeadRegistration, PipelineParams};
+
+use super::Global;
+
+pub const EXAMPLE: &str = "Example:
+  camreg register --cloud head.ply --ct ct.nii.gz --out result.json
+  camreg register --capture sim1 --ct sim1/ct_skin.ply --targets sim1/targets_ct.csv --out result.json
+
+result.json holds \"T_base_ct\" (4x4 row-major: LPS CT mm → base mm), \"T_ct_base\", the fine
+fit (fitness, inlier RMSE, SRE, iterations, converged), every coarse candidate, timings, and a
+verdict (ok, ambiguous, not converged, low overlap, suspicious). Exit code 1 unless ok.
+Coarse registration today is the mark-free global search (FPFH + RANSAC); the mark/template
+method of seed 002 is being added.";
+
+#[derive(Debug, Args)]
+pub struct RegisterArgs {
+    /// Intra-operative cloud in the robot base frame.
+    #[arg(long, conflicts_with = "capture", required_unless_present = "capture")]
+    cloud: Option<PathBuf>,
+    /// Or a capture folder, reconstructed first (RGB-D).
+    #[arg(long)]
+    capture: Option<PathBuf>,
+    /// Unit of --cloud.
+    #[arg(long, value_enum, default_value = "mm")]
+    unit: Unit,
+    /// CT: a volume (.nii, .nii.gz, .mha, .mhd) whose skin is extracted, or a skin mesh in LPS mm
+    /// (.ply, .stl, .obj).
+    #[arg(long)]
+    ct: PathBuf,
+    /// Skin iso-level for a CT volume (HU).
+    #[arg(long, default_value_t = -400.0, allow_negative_numbers = true)]
+    skin_threshold: f32,
+    /// Targets in CT (CSV, LPS unless its header says RAS): also written mapped into base.
+    #[arg(long)]
+    targets: Option<PathBuf>,
+    /// Seed of the global search.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
+}
+
+/// Reads the CT as a skin mesh: a mesh file as it is, a volume through skin extraction.
+pub fn ct_skin(path: &Path, threshold: f32) -> Result<TriangleMesh> {
+    let name = path.to_string_lossy().to_ascii_lowercase();
+    if [".nii", ".nii.gz", ".mha", ".mhd"]
+        .iter()
+        .any(|e| name.ends_with(e))
+    {
+        let v = camreg::ct::read_volume(path)
+            .with_context(|| format!("reading CT {}", path.display()))?;
+        tracing::info!(
+            "CT {}: {:?} voxels, axes {:?}; skin at {threshold}",
+            path.display(),
+            v.dims,
+            v.axis_codes()
+        );
+        Ok(skin_surface(
+            &v,
+            &SkinParams {
+                threshold,
+                ..Default::default()
+            },
+        )?)
+    } else {
+        let m = io::read_mesh(path, Unit::Mm)
+            .with_context(|| format!("reading CT skin mesh {}", path.display()))?;
+        tracing::info!(
+            "CT skin mesh {}: {} triangles, LPS mm",
+            path.display(),
+            m.faces.len()
+        );
+        Ok(m)
+    }
+}
+
+/// The result file's content.
+pub fn result_json(
+    r: &HeadRegistration,
+    sre_mm: f64,
+    extra: serde_json::Value,
+) -> serde_json::Value {
+    let mut v = json!({
+        "T_base_ct": iso_rows(&r.ct_from_base.inverse()),
+        "T_ct_base": iso_rows(&r.ct_from_base),
+        "verdict": r.verdict,
+        "ambiguous": r.ambiguous,
+        "coarse_method": "global (FPFH + RANSAC)",
+        "fine": {
+            "fitness": r.fine.fitness, "inlier_rmse_mm": r.fine.inlier_rmse_mm, "sre_mm": sre_mm,
+            "iterations": r.fine.iterations, "converged": r.fine.converged, "verdict": r.fine.verdict,
+            "max_correspondence_mm": r.fine.max_correspondence_mm,
+        },
+        "candidates": r.candidates,
+        "chosen": r.chosen,
+        "points": {"input": r.points_in, "head": r.points_head, "table_removed": r.table_removed},
+        "timings_s": r.timings_s,
+        "units": "mm",
+    });
+    v.as_object_mut()
+        .expect("object")
+        .extend(extra.as_object().cloned().unwrap_or_default());
+    v
+}
+
+pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
+    io::check_output(&a.out, a.force)?;
+    let targets_out = a.out.with_file_name("targets_base.csv");
+    if a.targets.is_some() {
+        io::check_output(&targets_out, a.force)?;
+    }
+    let targets = a
+        .targets
+        .as_ref()
+        .map(|p| io::points::read_csv(p))
+        .transpose()?;
+    let t = Instant::now();
+    let cloud = match (&a.cloud, &a.capture) {
+        (Some(c), _) => super::read_cloud(c, a.unit)?,
+        (None, Some(dir)) => {
+            let cap =
+                Capture::open(dir).with_context(|| format!("opening capture {}", dir.display()))?;
+            if !cap.manifest.is_rgbd() {
+                anyhow::bail!(
+                    "{}: an RGB-only capture; multi-view stereo is not in this build yet",
+                    dir.display()
+                );
+            }
+            fuse_rgbd(&cap, &FusionParams::default())?
+        }
+        (None, None) => unreachable!("clap requires one"),
+    };
+    let reconstruct_s = t.elapsed().as_secs_f64();
+    let skin = ct_skin(&a.ct, a.skin_threshold)?;
+    let pb = camreg::progress::spinner("registering", g.quiet);
+    let r = register_head(
+        &cloud,
+        &skin,
+        &PipelineParams {
+            seed: a.seed,
+            ..Default::default()
+        },
+    )?;
+    pb.finish_and_clear();
+    let sre_mm = r.sre_mm;
+    let mut extra = json!({"reconstruct_s": reconstruct_s, "ct": a.ct.display().to_string()});
+    if let Some(ts) = &targets {
+        let base_from_ct = r.ct_from_base.inverse();
+        let mapped: Vec<io::points::NamedPoint> = ts
+            .iter()
+            .map(|p| io::points::NamedPoint {
+                name: p.name.clone(),
+                position: base_from_ct * p.position,
+            })
+            .collect();
+        io::points::write_csv(&targets_out, &mapped, a.force)?;
+        extra["targets_base"] = json!(targets_out.display().to_string());
+    }
+    io::json::write_json(&a.out, &result_json(&r, sre_mm, extra), a.force)?;
+    println!("registration  {}", a.out.display());
+    println!(
+        "  verdict     {}{}",
+        r.verdict,
+        if r.ambiguous {
+            " (candidates far apart fit alike)"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "  fitness     {:.4}, inlier RMSE {:.3} mm, SRE {:.3} mm",
+        r.fine.fitness, r.fine.inlier_rmse_mm, sre_mm
+    );
+    println!(
+        "  iterations  {} ({}), {} coarse candidate(s)",
+        r.fine.iterations,
+        r.fine.convergence(),
+        r.candidates.len()
+    );
+    Ok(if r.verdict == "ok" { 0 } else { 1 })
+}
