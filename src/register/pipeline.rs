@@ -133,7 +133,7 @@ pub fn register_head(
             "nothing left after removing the table: no head in view",
         ));
     };
-    let coarse_src = with_normals(coarse_cloud.select(largest), p.global.voxel_mm)?;
+    let coarse_src = with_normals(coarse_cloud.select(largest))?;
     // the fine cloud: points of the head cluster's neighbourhood
     let fine_all = leaf_centroids(&head, p.fine_voxel_mm)?;
     let tree = crate::cloud::KdTree::new(&coarse_src.points)?;
@@ -148,16 +148,12 @@ pub fn register_head(
     // 2. coarse: global search from several seeds, each refined by ICP against the mesh
     let t = Instant::now();
     let target_mesh = MeshTarget::new(ct_skin)?;
-    let ct_cloud = with_normals(
-        leaf_centroids(
-            &ct_skin.sample_surface(
-                ((ct_skin.area() / (p.global.voxel_mm * p.global.voxel_mm)) * 2.0) as usize + 100,
-                p.seed,
-            )?,
-            p.global.voxel_mm,
-        )?,
+    // the CT side: about two samples per leaf, one centroid per leaf, face normals averaged
+    let samples = (2.0 * ct_skin.area() / (p.global.voxel_mm * p.global.voxel_mm)) as usize + 100;
+    let ct_cloud = with_normals(leaf_centroids(
+        &ct_skin.sample_surface(samples, p.seed)?,
         p.global.voxel_mm,
-    )?;
+    )?)?;
     let features = FeatureMatches::new(&coarse_src, &ct_cloud, &p.global)?;
     let wide = IcpParams {
         max_correspondence_mm: 4.0 * p.global.voxel_mm,
@@ -265,9 +261,8 @@ pub fn register_head(
 }
 
 /// Keeps normals a cloud has (averaged by downsampling); estimates them otherwise.
-fn with_normals(mut c: PointCloud, voxel_mm: f64) -> Result<PointCloud> {
+fn with_normals(mut c: PointCloud) -> Result<PointCloud> {
     if c.normals.is_none() {
-        let _ = voxel_mm;
         c.normals = Some(estimate_normals(&c, 20, Orientation::Outward)?);
     }
     Ok(c)
