@@ -44,7 +44,8 @@ pub struct RegisterArgs {
     /// Skin iso-level for a CT volume (HU).
     #[arg(long, default_value_t = -400.0, allow_negative_numbers = true)]
     skin_threshold: f32,
-    /// Targets in CT (CSV, LPS unless its header says RAS): also written mapped into base.
+    /// Targets in CT (CSV, LPS unless its header says RAS, or Slicer .mrk.json): also written
+    /// mapped into base.
     #[arg(long)]
     targets: Option<PathBuf>,
     /// Seed of the global search.
@@ -59,7 +60,7 @@ pub struct RegisterArgs {
 /// Reads the CT as a skin mesh: a mesh file as it is, a volume through skin extraction.
 pub fn ct_skin(path: &Path, threshold: f32) -> Result<TriangleMesh> {
     let name = path.to_string_lossy().to_ascii_lowercase();
-    if [".nii", ".nii.gz", ".mha", ".mhd"]
+    if [".nii", ".nii.gz", ".mha", ".mhd", ".nrrd", ".nhdr"]
         .iter()
         .any(|e| name.ends_with(e))
     {

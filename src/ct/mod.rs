@@ -1,9 +1,10 @@
 //! CT (and MR) volumes: voxels with the index → patient (LPS, mm) affine their header gives.
 //! Readers: MetaImage ([`metaimage`], `.mha`/`.mhd` incl. multi-file slices) and NIfTI-1
-//! ([`nifti`], `.nii`/`.nii.gz`, RAS converted to LPS).
+//! ([`nifti`], `.nii`/`.nii.gz`, RAS converted to LPS), NRRD ([`nrrd`], `.nrrd`/`.nhdr`).
 
 pub mod metaimage;
 pub mod nifti;
+pub mod nrrd;
 pub mod skin;
 
 use std::path::Path;
@@ -113,7 +114,7 @@ impl Volume {
     }
 }
 
-/// Reads a volume by extension: `.mha`, `.mhd`, `.nii`, `.nii.gz`.
+/// Reads a volume by extension: `.mha`, `.mhd`, `.nii`, `.nii.gz`, `.nrrd`, `.nhdr`.
 pub fn read_volume(path: &Path) -> Result<Volume> {
     let name = path
         .file_name()
@@ -123,10 +124,12 @@ pub fn read_volume(path: &Path) -> Result<Volume> {
         metaimage::read(path)?
     } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
         nifti::read(path)?
+    } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        nrrd::read(path)?
     } else {
         return Err(Error::UnsupportedFormat {
             path: path.into(),
-            message: "expected .mha, .mhd, .nii or .nii.gz".into(),
+            message: "expected .mha, .mhd, .nii, .nii.gz, .nrrd or .nhdr".into(),
         });
     };
     v.validate(&path.display().to_string())?;
