@@ -27,7 +27,7 @@ pub enum CtCommand {
     Skin {
         volume: PathBuf,
         /// Iso-level between air and skin (HU for CT).
-        #[arg(long, default_value_t = -400.0, allow_negative_numbers = true)]
+        #[arg(long, default_value_t = -500.0, allow_negative_numbers = true)]
         threshold: f32,
         #[arg(long, default_value_t = 10)]
         smoothing_iterations: usize,

@@ -1,7 +1,8 @@
 //! `camreg demo`: the whole job on a simulated head, scored against the truth.
 //!
 //! Simulate an RGB-D capture of a supine head on a table from 20 robot poses on two arcs →
-//! reconstruct (depth fusion in the base frame) → register the CT skin to it (table removal,
+//! reconstruct (depth fusion in the base frame) → extract the skin of the synthesised CT volume →
+//! register it (table removal,
 //! mark-free global search, point-to-plane ICP) → TRE at 13 internal targets and SRE, with the
 //! TRE computed from `truth.json`, never from the registration's own estimate.
 
@@ -25,8 +26,8 @@ pub const EXAMPLE: &str = "Example:
   camreg demo                    # writes camreg-demo/
   camreg demo --out run1 --seed 7
 
-Leaves the capture (manifest.json, rgb/, depth/), truth.json, targets_ct.csv, ct_skin.ply,
-head.ply (the reconstruction) and result.json (\"T_base_ct\") in the folder, so anyone can
+Leaves the capture (manifest.json, rgb/, depth/), truth.json, targets_ct.csv, ct.nii.gz (the
+synthesised CT), ct_skin.ply (the true surface), head.ply (the reconstruction) and result.json (\"T_base_ct\") in the folder, so anyone can
 re-score it. Exit code 1 when TRE ≥ 1.5 mm or the verdict is not ok.";
 
 #[derive(Debug, Args)]
@@ -44,6 +45,7 @@ pub struct DemoArgs {
 pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     for f in [
         "manifest.json",
+        "ct.nii.gz",
         "truth.json",
         "targets_ct.csv",
         "ct_skin.ply",
@@ -72,10 +74,14 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     rows.push(("reconstruct", t.elapsed().as_secs_f64()));
     pb.inc(1);
 
+    // the CT as a user would have it: the volume file, its skin extracted at −500 HU
+    let t = Instant::now();
+    let skin = super::register::ct_skin(&a.out.join("ct.nii.gz"), -500.0)?;
+    rows.push(("CT skin", t.elapsed().as_secs_f64()));
     let t = Instant::now();
     let reg = register_head(
         &cloud,
-        &truth.head_ct,
+        &skin,
         &PipelineParams {
             seed: a.seed,
             ..Default::default()

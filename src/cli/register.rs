@@ -42,7 +42,7 @@ pub struct RegisterArgs {
     #[arg(long)]
     ct: PathBuf,
     /// Skin iso-level for a CT volume (HU).
-    #[arg(long, default_value_t = -400.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = -500.0, allow_negative_numbers = true)]
     skin_threshold: f32,
     /// Targets in CT (CSV, LPS unless its header says RAS, or Slicer .mrk.json): also written
     /// mapped into base.

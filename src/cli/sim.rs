@@ -18,9 +18,9 @@ pub const SIMULATE_EXAMPLE: &str = "Example:
   camreg reconstruct sim1 --out sim1/head.ply
 
 Writes a capture folder (manifest.json, rgb/, depth/), truth.json (\"T_base_ct\",
-\"T_flange_cam\", \"targets_base\"), targets_ct.csv (LPS) and ct_skin.ply (the head surface in CT).
-Today: a supine head on a table; the CT volume, the drawn mark, clutter and the other patient
-positions come with the registration work.";
+\"T_flange_cam\", \"targets_base\"), targets_ct.csv (LPS), ct_skin.ply (the head surface in CT) and
+ct.nii.gz (a CT synthesised from it). Today: a supine head on a table; the drawn mark, clutter and
+the other patient positions come with the registration work.";
 
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
@@ -54,6 +54,7 @@ pub fn simulate(a: SimulateArgs, g: &Global) -> Result<i32> {
     };
     for f in [
         "manifest.json",
+        "ct.nii.gz",
         "truth.json",
         "targets_ct.csv",
         "ct_skin.ply",

@@ -4,6 +4,7 @@
 
 pub mod metaimage;
 pub mod nifti;
+pub mod nifti_write;
 pub mod nrrd;
 pub mod skin;
 

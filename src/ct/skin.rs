@@ -19,7 +19,7 @@ type Offset = (i64, i64, i64);
 /// Skin extraction parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SkinParams {
-    /// Iso-level between air and skin (HU for CT; −400 HU sits between air and soft tissue).
+    /// Iso-level between air and skin (HU for CT; −500 HU is midway between air and soft tissue).
     pub threshold: f32,
     /// Taubin smoothing iterations (λ = 0.5, μ = −0.53): smooths without shrinking.
     pub smoothing_iterations: usize,
@@ -28,7 +28,7 @@ pub struct SkinParams {
 impl Default for SkinParams {
     fn default() -> Self {
         SkinParams {
-            threshold: -400.0,
+            threshold: -500.0,
             smoothing_iterations: 10,
         }
     }

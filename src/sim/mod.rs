@@ -1,6 +1,7 @@
 //! Simulated scenes with known truth. So far: the bundled head surface and surface-registration
 //! cases (CT skin, an intra-operative cloud with table and outliers, the true transform).
 
+pub mod ct;
 pub mod head;
 pub mod rgbd;
 pub mod surface_case;

@@ -42,6 +42,8 @@ pub struct RgbdParams {
     /// Error of the hand-eye transform written to the manifest: a fixed offset of this size.
     pub hand_eye_error_mm: f64,
     pub hand_eye_error_deg: f64,
+    /// Voxel size of the synthesised CT volume (mm).
+    pub ct_spacing_mm: [f64; 3],
     /// Write depth images (an RGB-D capture); without, an RGB-only capture.
     pub depth: bool,
     pub seed: u64,
@@ -61,6 +63,7 @@ impl Default for RgbdParams {
             robot_noise_deg: 0.02,
             hand_eye_error_mm: 0.3,
             hand_eye_error_deg: 0.05,
+            ct_spacing_mm: [1.0, 1.0, 1.5],
             depth: true,
             seed: 1,
         }
@@ -355,7 +358,8 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
 
 impl RgbdTruth {
     /// Writes `truth.json` (`T_base_ct`, `T_flange_cam`, `targets_base`, the noise settings),
-    /// `targets_ct.csv` (LPS) and `ct_skin.ply` (the head surface in CT) into `dir`.
+    /// `targets_ct.csv` (LPS), `ct_skin.ply` (the true head surface in CT) and `ct.nii.gz` (a CT
+    /// synthesised from it, see [`crate::sim::ct`]) into `dir`.
     pub fn write(&self, dir: &Path, p: &RgbdParams, force: bool) -> Result<()> {
         use crate::io::json::iso_rows;
         let targets_base: Vec<[f64; 3]> = self
@@ -379,6 +383,7 @@ impl RgbdTruth {
                 "hand_eye_error_mm": p.hand_eye_error_mm,
                 "hand_eye_error_deg": p.hand_eye_error_deg,
             },
+            "ct_spacing_mm": p.ct_spacing_mm,
             "seed": p.seed,
             "units": "mm",
         });
@@ -395,7 +400,9 @@ impl RgbdTruth {
                 ascii: false,
                 force,
             },
-        )
+        )?;
+        let ct = super::ct::synthesize_ct(&self.head_ct, p.ct_spacing_mm)?;
+        crate::ct::nifti_write::write(&dir.join("ct.nii.gz"), &ct, force)
     }
 }
 
