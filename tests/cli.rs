@@ -572,3 +572,118 @@ fn register_without_a_head_is_not_a_confident_answer() {
         assert_ne!(read_json(&out)["verdict"], "ok");
     }
 }
+
+#[test]
+fn capture_imports_the_kuka_set_and_presets_are_planned() {
+    let Some(data) = std::env::var_os("CAMREG_SHARED_DATA")
+        .map(std::path::PathBuf::from)
+        .or_else(|| Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data")))
+        .filter(|p| p.is_dir())
+    else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "shared data missing under CI"
+        );
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let kuka = data.join("handeye-kuka2-real");
+    // the OpenCV cross-check intrinsics from SOURCES.md §2c
+    let cam = d.join("camera.json");
+    std::fs::write(&cam, r#"{"width":1920,"height":1200,"fx":1056.4,"fy":1056.5,"cx":958.7,"cy":586.9,"distortion":[-0.131,0.099,0.0001,0.0003,-0.049]}"#).unwrap();
+    let out = d.join("cap");
+    let imgs = kuka.join("images");
+    let poses = kuka.join("RobotPosesVec.txt");
+    let o = camreg(&[
+        "capture",
+        "--backend",
+        "files",
+        "--images",
+        s(&imgs),
+        "--poses",
+        s(&poses),
+        "--pose-unit",
+        "m",
+        "--camera",
+        s(&cam),
+        "--out",
+        s(&out),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let cap = camreg::capture::Capture::open(&out).unwrap();
+    assert_eq!(cap.manifest.frames.len(), 28);
+    // metres became mm: the first pose's translation is (−567.4, 1129.8, 606.3) mm
+    let t = cap.base_from_flange[0].iso().translation.vector;
+    assert!(
+        (t - nalgebra::Vector3::new(-567.412354, 1129.812866, 606.329834)).norm() < 1e-3,
+        "{t}"
+    );
+    // a pose file with a line short of 16 numbers names the line
+    let bad = d.join("bad.txt");
+    std::fs::write(&bad, "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n1 2 3\n").unwrap();
+    let o = camreg(&[
+        "capture",
+        "--backend",
+        "files",
+        "--images",
+        s(&imgs),
+        "--poses",
+        s(&bad),
+        "--camera",
+        s(&cam),
+        "--out",
+        s(&d.join("cap2")),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("line 2"), "{}", stderr(&o));
+
+    // presets: camera poses look at the head centre from the requested distance
+    let he = d.join("he.json");
+    std::fs::write(
+        &he,
+        r#"{"T_flange_cam": [[0,-1,0,10],[1,0,0,-50],[0,0,1,90],[0,0,0,1]]}"#,
+    )
+    .unwrap();
+    let pre = d.join("presets.json");
+    let o = camreg(&[
+        "presets",
+        "--head-centre",
+        "600,0,100",
+        "--hand-eye",
+        s(&he),
+        "--out",
+        s(&pre),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let p = read_json(&pre);
+    let list = p["presets"].as_array().unwrap();
+    assert!(!list.is_empty());
+    for q in list {
+        let c = camreg::io::json::iso_from_value(&q["T_base_cam"], "cam").unwrap();
+        let f = camreg::io::json::iso_from_value(&q["T_base_flange"], "flange").unwrap();
+        let x = camreg::io::json::iso_from_value(&p["T_flange_cam"], "x").unwrap();
+        assert!(camreg::metrics::pose_error(&(f * x), &c).translation_mm < 1e-6);
+        let eye = c.translation.vector;
+        let axis = c.rotation * nalgebra::Vector3::z();
+        let to_head = nalgebra::Vector3::new(600.0, 0.0, 100.0) - eye;
+        assert!(
+            (to_head.norm() - 350.0).abs() < 1e-6 && axis.dot(&to_head.normalize()) > 1.0 - 1e-9
+        );
+    }
+    // an unreachable head is refused
+    let o = camreg(&[
+        "presets",
+        "--head-centre",
+        "5000,0,100",
+        "--hand-eye",
+        s(&he),
+        "--out",
+        s(&d.join("p2.json")),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}

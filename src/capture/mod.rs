@@ -7,6 +7,8 @@
 //! depth/000.png   16-bit depth, `depth_unit_mm` per count, 0 = no measurement (RGB-D only)
 //! ```
 
+pub mod import;
 pub mod manifest;
+pub mod plan;
 
 pub use manifest::{Capture, Frame, Manifest, Provenance, FORMAT, FORMAT_VERSION};

@@ -1,6 +1,7 @@
 //! Command-line definitions: each option once, with its help; validated before work starts.
 
 mod align;
+mod capture;
 mod case;
 mod cloud;
 mod ct;
@@ -50,6 +51,11 @@ pub enum Command {
     /// Register the CT skin to the intra-operative head surface (T_base_ct with a quality report).
     #[command(after_help = register::EXAMPLE)]
     Register(register::RegisterArgs),
+    /// Import a folder of images and robot poses into a capture folder.
+    #[command(after_help = capture::CAPTURE_EXAMPLE)]
+    Capture(capture::CaptureArgs),
+    /// Plan capture poses on two arcs around the head (a presets file the robot side can play).
+    Presets(capture::PresetsArgs),
     /// Simulate a capture of a head whose truth is known (RGB or RGB-D).
     #[command(after_help = sim::SIMULATE_EXAMPLE)]
     Simulate(sim::SimulateArgs),
@@ -125,6 +131,8 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),
         Command::Register(a) => register::run(a, &cli.global),
+        Command::Capture(a) => capture::capture(a),
+        Command::Presets(a) => capture::presets(a),
         Command::Simulate(a) => sim::simulate(a, &cli.global),
         Command::Reconstruct(a) => sim::reconstruct(a, &cli.global),
     }

@@ -8,7 +8,7 @@
 use std::fmt;
 use std::marker::PhantomData;
 
-use nalgebra::{Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Matrix3, Matrix4, Translation3, UnitQuaternion};
 
 use super::{Iso3, Point3, Vector3};
 use crate::{Error, Result};
@@ -196,7 +196,7 @@ pub fn iso_from_matrix(m: &Matrix4<f64>, what: &str) -> Result<Iso3> {
             ),
         ));
     }
-    let rot = Rotation3::from_matrix_eps(&r, 1e-12, 100, Rotation3::identity());
+    let rot = super::rotation::nearest_rotation(&r);
     let t = Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
     Ok(Iso3::from_parts(
         Translation3::from(t),
@@ -235,6 +235,24 @@ mod tests {
         );
         let back = Pose::<Ct, Base>::from_rows(&t.to_rows(), "t").unwrap();
         assert!((back.to_matrix() - t.to_matrix()).abs().max() < 1e-12);
+        // large rotations survive exactly too (a half turn and a quarter turn)
+        for rows in [
+            [
+                [-1.0, 0.0, 0.0, 1.0],
+                [0.0, -1.0, 0.0, 2.0],
+                [0.0, 0.0, 1.0, 3.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+            [
+                [0.0, -1.0, 0.0, 10.0],
+                [1.0, 0.0, 0.0, -50.0],
+                [0.0, 0.0, 1.0, 90.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+        ] {
+            let p = Pose::<Ct, Base>::from_rows(&rows, "t").unwrap();
+            assert!((p.to_matrix() - matrix_from_rows(&rows)).abs().max() < 1e-12);
+        }
 
         let mut bad = t.to_rows();
         bad[0][0] = f64::NAN;
