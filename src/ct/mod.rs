@@ -29,6 +29,36 @@ pub struct Volume {
 }
 
 impl Volume {
+    /// A volume from an index → LPS affine `p = m · ijk + origin`: the spacing is the length of
+    /// each column of `m`, the direction its unit columns. Errors on a zero column.
+    pub fn from_affine(
+        dims: [usize; 3],
+        m: &Matrix3<f64>,
+        origin_lps: Point3,
+        data: Vec<f32>,
+        what: &str,
+    ) -> Result<Volume> {
+        let spacing_mm = [m.column(0).norm(), m.column(1).norm(), m.column(2).norm()];
+        if spacing_mm.iter().any(|s| s.is_nan() || *s <= 0.0) {
+            return Err(Error::invalid(
+                what,
+                "the index-to-patient affine has a zero axis",
+            ));
+        }
+        let direction = Matrix3::from_columns(&[
+            m.column(0) / spacing_mm[0],
+            m.column(1) / spacing_mm[1],
+            m.column(2) / spacing_mm[2],
+        ]);
+        Ok(Volume {
+            dims,
+            spacing_mm,
+            origin_lps,
+            direction,
+            data,
+        })
+    }
+
     /// Checks sizes, spacing and direction; `what` names the volume in errors.
     pub fn validate(&self, what: &str) -> Result<()> {
         let n: usize = self.dims.iter().product();

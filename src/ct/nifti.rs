@@ -143,20 +143,5 @@ pub fn read(path: &Path) -> Result<Volume> {
     let flip = Matrix3::from_diagonal(&Vector3::new(-1.0, -1.0, 1.0));
     let m = flip * m_ras;
     let o = flip * o_ras;
-    let spacing = [m.column(0).norm(), m.column(1).norm(), m.column(2).norm()];
-    if spacing.iter().any(|s| *s <= 0.0) {
-        return Err(fe("the affine has a zero column".into()));
-    }
-    let direction = Matrix3::from_columns(&[
-        m.column(0) / spacing[0],
-        m.column(1) / spacing[1],
-        m.column(2) / spacing[2],
-    ]);
-    Ok(Volume {
-        dims,
-        spacing_mm: spacing,
-        origin_lps: Point3::from(o),
-        direction,
-        data,
-    })
+    Volume::from_affine(dims, &m, Point3::from(o), data, &path.display().to_string())
 }

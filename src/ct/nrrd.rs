@@ -204,22 +204,13 @@ pub fn read(path: &Path) -> Result<Volume> {
             }
         })
         .collect();
-    let spacing = [m.column(0).norm(), m.column(1).norm(), m.column(2).norm()];
-    if spacing.iter().any(|s| *s <= 0.0) {
-        return Err(fe("a space direction is zero".into()));
-    }
-    let direction = Matrix3::from_columns(&[
-        m.column(0) / spacing[0],
-        m.column(1) / spacing[1],
-        m.column(2) / spacing[2],
-    ]);
-    Ok(Volume {
-        dims: [sizes[0], sizes[1], sizes[2]],
-        spacing_mm: spacing,
-        origin_lps: Point3::from(o),
-        direction,
-        data: values,
-    })
+    Volume::from_affine(
+        [sizes[0], sizes[1], sizes[2]],
+        &m,
+        Point3::from(o),
+        values,
+        &path.display().to_string(),
+    )
 }
 
 #[cfg(test)]
