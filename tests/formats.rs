@@ -32,6 +32,19 @@ fn rich_cloud() -> PointCloud {
     }
 }
 
+/// Writes a cloud to a new file, ASCII or binary.
+fn write_new(p: &Path, c: &PointCloud, ascii: bool) {
+    write_cloud(
+        p,
+        c,
+        WriteOptions {
+            ascii,
+            force: false,
+        },
+    )
+    .unwrap();
+}
+
 fn assert_same(a: &PointCloud, b: &PointCloud) {
     assert_eq!(a.len(), b.len());
     for (p, q) in a.points.iter().zip(&b.points) {
@@ -50,15 +63,7 @@ fn ply_round_trips_ascii_and_binary_with_all_attributes() {
     let c = rich_cloud();
     for ascii in [false, true] {
         let p = dir.path().join(format!("c{ascii}.ply"));
-        write_cloud(
-            &p,
-            &c,
-            WriteOptions {
-                ascii,
-                force: false,
-            },
-        )
-        .unwrap();
+        write_new(&p, &c, ascii);
         let back = read_cloud(&p, Unit::Mm).unwrap();
         assert_same(&c, &back);
         let conf = back.scalar("confidence").unwrap();
@@ -116,15 +121,7 @@ fn pcd_round_trips_and_reads_open3d_binary() {
     };
     for ascii in [false, true] {
         let p = dir.path().join(format!("c{ascii}.pcd"));
-        write_cloud(
-            &p,
-            &c,
-            WriteOptions {
-                ascii,
-                force: false,
-            },
-        )
-        .unwrap();
+        write_new(&p, &c, ascii);
         assert_same(&c, &read_cloud(&p, Unit::Mm).unwrap());
     }
     let Some(data) = common::shared_data() else {

@@ -164,8 +164,8 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
     let source = super::read_cloud(&a.source, su)?;
     source.require_points(&a.source.display().to_string(), 1)?;
     let used = match a.voxel_mm {
-        Some(v) => leaf_centroids(&source, v)?,
-        None => source.clone(),
+        Some(v) => std::borrow::Cow::Owned(leaf_centroids(&source, v)?),
+        None => std::borrow::Cow::Borrowed(&source),
     };
     let surface = io::read_surface(&a.target, tu)
         .with_context(|| format!("reading {}", a.target.display()))?;

@@ -120,6 +120,14 @@ impl Volume {
         Some(lerp(plane(z), plane(z + 1), tz))
     }
 
+    /// Linear index of voxel `(x, y, z)` given as signed coordinates; `None` outside the grid
+    /// (so callers can treat the outside as padding).
+    pub fn voxel(&self, x: i64, y: i64, z: i64) -> Option<usize> {
+        let [nx, ny, nz] = self.dims;
+        (x >= 0 && y >= 0 && z >= 0 && (x as usize) < nx && (y as usize) < ny && (z as usize) < nz)
+            .then(|| x as usize + nx * (y as usize + ny * z as usize))
+    }
+
     /// Value of voxel `(x, y, z)`.
     pub fn at(&self, x: usize, y: usize, z: usize) -> f32 {
         self.data[x + self.dims[0] * (y + self.dims[1] * z)]

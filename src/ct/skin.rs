@@ -38,7 +38,6 @@ impl Default for SkinParams {
 pub fn skin_surface(volume: &Volume, p: &SkinParams) -> Result<TriangleMesh> {
     volume.validate("volume")?;
     let [nx, ny, nz] = volume.dims;
-    let idx = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
     let inside: Vec<bool> = volume.data.iter().map(|&v| v > p.threshold).collect();
     let mask = largest_component(&inside, volume.dims);
     let count = mask.iter().filter(|&&m| m).count();
@@ -53,26 +52,12 @@ pub fn skin_surface(volume: &Volume, p: &SkinParams) -> Result<TriangleMesh> {
     }
     let mask = fill_holes(&mask, volume.dims);
     // padded occupancy: outside the volume is air, so the surface closes
-    let occ = |x: i64, y: i64, z: i64| -> bool {
-        x >= 0
-            && y >= 0
-            && z >= 0
-            && (x as usize) < nx
-            && (y as usize) < ny
-            && (z as usize) < nz
-            && mask[idx(x as usize, y as usize, z as usize)]
-    };
+    let occ = |x: i64, y: i64, z: i64| volume.voxel(x, y, z).is_some_and(|i| mask[i]);
     let val = |x: i64, y: i64, z: i64| -> f32 {
-        if x >= 0 && y >= 0 && z >= 0 && (x as usize) < nx && (y as usize) < ny && (z as usize) < nz
-        {
-            let v = volume.data[idx(x as usize, y as usize, z as usize)];
-            if mask[idx(x as usize, y as usize, z as usize)] {
-                v.max(p.threshold + 1e-3)
-            } else {
-                v.min(p.threshold)
-            }
-        } else {
-            f32::MIN
+        match volume.voxel(x, y, z) {
+            Some(i) if mask[i] => volume.data[i].max(p.threshold + 1e-3),
+            Some(i) => volume.data[i].min(p.threshold),
+            None => f32::MIN,
         }
     };
     // cells are indexed by their lowest corner, from −1 to n−1 on each axis

@@ -77,14 +77,8 @@ pub fn synthesize_ct(head: &TriangleMesh, spacing_mm: [f64; 3]) -> Result<Volume
                     ]
                     .iter()
                     .any(|&(a, b, d)| {
-                        let (x, y, z) = (i as i64 + a, j as i64 + b, k as i64 + d);
-                        x >= 0
-                            && y >= 0
-                            && z >= 0
-                            && (x as usize) < nx
-                            && (y as usize) < ny
-                            && (z as usize) < nz
-                            && inside(x as usize, y as usize, z as usize) != me
+                        v.voxel(i as i64 + a, j as i64 + b, k as i64 + d)
+                            .is_some_and(|n| inside_cols[n % (nx * ny)][n / (nx * ny)] != me)
                     });
                     if !boundary {
                         return if me { 0.0 } else { -1000.0 };

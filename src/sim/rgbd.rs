@@ -214,10 +214,8 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
     // scene: head + table
     let mut scene = head_base.clone();
     let mut materials = vec![Material::Skin; scene.faces.len()];
-    let c = nalgebra::center(
-        &crate::cloud::bounds(&head_base.vertices).unwrap().0,
-        &crate::cloud::bounds(&head_base.vertices).unwrap().1,
-    );
+    let (hlo, hhi) = crate::cloud::bounds(&head_base.vertices).expect("validated");
+    let c = nalgebra::center(&hlo, &hhi);
     let v0 = scene.vertices.len() as u32;
     for (dx, dy) in [
         (-300.0, -300.0),
