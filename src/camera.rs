@@ -17,8 +17,8 @@ pub struct Intrinsics {
     pub fy: f64,
     pub cx: f64,
     pub cy: f64,
-    /// `[k1, k2, p1, p2, k3]`.
-    #[serde(default)]
+    /// `[k1, k2, p1, p2, k3]` (`dist` in a camera file).
+    #[serde(default, alias = "dist")]
     pub distortion: [f64; 5],
 }
 

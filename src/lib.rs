@@ -17,6 +17,7 @@
 //! Units are millimetres and radians everywhere inside. `T_a_b` (in code `a_from_b`) maps points
 //! in frame `b` into frame `a`: `p_a = T_a_b · p_b`.
 
+pub mod calib;
 pub mod camera;
 pub mod capture;
 pub mod cloud;

@@ -1,6 +1,7 @@
 //! Command-line definitions: each option once, with its help; validated before work starts.
 
 mod align;
+mod calibrate;
 mod capture;
 mod case;
 mod cloud;
@@ -61,6 +62,9 @@ pub enum Command {
     Simulate(sim::SimulateArgs),
     /// Reconstruct a capture folder into a cloud in the base frame (RGB-D fusion).
     Reconstruct(sim::ReconstructArgs),
+    /// Camera intrinsics, hand-eye, calibration poses, pivot and bracket calibration.
+    #[command(subcommand, after_help = calibrate::EXAMPLE)]
+    Calibrate(calibrate::CalibrateCommand),
     /// CT volumes: info, skin surface.
     #[command(subcommand)]
     Ct(ct::CtCommand),
@@ -127,6 +131,7 @@ pub fn run(cli: Cli) -> Result<i32> {
     match cli.command {
         Command::Align(a) => align::run(a, &cli.global),
         Command::Cloud(c) => cloud::run(c, &cli.global),
+        Command::Calibrate(c) => calibrate::run(c, &cli.global),
         Command::Ct(c) => ct::run(c),
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),

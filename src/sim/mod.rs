@@ -2,6 +2,7 @@
 //! cases (CT skin, an intra-operative cloud with table and outliers, the true transform).
 
 pub mod ct;
+pub mod handeye;
 pub mod head;
 pub mod rgbd;
 pub mod surface_case;

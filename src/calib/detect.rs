@@ -1,0 +1,438 @@
+//! Finding the board in an image: corners from the `calib-targets` detector, then checked
+//! against the board definition, labelled from the board's own origin, and refined.
+//!
+//! The detector labels a grid of its own (it once reported a 7×10 grid on a 9×6 board), so the
+//! labelled grid is matched to the definition here: a larger grid is cut to its one complete
+//! window of the board's size (or rejected when there is none or more than one), the labels are
+//! turned so the origin is the corner whose diagonal inner square is black — the same physical
+//! corner in every view when one side is odd and the other even — and each corner is refined to
+//! the saddle point by the gradient-orthogonality iteration (Förstner; OpenCV's `cornerSubPix`),
+//! written here because the detector's positions sit ~0.15 px from it.
+
+use std::collections::HashMap;
+
+use calib_targets::chessboard::ChessboardParams;
+use image::GrayImage;
+
+use super::board::{Board, BoardKind};
+use crate::geometry::Point3;
+use crate::{Error, Result};
+
+/// The board as seen in one image: corners in board order with their board-frame points.
+#[derive(Debug, Clone)]
+pub struct BoardView {
+    /// Pixel positions (OpenCV convention: pixel centres at integers).
+    pub image_px: Vec<[f64; 2]>,
+    /// The same corners in the board frame (mm).
+    pub board_mm: Vec<Point3>,
+    pub width: u32,
+    pub height: u32,
+    /// True when the board's symmetry leaves the origin corner undetermined.
+    pub origin_ambiguous: bool,
+    /// What was repaired in the detector's grid, if anything.
+    pub note: Option<String>,
+}
+
+/// Finds `board` in `img`; `what` names the image in errors.
+pub fn detect(img: &GrayImage, board: &Board, what: &str) -> Result<BoardView> {
+    if board.kind != BoardKind::Chessboard {
+        return Err(Error::invalid(
+            what,
+            "only chessboard detection is implemented; ChArUco boards are defined but not detected yet",
+        ));
+    }
+    let cfg = calib_targets::detect::default_chess_config();
+    let sweep = ChessboardParams::sweep_default();
+    let det = calib_targets::detect::detect_chessboard_best(img, &cfg, &sweep)
+        .map_err(|e| Error::invalid(what, format!("no chessboard found ({e})")))?;
+    let mut grid: HashMap<(i32, i32), [f64; 2]> = det
+        .corners
+        .iter()
+        .map(|c| {
+            (
+                (c.grid.u, c.grid.v),
+                [c.position.x as f64, c.position.y as f64],
+            )
+        })
+        .collect();
+    let cell = det.cell_size.map(f64::from).unwrap_or(20.0);
+    let found = grid_extent(&grid);
+    ensure_right_handed(&mut grid);
+    let (window, note) = complete_window(&grid, board, what)?;
+    let (labelled, origin_ambiguous) = orient(&window, board, img, what)?;
+    let half = (0.3 * cell).clamp(2.0, 11.0).round() as i32;
+    let mut image_px = Vec::with_capacity(board.corner_count());
+    let mut board_mm = Vec::with_capacity(board.corner_count());
+    for v in 0..board.rows() {
+        for u in 0..board.cols() {
+            let p = labelled[&(u as i32, v as i32)];
+            let q = refine_corner(img, p, half);
+            if (q[0] - p[0]).hypot(q[1] - p[1]) > 0.5 * cell {
+                return Err(Error::invalid(
+                    what,
+                    format!(
+                        "corner ({u}, {v}) at ({:.1}, {:.1}) px is not a saddle point",
+                        p[0], p[1]
+                    ),
+                ));
+            }
+            image_px.push(q);
+            board_mm.push(board.object_point(u, v));
+        }
+    }
+    let note = note.map(|n| format!("detector reported {}×{} corners; {n}", found.0, found.1));
+    if let Some(n) = &note {
+        tracing::warn!("{what}: {n}");
+    }
+    Ok(BoardView {
+        image_px,
+        board_mm,
+        width: img.width(),
+        height: img.height(),
+        origin_ambiguous,
+        note,
+    })
+}
+
+/// Reads each image and finds the board in it (in parallel; results in input order). An
+/// unreadable image is an error; an image without the board is reported in its slot.
+pub fn detect_files(
+    paths: &[std::path::PathBuf],
+    board: &Board,
+    progress: &indicatif::ProgressBar,
+) -> Result<Vec<Result<BoardView>>> {
+    use rayon::prelude::*;
+    paths
+        .par_iter()
+        .map(|p| {
+            let img = image::open(p)
+                .map_err(|e| Error::format(p, format!("cannot read the image: {e}")))?
+                .to_luma8();
+            let r = detect(&img, board, &p.display().to_string());
+            progress.inc(1);
+            Ok(r)
+        })
+        .collect()
+}
+
+type Grid = HashMap<(i32, i32), [f64; 2]>;
+
+fn grid_extent(grid: &Grid) -> (i32, i32) {
+    let nu = grid.keys().map(|k| k.0).max().unwrap_or(-1) + 1;
+    let nv = grid.keys().map(|k| k.1).max().unwrap_or(-1) + 1;
+    (nu, nv)
+}
+
+/// Makes the labels right-handed in the image (u → right, v → down, as a board seen from its
+/// front projects), transposing them otherwise.
+fn ensure_right_handed(grid: &mut Grid) {
+    let mut votes = 0i64;
+    for (&(u, v), p) in grid.iter() {
+        if let (Some(pu), Some(pv)) = (grid.get(&(u + 1, v)), grid.get(&(u, v + 1))) {
+            let (a, b) = ([pu[0] - p[0], pu[1] - p[1]], [pv[0] - p[0], pv[1] - p[1]]);
+            votes += if a[0] * b[1] - a[1] * b[0] > 0.0 {
+                1
+            } else {
+                -1
+            };
+        }
+    }
+    if votes < 0 {
+        *grid = grid.iter().map(|(&(u, v), &p)| ((v, u), p)).collect();
+    }
+}
+
+/// The window of the board's size (either way round) that the labelled grid fills best,
+/// re-based to (0, 0). A few corners the detector missed inside it (at most 5 %, at least one)
+/// are predicted from a homography of the others, to be refined like the rest; a window that is
+/// not unique, or misses more, is an error.
+fn complete_window(grid: &Grid, board: &Board, what: &str) -> Result<(Grid, Option<String>)> {
+    let (nu, nv) = grid_extent(grid);
+    let (c, r) = (board.cols() as i32, board.rows() as i32);
+    let mut sizes = vec![(c, r)];
+    if c != r {
+        sizes.push((r, c));
+    }
+    let mut windows = Vec::new();
+    for &(wu, wv) in &sizes {
+        for ou in 0..=(nu - wu).max(-1) {
+            for ov in 0..=(nv - wv).max(-1) {
+                let present = (0..wu)
+                    .flat_map(|a| (0..wv).map(move |b| (a, b)))
+                    .filter(|(a, b)| grid.contains_key(&(ou + a, ov + b)))
+                    .count();
+                windows.push((present, ou, ov, wu, wv));
+            }
+        }
+    }
+    let best = windows.iter().map(|w| w.0).max().unwrap_or(0);
+    let n = (c * r) as usize;
+    let allowed_missing = (n / 20).max(1);
+    let top: Vec<_> = windows.iter().filter(|w| w.0 == best).collect();
+    if best + allowed_missing < n {
+        return Err(Error::invalid(
+            what,
+            format!(
+                "the board is not fully in view: found {} labelled corners spanning {nu}×{nv}, \
+                 the board has {c}×{r} inner corners",
+                grid.len()
+            ),
+        ));
+    }
+    if top.len() > 1 {
+        return Err(Error::invalid(
+            what,
+            format!(
+                "the detector's {nu}×{nv} grid fits the {c}×{r} board in {} places: cannot tell which is the board",
+                top.len()
+            ),
+        ));
+    }
+    let &(present, ou, ov, wu, wv) = top[0];
+    let mut window: Grid = (0..wu)
+        .flat_map(|a| (0..wv).map(move |b| (a, b)))
+        .filter_map(|(a, b)| grid.get(&(ou + a, ov + b)).map(|p| ((a, b), *p)))
+        .collect();
+    let mut notes = Vec::new();
+    if present < n {
+        let (keys, px): (Vec<[f64; 2]>, Vec<[f64; 2]>) = window
+            .iter()
+            .map(|(&(a, b), p)| ([a as f64, b as f64], *p))
+            .unzip();
+        let h = super::intrinsics::homography(&keys, &px)
+            .map_err(|e| Error::invalid(what, format!("cannot repair the grid: {e}")))?;
+        for a in 0..wu {
+            for b in 0..wv {
+                if let std::collections::hash_map::Entry::Vacant(e) = window.entry((a, b)) {
+                    let q = h * nalgebra::Vector3::new(a as f64, b as f64, 1.0);
+                    e.insert([q.x / q.z, q.y / q.z]);
+                }
+            }
+        }
+        notes.push(format!(
+            "filled {} missed corner(s) from the grid",
+            n - present
+        ));
+    }
+    if grid.len() > present {
+        notes.push(format!(
+            "dropped {} corner(s) outside the board",
+            grid.len() - present
+        ));
+    }
+    Ok((window, (!notes.is_empty()).then(|| notes.join(", "))))
+}
+
+/// Relabels a complete window so that (0, 0) is the origin corner of the board frame and
+/// (u, v) run along (cols, rows), keeping the labels right-handed (rotations only).
+fn orient(window: &Grid, board: &Board, img: &GrayImage, what: &str) -> Result<(Grid, bool)> {
+    let (wu, wv) = grid_extent(window);
+    let (c, r) = (board.cols() as i32, board.rows() as i32);
+    // Each map takes window labels to board labels.
+    type Relabel = fn(i32, i32, i32, i32) -> (i32, i32);
+    let mut candidates: Vec<Relabel> = Vec::new();
+    if (wu, wv) == (c, r) {
+        candidates.push(|a, b, _, _| (a, b));
+        candidates.push(|a, b, c, r| (c - 1 - a, r - 1 - b));
+    }
+    if (wu, wv) == (r, c) {
+        candidates.push(|a, b, _, r| (b, r - 1 - a));
+        candidates.push(|a, b, c, _| (c - 1 - b, a));
+    }
+    let relabel = |f: Relabel| -> Grid {
+        window
+            .iter()
+            .map(|(&(a, b), &p)| (f(a, b, c, r), p))
+            .collect()
+    };
+    let mut black = Vec::new();
+    for &f in &candidates {
+        let g = relabel(f);
+        let dark = square_mean(img, &g, 0, 0);
+        let next = square_mean(img, &g, 1, 0);
+        match (dark, next) {
+            (Some(d), Some(n)) if d < n => black.push(g),
+            (Some(_), Some(_)) => {}
+            _ => {
+                return Err(Error::invalid(
+                    what,
+                    "board squares fall outside the image: cannot read their colours",
+                ))
+            }
+        }
+    }
+    let ambiguous = black.len() != 1;
+    match black.into_iter().next() {
+        Some(g) => Ok((g, ambiguous)),
+        None => Err(Error::invalid(
+            what,
+            "no labelling puts a black square at the origin: the board's squares do not read as a chessboard",
+        )),
+    }
+}
+
+/// Mean intensity inside inner square (i, j) (between corners (i, j) and (i+1, j+1)), sampled
+/// away from its edges.
+fn square_mean(img: &GrayImage, g: &Grid, i: i32, j: i32) -> Option<f64> {
+    let q = [
+        g.get(&(i, j))?,
+        g.get(&(i + 1, j))?,
+        g.get(&(i + 1, j + 1))?,
+        g.get(&(i, j + 1))?,
+    ];
+    let mut sum = 0.0;
+    let mut n = 0.0;
+    for s in [0.3, 0.5, 0.7] {
+        for t in [0.3, 0.5, 0.7] {
+            // Bilinear blend of the quad's corners.
+            let x = (1.0 - s) * (1.0 - t) * q[0][0]
+                + s * (1.0 - t) * q[1][0]
+                + s * t * q[2][0]
+                + (1.0 - s) * t * q[3][0];
+            let y = (1.0 - s) * (1.0 - t) * q[0][1]
+                + s * (1.0 - t) * q[1][1]
+                + s * t * q[2][1]
+                + (1.0 - s) * t * q[3][1];
+            sum += sample(img, x, y)?;
+            n += 1.0;
+        }
+    }
+    Some(sum / n)
+}
+
+/// Bilinear intensity at `(x, y)`; `None` outside the image.
+fn sample(img: &GrayImage, x: f64, y: f64) -> Option<f64> {
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    if !(x >= 0.0 && y >= 0.0 && x <= w - 1.0 && y <= h - 1.0) {
+        return None;
+    }
+    let (x0, y0) = (
+        x.floor().min(w - 2.0).max(0.0),
+        y.floor().min(h - 2.0).max(0.0),
+    );
+    let (fx, fy) = (x - x0, y - y0);
+    let px = |xx: f64, yy: f64| img.get_pixel(xx as u32, yy as u32)[0] as f64;
+    Some(
+        (1.0 - fx) * (1.0 - fy) * px(x0, y0)
+            + fx * (1.0 - fy) * px(x0 + 1.0, y0)
+            + (1.0 - fx) * fy * px(x0, y0 + 1.0)
+            + fx * fy * px(x0 + 1.0, y0 + 1.0),
+    )
+}
+
+/// Moves `p` to the point where every image gradient in a (2·half+1)² window is orthogonal to
+/// the line from the point to the pixel: the saddle of a chessboard corner.
+pub fn refine_corner(img: &GrayImage, p: [f64; 2], half: i32) -> [f64; 2] {
+    let mut q = p;
+    let sigma2 = (half as f64 * 0.6).powi(2).max(1.0);
+    for _ in 0..40 {
+        let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for dy in -half..=half {
+            for dx in -half..=half {
+                let (x, y) = (q[0] + dx as f64, q[1] + dy as f64);
+                let (Some(xl), Some(xr), Some(yu), Some(yd)) = (
+                    sample(img, x - 1.0, y),
+                    sample(img, x + 1.0, y),
+                    sample(img, x, y - 1.0),
+                    sample(img, x, y + 1.0),
+                ) else {
+                    continue;
+                };
+                let (gx, gy) = (0.5 * (xr - xl), 0.5 * (yd - yu));
+                let w = (-((dx * dx + dy * dy) as f64) / (2.0 * sigma2)).exp();
+                let (gxx, gxy, gyy) = (w * gx * gx, w * gx * gy, w * gy * gy);
+                a11 += gxx;
+                a12 += gxy;
+                a22 += gyy;
+                b1 += gxx * x + gxy * y;
+                b2 += gxy * x + gyy * y;
+            }
+        }
+        let det = a11 * a22 - a12 * a12;
+        if det.abs() < 1e-12 {
+            return q;
+        }
+        let n = [(a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det];
+        let step = (n[0] - q[0]).hypot(n[1] - q[1]);
+        q = n;
+        if step < 1e-3 {
+            break;
+        }
+    }
+    q
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A synthetic, anti-aliased chessboard image with a known affine map board → pixels.
+    fn render(board: &Board, origin: [f64; 2], ax: [f64; 2], ay: [f64; 2]) -> GrayImage {
+        let (w, h) = (400u32, 320u32);
+        let det = ax[0] * ay[1] - ax[1] * ay[0];
+        GrayImage::from_fn(w, h, |x, y| {
+            let mut acc = 0.0;
+            for sy in 0..4 {
+                for sx in 0..4 {
+                    let px = x as f64 + (sx as f64 + 0.5) / 4.0 - 0.5 - origin[0];
+                    let py = y as f64 + (sy as f64 + 0.5) / 4.0 - 0.5 - origin[1];
+                    // Invert the affine map to board squares.
+                    let u = (ay[1] * px - ay[0] * py) / det;
+                    let v = (-ax[1] * px + ax[0] * py) / det;
+                    let (i, j) = ((u + 1.0).floor() as i64, (v + 1.0).floor() as i64);
+                    let inside =
+                        i >= 0 && j >= 0 && i <= board.cols() as i64 && j <= board.rows() as i64;
+                    acc += if inside && (i + j) % 2 == 0 {
+                        20.0
+                    } else {
+                        230.0
+                    };
+                }
+            }
+            image::Luma([(acc / 16.0) as u8])
+        })
+    }
+
+    #[test]
+    fn finds_the_origin_and_refines_to_the_true_corners() {
+        let board = Board::chessboard(7, 4, 20.0).unwrap();
+        // Board turned by 180° and by 90° in the image: the origin must follow the black square.
+        for (ax, ay) in [
+            ([30.0, 3.0], [-3.0, 30.0]),
+            ([-30.0, -3.0], [3.0, -30.0]),
+            ([3.0, 30.0], [-30.0, 3.0]),
+        ] {
+            let origin = [
+                200.0 - 3.0 * ax[0] - 1.5 * ay[0] + 0.37,
+                160.0 - 3.0 * ax[1] - 1.5 * ay[1] - 0.21,
+            ];
+            let img = render(&board, origin, ax, ay);
+            let view = detect(&img, &board, "synthetic").unwrap();
+            assert!(!view.origin_ambiguous);
+            for (px, obj) in view.image_px.iter().zip(&view.board_mm) {
+                let (u, v) = (obj.x / 20.0, obj.y / 20.0);
+                let truth = [
+                    origin[0] + u * ax[0] + v * ay[0],
+                    origin[1] + u * ax[1] + v * ay[1],
+                ];
+                let err = (px[0] - truth[0]).hypot(px[1] - truth[1]);
+                assert!(err < 0.05, "corner ({u}, {v}) off by {err} px");
+            }
+        }
+    }
+
+    #[test]
+    fn a_blank_image_or_the_wrong_board_is_a_clear_error() {
+        let blank = GrayImage::from_pixel(200, 200, image::Luma([128]));
+        let board = Board::chessboard(7, 4, 20.0).unwrap();
+        let e = detect(&blank, &board, "blank.png").unwrap_err().to_string();
+        assert!(
+            e.contains("blank.png") && e.contains("no chessboard"),
+            "{e}"
+        );
+        let img = render(&board, [100.0, 100.0], [30.0, 0.0], [0.0, 30.0]);
+        let wrong = Board::chessboard(9, 6, 20.0).unwrap();
+        let e = detect(&img, &wrong, "img").unwrap_err().to_string();
+        assert!(e.contains("not fully in view"), "{e}");
+    }
+}

@@ -1,0 +1,781 @@
+//! Eye-in-hand calibration `A X = X B`: with flange poses `T_base_flange_i` and board poses
+//! `T_cam_target_i`, every pair of stations gives a flange motion `A = T_base_flange_i⁻¹ ·
+//! T_base_flange_j` and a camera motion `B = T_cam_target_i · T_cam_target_j⁻¹`, and
+//! `X = T_flange_cam`. Five classic solvers over all pairs (as OpenCV's `calibrateHandEye`),
+//! each reported with the residuals of `AX = XB` and how constant the implied `T_base_target`
+//! stays; then a refinement of `X` and `T_base_target` over the reprojection error of every
+//! board corner (robot–world–hand–eye), which is the one recommended when it improves.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, SMatrix, UnitQuaternion, Vector3, Vector4};
+use serde::Serialize;
+
+use super::detect::BoardView;
+use super::intrinsics::{d_pose, pose_plus};
+use super::lm::{self, Problem};
+use super::projection::{self, IntrinsicVector};
+use crate::camera::Intrinsics;
+use crate::geometry::rotation::{self, nearest_rotation};
+use crate::geometry::Iso3;
+use crate::{Error, Result};
+
+/// The classic solvers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Tsai & Lenz 1989: modified Rodrigues parameters, linear.
+    Tsai,
+    /// Park & Martin 1994: rotation logarithms, closed form.
+    Park,
+    /// Horaud & Dornaika 1995: unit quaternion, eigenvector.
+    Horaud,
+    /// Daniilidis 1999: dual quaternions, rotation and translation at once.
+    Daniilidis,
+    /// Andreff et al. 2001: Kronecker-product linear system.
+    Andreff,
+}
+
+impl Method {
+    pub const ALL: [Method; 5] = [
+        Method::Tsai,
+        Method::Park,
+        Method::Horaud,
+        Method::Daniilidis,
+        Method::Andreff,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Tsai => "tsai",
+            Method::Park => "park",
+            Method::Horaud => "horaud",
+            Method::Daniilidis => "daniilidis",
+            Method::Andreff => "andreff",
+        }
+    }
+}
+
+/// A pair of motions `(A, B)`.
+#[derive(Debug, Clone, Copy)]
+pub struct Motion {
+    pub a: Iso3,
+    pub b: Iso3,
+}
+
+/// All pairwise motions of the stations.
+pub fn motions(base_from_flange: &[Iso3], cam_from_target: &[Iso3]) -> Vec<Motion> {
+    let n = base_from_flange.len().min(cam_from_target.len());
+    let mut out = Vec::with_capacity(n * n.saturating_sub(1) / 2);
+    for i in 0..n {
+        for j in i + 1..n {
+            out.push(Motion {
+                a: base_from_flange[i].inverse() * base_from_flange[j],
+                b: cam_from_target[i] * cam_from_target[j].inverse(),
+            });
+        }
+    }
+    out
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+fn rot(m: &Iso3) -> Matrix3<f64> {
+    m.rotation.to_rotation_matrix().into_inner()
+}
+
+fn iso(r: &Matrix3<f64>, t: Vector3<f64>) -> Iso3 {
+    Iso3::from_parts(
+        nalgebra::Translation3::from(t),
+        UnitQuaternion::from_rotation_matrix(&nearest_rotation(r)),
+    )
+}
+
+/// Least-squares translation of `X` given its rotation: `(R_A − I) t = R_X t_B − t_A`.
+fn translation(ms: &[Motion], rx: &Matrix3<f64>) -> Result<Vector3<f64>> {
+    let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
+    for m in ms {
+        let c = rot(&m.a) - Matrix3::identity();
+        let d = rx * m.b.translation.vector - m.a.translation.vector;
+        ata += c.transpose() * c;
+        atb += c.transpose() * d;
+    }
+    ata.try_inverse()
+        .map(|inv| inv * atb)
+        .ok_or_else(|| degenerate("the flange rotations leave the translation of X undetermined"))
+}
+
+fn degenerate(message: &str) -> Error {
+    Error::Numerical {
+        what: "hand-eye calibration",
+        message: message.into(),
+    }
+}
+
+/// Solves `AX = XB` with one classic method.
+pub fn solve(ms: &[Motion], method: Method) -> Result<Iso3> {
+    if ms.len() < 2 {
+        return Err(degenerate("needs at least 3 stations (2 motions)"));
+    }
+    let rx = match method {
+        Method::Tsai => tsai_rotation(ms)?,
+        Method::Park => park_rotation(ms)?,
+        Method::Horaud => horaud_rotation(ms)?,
+        Method::Andreff => andreff_rotation(ms)?,
+        Method::Daniilidis => return checked_daniilidis(ms),
+    };
+    Ok(iso(&rx, translation(ms, &rx)?))
+}
+
+/// Mean rotation (rad) and translation (mm) residual of `AX = XB`.
+fn motion_residual(ms: &[Motion], x: &Iso3) -> (f64, f64) {
+    let (mut r, mut t) = (0.0, 0.0);
+    for m in ms {
+        let (l, rr) = (m.a * x, x * m.b);
+        r += l.rotation.angle_to(&rr.rotation);
+        t += (l.translation.vector - rr.translation.vector).norm();
+    }
+    (r / ms.len() as f64, t / ms.len() as f64)
+}
+
+/// Daniilidis, refused when it explains the motions clearly worse than Park–Martin does: its
+/// two-dimensional null space is fragile under noise and then lands degrees off without a sign.
+fn checked_daniilidis(ms: &[Motion]) -> Result<Iso3> {
+    let x = daniilidis(ms)?;
+    let park = solve(ms, Method::Park)?;
+    let (rd, td) = motion_residual(ms, &x);
+    let (rp, tp) = motion_residual(ms, &park);
+    if rd > 2.0 * rp + 1e-9 || td > 2.0 * tp + 1e-6 {
+        return Err(degenerate(&format!(
+            "Daniilidis: the dual-quaternion solution fits the motions {:.1}× worse in rotation and {:.1}× in \
+             translation than Park–Martin's: its null space is ill-conditioned on these data",
+            rd / rp.max(1e-300),
+            td / tp.max(1e-300)
+        )));
+    }
+    Ok(x)
+}
+
+fn tsai_rotation(ms: &[Motion]) -> Result<Matrix3<f64>> {
+    // P = 2 sin(θ/2) n; skew(P_A + P_B) P' = P_B − P_A, P_X = 2 P' / sqrt(1 + |P'|²).
+    let mrp = |q: &UnitQuaternion<f64>| {
+        let q = if q.w < 0.0 {
+            -q.into_inner()
+        } else {
+            q.into_inner()
+        };
+        2.0 * q.imag()
+    };
+    let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
+    for m in ms {
+        let (pa, pb) = (mrp(&m.a.rotation), mrp(&m.b.rotation));
+        let s = skew(&(pa + pb));
+        ata += s.transpose() * s;
+        atb += s.transpose() * (pb - pa);
+    }
+    let p1 = ata
+        .try_inverse()
+        .ok_or_else(|| degenerate("the motions rotate about parallel axes only"))?
+        * atb;
+    let px = 2.0 * p1 / (1.0 + p1.norm_squared()).sqrt();
+    let n2 = px.norm_squared();
+    Ok((1.0 - n2 / 2.0) * Matrix3::identity()
+        + 0.5 * (px * px.transpose() + (4.0 - n2).max(0.0).sqrt() * skew(&px)))
+}
+
+fn park_rotation(ms: &[Motion]) -> Result<Matrix3<f64>> {
+    let mut m = Matrix3::zeros();
+    for mo in ms {
+        let (a, b) = (mo.a.rotation.scaled_axis(), mo.b.rotation.scaled_axis());
+        m += b * a.transpose();
+    }
+    // R = (MᵀM)^(-1/2) Mᵀ.
+    let e = (m.transpose() * m).symmetric_eigen();
+    if e.eigenvalues.min() <= 1e-12 * e.eigenvalues.max().max(1e-300) {
+        return Err(degenerate("the motions rotate about parallel axes only"));
+    }
+    let inv_sqrt = e.eigenvectors
+        * Matrix3::from_diagonal(&e.eigenvalues.map(|l| 1.0 / l.sqrt()))
+        * e.eigenvectors.transpose();
+    Ok(inv_sqrt * m.transpose())
+}
+
+/// Left and right quaternion-product matrices (w, x, y, z): q ∘ p = L(q) p = R(p) q.
+fn quat_lr(q: &UnitQuaternion<f64>) -> (Matrix4<f64>, Matrix4<f64>) {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    let l = Matrix4::new(w, -x, -y, -z, x, w, -z, y, y, z, w, -x, z, -y, x, w);
+    let r = Matrix4::new(w, -x, -y, -z, x, w, z, -y, y, -z, w, x, z, y, -x, w);
+    (l, r)
+}
+
+fn positive(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    if q.w < 0.0 {
+        UnitQuaternion::new_unchecked(-q.into_inner())
+    } else {
+        *q
+    }
+}
+
+fn horaud_rotation(ms: &[Motion]) -> Result<Matrix3<f64>> {
+    // q_A ∘ q_X = q_X ∘ q_B  ⇔  (L(q_A) − R(q_B)) q_X = 0.
+    let mut s = Matrix4::zeros();
+    for m in ms {
+        let (la, _) = quat_lr(&positive(&m.a.rotation));
+        let (_, rb) = quat_lr(&positive(&m.b.rotation));
+        let d = la - rb;
+        s += d.transpose() * d;
+    }
+    let e = s.symmetric_eigen();
+    let mut idx: Vec<usize> = (0..4).collect();
+    idx.sort_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]));
+    if e.eigenvalues[idx[1]] <= 1e-9 * e.eigenvalues[idx[3]].max(1e-300) {
+        return Err(degenerate("the motions rotate about parallel axes only"));
+    }
+    let v = e.eigenvectors.column(idx[0]);
+    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[0], v[1], v[2], v[3]));
+    Ok(q.to_rotation_matrix().into_inner())
+}
+
+fn andreff_rotation(ms: &[Motion]) -> Result<Matrix3<f64>> {
+    // Row-major vec: vec(R_A R_X) = (R_A ⊗ I) vec R_X, vec(R_X R_B) = (I ⊗ R_Bᵀ) vec R_X.
+    let mut s = SMatrix::<f64, 9, 9>::zeros();
+    let id = Matrix3::identity();
+    for m in ms {
+        let k = rot(&m.a).kronecker(&id) - id.kronecker(&rot(&m.b).transpose());
+        s += k.transpose() * k;
+    }
+    let e = s.symmetric_eigen();
+    let mut idx: Vec<usize> = (0..9).collect();
+    idx.sort_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]));
+    if e.eigenvalues[idx[1]] <= 1e-9 * e.eigenvalues[idx[8]].max(1e-300) {
+        return Err(degenerate("the motions rotate about parallel axes only"));
+    }
+    let v = e.eigenvectors.column(idx[0]);
+    let mut r = Matrix3::new(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8]);
+    let det = r.determinant();
+    if det.abs() < 1e-12 {
+        return Err(degenerate(
+            "the Kronecker system has no rotation in its null space",
+        ));
+    }
+    r /= det.signum() * det.abs().cbrt();
+    Ok(r)
+}
+
+/// A dual quaternion (real q, dual q') of a rigid motion, with w ≥ 0.
+fn dual_quaternion(m: &Iso3) -> (Vector4<f64>, Vector4<f64>) {
+    let q = positive(&m.rotation);
+    let t = m.translation.vector;
+    let tq = nalgebra::Quaternion::new(0.0, t.x, t.y, t.z);
+    let d = tq * q.into_inner() * 0.5;
+    (
+        Vector4::new(q.w, q.i, q.j, q.k),
+        Vector4::new(d.w, d.i, d.j, d.k),
+    )
+}
+
+fn daniilidis(ms: &[Motion]) -> Result<Iso3> {
+    // Translations are scaled to about unit length so the dual parts weigh like the real ones
+    // (in mm, or over metres of travel, they swamp the rotation equations).
+    let scale = ms
+        .iter()
+        .map(|m| m.a.translation.vector.norm() + m.b.translation.vector.norm())
+        .sum::<f64>()
+        / (2 * ms.len()) as f64;
+    let scale = if scale > 0.0 { scale } else { 1.0 };
+    let scaled = |p: &Iso3| Iso3::from_parts((p.translation.vector / scale).into(), p.rotation);
+    let mut t = DMatrix::zeros(6 * ms.len(), 8);
+    for (k, m) in ms.iter().enumerate() {
+        let (qa, da) = dual_quaternion(&scaled(&m.a));
+        let (qb, db) = dual_quaternion(&scaled(&m.b));
+        let (a, ad) = (
+            qa.fixed_rows::<3>(1).into_owned(),
+            da.fixed_rows::<3>(1).into_owned(),
+        );
+        let (b, bd) = (
+            qb.fixed_rows::<3>(1).into_owned(),
+            db.fixed_rows::<3>(1).into_owned(),
+        );
+        let r = 6 * k;
+        let put =
+            |t: &mut DMatrix<f64>, row: usize, col: usize, v: &Vector3<f64>, s: &Matrix3<f64>| {
+                for i in 0..3 {
+                    t[(row + i, col)] = v[i];
+                    for j in 0..3 {
+                        t[(row + i, col + 1 + j)] = s[(i, j)];
+                    }
+                }
+            };
+        put(&mut t, r, 0, &(a - b), &skew(&(a + b)));
+        put(&mut t, r + 3, 0, &(ad - bd), &skew(&(ad + bd)));
+        put(&mut t, r + 3, 4, &(a - b), &skew(&(a + b)));
+    }
+    let svd = (t.transpose() * &t).symmetric_eigen();
+    let mut idx: Vec<usize> = (0..8).collect();
+    idx.sort_by(|&i, &j| svd.eigenvalues[i].total_cmp(&svd.eigenvalues[j]));
+    if svd.eigenvalues[idx[2]] <= 1e-9 * svd.eigenvalues[idx[7]].max(1e-300) {
+        return Err(degenerate("the motions rotate about parallel axes only"));
+    }
+    let (v7, v8) = (
+        svd.eigenvectors.column(idx[0]),
+        svd.eigenvectors.column(idx[1]),
+    );
+    let (u1, w1) = (v7.fixed_rows::<4>(0), v7.fixed_rows::<4>(4));
+    let (u2, w2) = (v8.fixed_rows::<4>(0), v8.fixed_rows::<4>(4));
+    // λ1 v7 + λ2 v8 with |q| = 1 and q·q' = 0: a quadratic in s = λ1 / λ2.
+    let (a, b, c) = (u1.dot(&w1), u1.dot(&w2) + u2.dot(&w1), u2.dot(&w2));
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return Err(degenerate(
+            "Daniilidis: no real solution (inconsistent motions)",
+        ));
+    }
+    // Candidate (λ1, λ2) directions: the roots in s, plus λ2 = 0 when the quadratic degenerates
+    // (its second root went to infinity). The right one puts the most weight on the real part.
+    let mut cands: Vec<(f64, f64)> = Vec::new();
+    cands.push((1.0, 0.0));
+    if a.abs() > 1e-12 * (b.abs() + c.abs()) {
+        for r in [
+            (-b + disc.sqrt()) / (2.0 * a),
+            (-b - disc.sqrt()) / (2.0 * a),
+        ] {
+            cands.push((r, 1.0));
+        }
+    } else if b.abs() > 1e-300 {
+        cands.push((-c / b, 1.0));
+    }
+    // Of the candidates, keep the one that satisfies AX = XB best: the textbook rule (largest
+    // real part) picks the wrong root on some noisy sets, as OpenCV's Daniilidis shows.
+    let to_x = |(l1, l2): (f64, f64)| -> Option<Iso3> {
+        let q = u1 * l1 + u2 * l2;
+        let k = 1.0 / q.norm();
+        if !k.is_finite() {
+            return None;
+        }
+        let d = (w1 * l1 + w2 * l2) * k;
+        let qn = nalgebra::Quaternion::new(q[0] * k, q[1] * k, q[2] * k, q[3] * k);
+        let dn = nalgebra::Quaternion::new(d[0], d[1], d[2], d[3]);
+        let tq = dn * qn.conjugate() * 2.0;
+        Some(Iso3::from_parts(
+            nalgebra::Translation3::new(tq.i * scale, tq.j * scale, tq.k * scale),
+            UnitQuaternion::from_quaternion(qn),
+        ))
+    };
+    let score = |x: &Iso3| {
+        ms.iter()
+            .map(|m| {
+                let (l, r) = (m.a * x, x * m.b);
+                l.rotation.angle_to(&r.rotation)
+                    + (l.translation.vector - r.translation.vector).norm() / scale
+            })
+            .sum::<f64>()
+    };
+    cands
+        .into_iter()
+        .filter_map(to_x)
+        .min_by(|x, y| score(x).total_cmp(&score(y)))
+        .ok_or_else(|| degenerate("Daniilidis: degenerate system"))
+}
+
+/// How well one `X` explains the data.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Residuals {
+    /// Mean angle between `R_A R_X` and `R_X R_B` over all motions (degrees).
+    pub rotation_deg: f64,
+    /// Mean ‖(R_A t_X + t_A) − (R_X t_B + t_X)‖ (mm).
+    pub translation_mm: f64,
+    /// RMS distance of each station's `T_base_target` origin from their mean (mm), and the RMS
+    /// angle from their mean rotation (degrees): 0 when `X` and the data agree.
+    pub base_target_spread_mm: f64,
+    pub base_target_spread_deg: f64,
+    /// Standard deviation of the `T_base_target` origins along base x, y, z (mm).
+    pub base_target_std_mm: [f64; 3],
+    /// RMS reprojection error of all corners with the mean `T_base_target` (px).
+    pub reprojection_px: f64,
+}
+
+/// The implied `T_base_target` of each station.
+pub fn base_from_target(
+    base_from_flange: &[Iso3],
+    cam_from_target: &[Iso3],
+    x: &Iso3,
+) -> Vec<Iso3> {
+    base_from_flange
+        .iter()
+        .zip(cam_from_target)
+        .map(|(f, c)| f * x * c)
+        .collect()
+}
+
+/// Mean of poses (Markley rotation average, mean translation).
+pub fn mean_pose(poses: &[Iso3]) -> Iso3 {
+    let n = poses.len().max(1) as f64;
+    let t = poses
+        .iter()
+        .map(|p| p.translation.vector)
+        .sum::<Vector3<f64>>()
+        / n;
+    let qs: Vec<UnitQuaternion<f64>> = poses.iter().map(|p| p.rotation).collect();
+    let q = rotation::average(&qs, None).unwrap_or_else(|_| UnitQuaternion::identity());
+    Iso3::from_parts(nalgebra::Translation3::from(t), q)
+}
+
+/// Residuals of `x` on the stations; the reprojection term needs the views and the camera.
+pub fn residuals(
+    base_from_flange: &[Iso3],
+    cam_from_target: &[Iso3],
+    x: &Iso3,
+    views: &[&BoardView],
+    camera: &Intrinsics,
+) -> Residuals {
+    let ms = motions(base_from_flange, cam_from_target);
+    let (mut rd, mut tm) = (0.0, 0.0);
+    for m in &ms {
+        let l = m.a * x;
+        let r = x * m.b;
+        rd += l.rotation.angle_to(&r.rotation);
+        tm += (l.translation.vector - r.translation.vector).norm();
+    }
+    let n = ms.len().max(1) as f64;
+    let z = base_from_target(base_from_flange, cam_from_target, x);
+    let zm = mean_pose(&z);
+    let k = z.len().max(1) as f64;
+    let spread_mm = (z
+        .iter()
+        .map(|p| (p.translation.vector - zm.translation.vector).norm_squared())
+        .sum::<f64>()
+        / k)
+        .sqrt();
+    let spread_rad = (z
+        .iter()
+        .map(|p| p.rotation.angle_to(&zm.rotation).powi(2))
+        .sum::<f64>()
+        / k)
+        .sqrt();
+    let std: [f64; 3] = std::array::from_fn(|a| {
+        (z.iter()
+            .map(|p| (p.translation.vector[a] - zm.translation.vector[a]).powi(2))
+            .sum::<f64>()
+            / k)
+            .sqrt()
+    });
+    Residuals {
+        rotation_deg: (rd / n).to_degrees(),
+        base_target_std_mm: std,
+        translation_mm: tm / n,
+        base_target_spread_mm: spread_mm,
+        base_target_spread_deg: spread_rad.to_degrees(),
+        reprojection_px: reprojection(base_from_flange, views, camera, x, &zm),
+    }
+}
+
+/// RMS reprojection error (px) of every corner under `X` and `T_base_target`.
+pub fn reprojection(
+    base_from_flange: &[Iso3],
+    views: &[&BoardView],
+    camera: &Intrinsics,
+    x: &Iso3,
+    z: &Iso3,
+) -> f64 {
+    let k = projection::to_vector(camera);
+    let (mut sum, mut n) = (0.0, 0usize);
+    let xi = x.inverse();
+    for (f, v) in base_from_flange.iter().zip(views) {
+        let c = xi * f.inverse() * z;
+        for (p, px) in v.board_mm.iter().zip(&v.image_px) {
+            match projection::project(&k, &(c * p)) {
+                Some(pr) => sum += (pr.pixel.x - px[0]).powi(2) + (pr.pixel.y - px[1]).powi(2),
+                None => return f64::INFINITY,
+            }
+            n += 1;
+        }
+    }
+    (sum / n.max(1) as f64).sqrt()
+}
+
+/// Joint refinement of `Y = T_cam_flange = X⁻¹` and `Z = T_base_target` over the corners,
+/// optionally with the intrinsics (a robot–world–hand–eye bundle adjustment).
+struct Refine<'a> {
+    base_from_flange: &'a [Iso3],
+    views: &'a [&'a BoardView],
+    intrinsics: bool,
+}
+
+type RefineState = (Iso3, Iso3, IntrinsicVector);
+
+impl Problem for Refine<'_> {
+    type State = RefineState;
+    fn dim(&self) -> usize {
+        if self.intrinsics {
+            21
+        } else {
+            12
+        }
+    }
+    fn cost(&self, s: &RefineState) -> f64 {
+        let (y, z, k) = s;
+        let mut sum = 0.0;
+        for (f, v) in self.base_from_flange.iter().zip(self.views) {
+            let c = y * f.inverse() * z;
+            for (p, px) in v.board_mm.iter().zip(&v.image_px) {
+                match projection::project(k, &(c * p)) {
+                    Some(pr) => sum += (pr.pixel.x - px[0]).powi(2) + (pr.pixel.y - px[1]).powi(2),
+                    None => return f64::INFINITY,
+                }
+            }
+        }
+        sum
+    }
+    fn normal_equations(&self, s: &RefineState) -> (f64, DMatrix<f64>, DVector<f64>) {
+        let (y, z, k) = s;
+        let n = self.dim();
+        let mut jtj = SMatrix::<f64, 21, 21>::zeros();
+        let mut jtr = SMatrix::<f64, 21, 1>::zeros();
+        let mut cost = 0.0;
+        for (f, v) in self.base_from_flange.iter().zip(self.views) {
+            let fi = f.inverse();
+            let rc = (y.rotation * fi.rotation).to_rotation_matrix().into_inner();
+            for (p, px) in v.board_mm.iter().zip(&v.image_px) {
+                let rzp = z.rotation * p.coords;
+                let p_base = rzp + z.translation.vector;
+                let q = fi * nalgebra::Point3::from(p_base);
+                let ryq = y.rotation * q.coords;
+                let p_cam = nalgebra::Point3::from(ryq + y.translation.vector);
+                let Some(pr) = projection::project(k, &p_cam) else {
+                    return (f64::INFINITY, DMatrix::identity(n, n), DVector::zeros(n));
+                };
+                let mut j = SMatrix::<f64, 2, 21>::zeros();
+                j.fixed_columns_mut::<6>(0)
+                    .copy_from(&(pr.d_point * d_pose(&ryq)));
+                j.fixed_columns_mut::<6>(6)
+                    .copy_from(&(pr.d_point * rc * d_pose(&rzp)));
+                if self.intrinsics {
+                    j.fixed_columns_mut::<9>(12).copy_from(&pr.d_intrinsics);
+                }
+                let r = nalgebra::Vector2::new(pr.pixel.x - px[0], pr.pixel.y - px[1]);
+                cost += r.norm_squared();
+                jtj += j.transpose() * j;
+                jtr += j.transpose() * r;
+            }
+        }
+        let jtj = DMatrix::from_fn(n, n, |r, c| jtj[(r, c)]);
+        let jtr = DVector::from_fn(n, |r, _| jtr[r]);
+        (cost, jtj, jtr)
+    }
+    fn plus(&self, s: &RefineState, d: &DVector<f64>) -> RefineState {
+        let mut k = s.2;
+        if self.intrinsics {
+            for (c, kc) in k.iter_mut().enumerate() {
+                *kc += d[12 + c];
+            }
+        }
+        (
+            pose_plus(&s.0, &d.as_slice()[0..6]),
+            pose_plus(&s.1, &d.as_slice()[6..12]),
+            k,
+        )
+    }
+}
+
+/// One solver's answer.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodResult {
+    #[serde(serialize_with = "crate::io::json::ser_iso", rename = "T_flange_cam")]
+    pub flange_from_cam: Iso3,
+    pub residuals: Residuals,
+}
+
+/// The outcome of a hand-eye calibration.
+#[derive(Debug, Clone, Serialize)]
+pub struct HandEyeResult {
+    /// The recommended `T_flange_cam` (mm).
+    #[serde(serialize_with = "crate::io::json::ser_iso", rename = "T_flange_cam")]
+    pub flange_from_cam: Iso3,
+    /// The board in the base frame that goes with it.
+    #[serde(serialize_with = "crate::io::json::ser_iso", rename = "T_base_target")]
+    pub base_from_target: Iso3,
+    pub recommended: String,
+    /// Each classic method, then `"refined"`.
+    pub methods: Vec<(String, std::result::Result<MethodResult, String>)>,
+    pub stations: usize,
+    pub diagnosis: super::plan::Diagnosis,
+    pub verdict: String,
+    pub warnings: Vec<String>,
+}
+
+/// Calibrates from the stations (flange pose and board view of each) and the camera.
+pub fn calibrate(
+    base_from_flange: &[Iso3],
+    views: &[&BoardView],
+    camera: &Intrinsics,
+) -> Result<HandEyeResult> {
+    if base_from_flange.len() != views.len() {
+        return Err(Error::invalid(
+            "hand-eye stations",
+            format!(
+                "{} robot poses for {} board views",
+                base_from_flange.len(),
+                views.len()
+            ),
+        ));
+    }
+    if views.len() < 3 {
+        return Err(Error::invalid(
+            "hand-eye stations",
+            format!(
+                "needs at least 3 stations with the board in view, got {}",
+                views.len()
+            ),
+        ));
+    }
+    let cam_from_target: Vec<Iso3> = views
+        .iter()
+        .enumerate()
+        .map(|(i, v)| super::pose::estimate_board_pose(v, camera, &format!("station {i}")))
+        .collect::<Result<_>>()?;
+    let diagnosis = super::plan::diagnose(base_from_flange);
+    if let Some(e) = &diagnosis.error {
+        return Err(Error::invalid("robot poses", e.clone()));
+    }
+    let mut warnings = diagnosis.warnings.clone();
+    let ms = motions(base_from_flange, &cam_from_target);
+    // The rotation angle of A and B must agree: a mismatch means the robot poses and images are
+    // paired wrongly, or a pose is in another convention.
+    let mut mismatch: Vec<f64> = ms
+        .iter()
+        .map(|m| {
+            (m.a.rotation.angle() - m.b.rotation.angle())
+                .abs()
+                .to_degrees()
+        })
+        .collect();
+    mismatch.sort_by(f64::total_cmp);
+    let median_mismatch = mismatch[mismatch.len() / 2];
+    if median_mismatch > 1.0 {
+        warnings.push(format!(
+            "the flange and camera motions rotate by different angles (median difference {median_mismatch:.2}°): \
+             are the robot poses paired with the right images, and are they T_base_flange (not inverted)?"
+        ));
+    }
+    let mut methods = Vec::new();
+    for m in Method::ALL {
+        let r = solve(&ms, m).map(|x| MethodResult {
+            residuals: residuals(base_from_flange, &cam_from_target, &x, views, camera),
+            flange_from_cam: x,
+        });
+        methods.push((m.name().to_string(), r.map_err(|e| e.to_string())));
+    }
+    // Start the refinement from the classic answer that reprojects best.
+    let best = methods
+        .iter()
+        .filter_map(|(n, r)| r.as_ref().ok().map(|r| (n.clone(), r.clone())))
+        .min_by(|a, b| {
+            a.1.residuals
+                .reprojection_px
+                .total_cmp(&b.1.residuals.reprojection_px)
+        })
+        .ok_or_else(|| degenerate("every solver failed"))?;
+    let x0 = best.1.flange_from_cam;
+    let z0 = mean_pose(&base_from_target(base_from_flange, &cam_from_target, &x0));
+    let problem = Refine {
+        base_from_flange,
+        views,
+        intrinsics: false,
+    };
+    let ((y, z, kr), report) = lm::solve(
+        &problem,
+        (x0.inverse(), z0, projection::to_vector(camera)),
+        100,
+        1e-12,
+    );
+    let x = y.inverse();
+    debug_assert_eq!(kr, projection::to_vector(camera));
+    let refined_rms = reprojection(base_from_flange, views, camera, &x, &z);
+    let mut res = residuals(base_from_flange, &cam_from_target, &x, views, camera);
+    res.reprojection_px = refined_rms;
+    let refined_ok = report.converged && refined_rms <= best.1.residuals.reprojection_px;
+    methods.push((
+        "refined".into(),
+        Ok(MethodResult {
+            flange_from_cam: x,
+            residuals: res,
+        }),
+    ));
+    let (recommended, x_rec, z_rec, rec_res) = if refined_ok {
+        ("refined".to_string(), x, z, res)
+    } else {
+        warnings.push("the reprojection refinement did not improve on the classic solvers".into());
+        (best.0.clone(), x0, z0, best.1.residuals)
+    };
+    // A solver far from the others is worth a word (OpenCV's Daniilidis fails silently).
+    for (n, r) in &methods {
+        if let Ok(r) = r {
+            let d = (r.flange_from_cam.translation.vector - x_rec.translation.vector).norm();
+            let a = r
+                .flange_from_cam
+                .rotation
+                .angle_to(&x_rec.rotation)
+                .to_degrees();
+            if d > 10.0 || a > 1.0 {
+                warnings.push(format!(
+                    "{n} disagrees with the recommended result by {d:.1} mm / {a:.2}°"
+                ));
+            }
+        }
+    }
+    // The spread allowed grows with the working distance (0.5 %, at least 2 mm).
+    let mut dist: Vec<f64> = cam_from_target
+        .iter()
+        .map(|c| c.translation.vector.norm())
+        .collect();
+    dist.sort_by(f64::total_cmp);
+    let spread_limit = (0.005 * dist[dist.len() / 2]).max(2.0);
+    let verdict = if rec_res.reprojection_px > 2.0 || rec_res.base_target_spread_mm > spread_limit {
+        "poor: the data do not agree with one rigid camera mount (check pose pairing, units and the camera model)"
+    } else if !warnings.is_empty() {
+        "ok with warnings"
+    } else {
+        "ok"
+    };
+    for w in &warnings {
+        tracing::warn!("{w}");
+    }
+    Ok(HandEyeResult {
+        flange_from_cam: x_rec,
+        base_from_target: z_rec,
+        recommended,
+        methods,
+        stations: views.len(),
+        diagnosis,
+        verdict: verdict.into(),
+        warnings,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_solver_is_exact_on_noise_free_stations() {
+        for seed in 0..5 {
+            let s = crate::sim::handeye::handeye_set(seed, 12, 0.0, 0.0);
+            let ms = motions(&s.base_from_flange, &s.cam_from_target);
+            for m in Method::ALL {
+                let x = solve(&ms, m).unwrap();
+                let dt = (x.translation.vector - s.flange_from_cam.translation.vector).norm();
+                let da = x.rotation.angle_to(&s.flange_from_cam.rotation);
+                assert!(
+                    dt < 1e-6 && da < 1e-9,
+                    "{m:?} seed {seed}: {dt} mm, {da} rad"
+                );
+            }
+            let z = mean_pose(&base_from_target(
+                &s.base_from_flange,
+                &s.cam_from_target,
+                &s.flange_from_cam,
+            ));
+            assert!((z.translation.vector - s.base_from_target.translation.vector).norm() < 1e-9);
+        }
+    }
+}

@@ -1,0 +1,462 @@
+//! `camreg calibrate`: board renderings, camera intrinsics, hand-eye, pose planning, the RGB-D
+//! bracket target and pivot calibration.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use serde_json::json;
+
+use camreg::calib::handeye;
+use camreg::calib::{self, Board, BoardView, IntrinsicsOptions};
+use camreg::camera::Intrinsics;
+use camreg::capture::import::read_pose_file;
+use camreg::capture::manifest::Capture;
+use camreg::geometry::pose::{Cam, Flange};
+use camreg::geometry::{Iso3, Point3, Pose};
+use camreg::io::{atomic_write, check_output, json as cjson, Unit};
+
+use super::Global;
+
+pub const EXAMPLE: &str = "Examples:
+  camreg calibrate board calib-targets/chessboard-9x6-25mm.toml --out board.svg
+  camreg calibrate intrinsics --board calib-targets/chessboard-9x6-25mm.toml \\
+      --images 'data/opencv-chessboard/left*.jpg' --out camera.json";
+
+#[derive(Debug, Subcommand)]
+pub enum CalibrateCommand {
+    /// Render a board definition as a printable SVG (1:1, mm).
+    Board(BoardArgs),
+    /// Camera intrinsics (Zhang + bundle adjustment) from board images.
+    Intrinsics(IntrinsicsArgs),
+    /// Eye-in-hand calibration T_flange_cam: five solvers compared, then refined.
+    HandEye(HandEyeArgs),
+    /// Propose calibration stations around a board, or diagnose a robot pose file.
+    Plan(PlanArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct HandEyeArgs {
+    /// Board images with robot poses; or give --capture instead.
+    #[arg(long, required_unless_present = "capture")]
+    board: Option<PathBuf>,
+    #[arg(long, num_args = 1..)]
+    images: Vec<String>,
+    /// Robot pose file: one row-major 4x4 T_base_flange per line, line i with image i.
+    #[arg(long, conflicts_with = "capture")]
+    robot_poses: Option<PathBuf>,
+    /// Unit of the robot pose translations.
+    #[arg(long, value_enum, default_value = "mm")]
+    pose_unit: Unit,
+    /// A capture folder of board images (its manifest gives the poses and the camera).
+    #[arg(long)]
+    capture: Option<PathBuf>,
+    /// Camera file (from `calibrate intrinsics`); without it the intrinsics are calibrated from
+    /// the same images first.
+    #[arg(long)]
+    camera: Option<PathBuf>,
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// Diagnose this robot pose file instead of planning.
+    #[arg(long)]
+    diagnose: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "mm")]
+    pose_unit: Unit,
+    /// Board pose in the base frame: a JSON file with "T_base_target" (mm).
+    #[arg(long, required_unless_present = "diagnose")]
+    board_pose: Option<PathBuf>,
+    /// Board definition (its centre is aimed at).
+    #[arg(long, required_unless_present = "diagnose")]
+    board: Option<PathBuf>,
+    /// Approximate hand-eye: a JSON file with "T_flange_cam" (identity when absent).
+    #[arg(long)]
+    hand_eye: Option<PathBuf>,
+    #[arg(long, default_value_t = 15)]
+    stations: usize,
+    #[arg(long, default_value_t = 400.0)]
+    distance_mm: f64,
+    #[arg(long, default_value_t = 30.0)]
+    cone_deg: f64,
+    #[arg(long, default_value_t = 1200.0)]
+    max_reach_mm: f64,
+    #[arg(long, short)]
+    out: Option<PathBuf>,
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct BoardArgs {
+    board: PathBuf,
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
+}
+
+/// Board images, given as paths or quoted glob patterns.
+#[derive(Debug, Args)]
+pub struct Images {
+    /// Board definition (calib-targets/*.toml).
+    #[arg(long)]
+    board: PathBuf,
+    /// Images (paths or glob patterns; taken in name order).
+    #[arg(long, num_args = 1.., required = true)]
+    images: Vec<String>,
+}
+
+#[derive(Debug, Args)]
+pub struct IntrinsicsArgs {
+    #[command(flatten)]
+    images: Images,
+    /// Keep fx = fy (OpenCV's CALIB_FIX_ASPECT_RATIO).
+    #[arg(long)]
+    fix_aspect_ratio: bool,
+    /// Do not estimate k3.
+    #[arg(long)]
+    no_k3: bool,
+    /// Do not estimate the tangential distortion p1, p2.
+    #[arg(long)]
+    no_tangential: bool,
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn run(c: CalibrateCommand, g: &Global) -> Result<i32> {
+    match c {
+        CalibrateCommand::Board(a) => board_svg(a),
+        CalibrateCommand::Intrinsics(a) => intrinsics(a, g),
+        CalibrateCommand::HandEye(a) => hand_eye(a, g),
+        CalibrateCommand::Plan(a) => plan(a),
+    }
+}
+
+fn board_svg(a: BoardArgs) -> Result<i32> {
+    let b = Board::read(&a.board)?;
+    let svg = b.to_svg();
+    atomic_write(&a.out, a.force, |w| {
+        std::io::Write::write_all(w, svg.as_bytes()).map_err(|e| camreg::Error::io(&a.out, e))
+    })?;
+    println!(
+        "wrote {} ({}×{} inner corners, {} mm squares)",
+        a.out.display(),
+        b.cols(),
+        b.rows(),
+        b.square_mm
+    );
+    Ok(0)
+}
+
+/// Expands the image arguments: globs in name order, plain paths as given.
+pub fn expand_images(args: &[String]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for a in args {
+        if a.contains(['*', '?', '[']) {
+            let mut m: Vec<PathBuf> = glob::glob(a)
+                .with_context(|| format!("bad glob pattern `{a}`"))?
+                .filter_map(|p| p.ok())
+                .collect();
+            if m.is_empty() {
+                bail!("no image matches `{a}`");
+            }
+            m.sort();
+            out.extend(m);
+        } else {
+            let p = PathBuf::from(a);
+            if !p.is_file() {
+                bail!("{}: no such image", p.display());
+            }
+            out.push(p);
+        }
+    }
+    Ok(out)
+}
+
+/// Detects the board in every image; images without it are reported and left out.
+pub fn detect_all(
+    board: &Path,
+    paths: &[PathBuf],
+    g: &Global,
+) -> Result<(Board, Vec<Option<BoardView>>)> {
+    let board = Board::read(board)?;
+    let pb = camreg::progress::bar(paths.len() as u64, "detecting", g.quiet);
+    let found = calib::detect::detect_files(paths, &board, &pb)?;
+    pb.finish_and_clear();
+    let mut views = Vec::new();
+    for (p, r) in paths.iter().zip(found) {
+        match r {
+            Ok(v) => views.push(Some(v)),
+            Err(e) => {
+                tracing::warn!("{}: skipped: {e}", p.display());
+                views.push(None);
+            }
+        }
+    }
+    let n = views.iter().flatten().count();
+    tracing::info!("board found in {n} of {} images", paths.len());
+    Ok((board, views))
+}
+
+fn name(p: &Path) -> String {
+    p.display().to_string()
+}
+
+fn intrinsics(a: IntrinsicsArgs, g: &Global) -> Result<i32> {
+    check_output(&a.out, a.force)?;
+    let paths = expand_images(&a.images.images)?;
+    let (_, views) = detect_all(&a.images.board, &paths, g)?;
+    let (names, views): (Vec<String>, Vec<BoardView>) = paths
+        .iter()
+        .zip(views)
+        .filter_map(|(p, v)| v.map(|v| (name(p), v)))
+        .unzip();
+    let opts = IntrinsicsOptions {
+        fix_aspect_ratio: a.fix_aspect_ratio,
+        k3: !a.no_k3,
+        tangential: !a.no_tangential,
+        ..Default::default()
+    };
+    let t = std::time::Instant::now();
+    let r = calib::calibrate(&views, &names, &opts)?;
+    let c = &r.camera;
+    let out = json!({
+        "width": c.width, "height": c.height,
+        "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy,
+        "dist": c.distortion,
+        "rms_px": r.rms_px,
+        "images": r.images,
+        "coverage": r.coverage,
+        "warnings": r.warnings,
+        "solver": r.solver,
+        "board": a.images.board,
+        "time_s": t.elapsed().as_secs_f64(),
+    });
+    cjson::write_json(&a.out, &out, a.force)?;
+    println!(
+        "fx {:.2} fy {:.2} cx {:.2} cy {:.2}  dist [{}]  RMS {:.3} px over {} of {} images -> {}",
+        c.fx,
+        c.fy,
+        c.cx,
+        c.cy,
+        c.distortion
+            .iter()
+            .map(|d| format!("{d:.4}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        r.rms_px,
+        r.images.iter().filter(|i| i.used).count(),
+        paths.len(),
+        a.out.display()
+    );
+    Ok(0)
+}
+
+fn read_camera(path: &Path) -> Result<Intrinsics> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let c: Intrinsics = serde_json::from_str(&text).with_context(|| {
+        format!(
+            "{}: not a camera file (fx, fy, cx, cy, dist, width, height)",
+            path.display()
+        )
+    })?;
+    c.validate(&path.display().to_string())?;
+    Ok(c)
+}
+
+fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
+    check_output(&a.out, a.force)?;
+    let board_path = a.board.clone().context("--board is needed")?;
+    let (paths, poses, camera) = match &a.capture {
+        Some(dir) => {
+            let cap = Capture::open(dir)?;
+            let paths: Vec<PathBuf> = cap
+                .manifest
+                .frames
+                .iter()
+                .enumerate()
+                .map(|(i, f)| {
+                    f.rgb
+                        .as_ref()
+                        .map(|r| dir.join(r))
+                        .with_context(|| format!("{}: frame {i} has no image", dir.display()))
+                })
+                .collect::<Result<_>>()?;
+            let poses: Vec<Iso3> = cap.base_from_flange.iter().map(|p| *p.iso()).collect();
+            (paths, poses, Some(cap.manifest.intrinsics))
+        }
+        None => {
+            let rp = a
+                .robot_poses
+                .as_ref()
+                .context("give --robot-poses (or --capture)")?;
+            if a.images.is_empty() {
+                bail!("give --images (or --capture)");
+            }
+            let paths = expand_images(&a.images)?;
+            let poses: Vec<Iso3> = read_pose_file(rp, a.pose_unit)?
+                .iter()
+                .map(|p| *p.iso())
+                .collect();
+            if poses.len() != paths.len() {
+                bail!(
+                    "{}: {} robot poses for {} images; line i of the pose file goes with image i",
+                    rp.display(),
+                    poses.len(),
+                    paths.len()
+                );
+            }
+            (paths, poses, None)
+        }
+    };
+    let (_, views) = detect_all(&board_path, &paths, g)?;
+    let names: Vec<String> = paths.iter().map(|p| name(p)).collect();
+    let camera = match (&a.camera, camera) {
+        (Some(p), _) => read_camera(p)?,
+        (None, Some(c)) => c,
+        (None, None) => {
+            tracing::info!("no --camera: calibrating the intrinsics from the same images");
+            let (n, v): (Vec<String>, Vec<BoardView>) = names
+                .iter()
+                .zip(&views)
+                .filter_map(|(n, v)| v.clone().map(|v| (n.clone(), v)))
+                .unzip();
+            calib::calibrate(&v, &n, &IntrinsicsOptions::default())?.camera
+        }
+    };
+    let kept: Vec<usize> = (0..views.len()).filter(|&i| views[i].is_some()).collect();
+    let station_poses: Vec<Iso3> = kept.iter().map(|&i| poses[i]).collect();
+    let station_views: Vec<&BoardView> = kept
+        .iter()
+        .map(|&i| views[i].as_ref().expect("kept"))
+        .collect();
+    let t = std::time::Instant::now();
+    let r = handeye::calibrate(&station_poses, &station_views, &camera)?;
+    let elapsed = t.elapsed().as_secs_f64();
+    let mut methods = serde_json::Map::new();
+    for (n, m) in &r.methods {
+        methods.insert(
+            n.clone(),
+            match m {
+                Ok(m) => serde_json::to_value(m)?,
+                Err(e) => json!({"error": e}),
+            },
+        );
+    }
+    let out = json!({
+        "T_flange_cam": cjson::iso_rows(&r.flange_from_cam),
+        "T_base_target": cjson::iso_rows(&r.base_from_target),
+        "recommended": r.recommended,
+        "methods": methods,
+        "stations": r.stations,
+        "images": names.iter().zip(&views).map(|(n, v)| json!({"image": n, "board_found": v.is_some()})).collect::<Vec<_>>(),
+        "diagnosis": r.diagnosis,
+        "verdict": r.verdict,
+        "warnings": r.warnings,
+        "camera": camera,
+        "time_s": elapsed,
+    });
+    cjson::write_json(&a.out, &out, a.force)?;
+    println!(
+        "{:<11} {:>9} {:>9} {:>11} {:>11} {:>9}",
+        "method", "rot °", "trans mm", "spread mm", "spread °", "reproj px"
+    );
+    for (n, m) in &r.methods {
+        match m {
+            Ok(m) => {
+                let s = &m.residuals;
+                println!(
+                    "{n:<11} {:>9.4} {:>9.3} {:>11.3} {:>11.4} {:>9.3}",
+                    s.rotation_deg,
+                    s.translation_mm,
+                    s.base_target_spread_mm,
+                    s.base_target_spread_deg,
+                    s.reprojection_px
+                );
+            }
+            Err(e) => println!("{n:<11} failed: {e}"),
+        }
+    }
+    let tv = r.flange_from_cam.translation.vector;
+    println!(
+        "recommended: {} — T_flange_cam t = ({:.2}, {:.2}, {:.2}) mm, {} stations; verdict: {} -> {}",
+        r.recommended,
+        tv.x,
+        tv.y,
+        tv.z,
+        r.stations,
+        r.verdict,
+        a.out.display()
+    );
+    Ok(if r.verdict.starts_with("poor") { 1 } else { 0 })
+}
+
+fn plan(a: PlanArgs) -> Result<i32> {
+    if let Some(p) = &a.diagnose {
+        let poses: Vec<Iso3> = read_pose_file(p, a.pose_unit)?
+            .iter()
+            .map(|p| *p.iso())
+            .collect();
+        let d = calib::plan::diagnose(&poses);
+        println!(
+            "{} stations: largest rotation {:.1}°, second-axis rotation {:.1}° RMS, axis spread {:.3}, translation condition {:.1}",
+            d.stations, d.max_rotation_deg, d.second_axis_rotation_deg, d.axis_spread, d.translation_condition
+        );
+        for w in &d.warnings {
+            println!("warning: {w}");
+        }
+        if let Some(out) = &a.out {
+            cjson::write_json(out, &d, a.force)?;
+        }
+        return Ok(match &d.error {
+            Some(e) => {
+                eprintln!("error: {e}");
+                1
+            }
+            None => 0,
+        });
+    }
+    let out = a.out.as_ref().context("--out is needed for a plan")?;
+    check_output(out, a.force)?;
+    let board = Board::read(a.board.as_ref().context("--board is needed")?)?;
+    let z = cjson::read_transform(
+        a.board_pose.as_ref().context("--board-pose is needed")?,
+        "T_base_target",
+    )?;
+    let x: Pose<Flange, Cam> = match &a.hand_eye {
+        Some(p) => Pose::from_iso(cjson::read_transform(p, "T_flange_cam")?),
+        None => Pose::identity(),
+    };
+    let centre = Point3::new(
+        (board.cols() - 1) as f64 * board.square_mm / 2.0,
+        (board.rows() - 1) as f64 * board.square_mm / 2.0,
+        0.0,
+    );
+    let opts = calib::plan::PlanOptions {
+        distance_mm: a.distance_mm,
+        cone_deg: a.cone_deg,
+        max_reach_mm: a.max_reach_mm,
+        ..Default::default()
+    };
+    let (presets, d) = calib::plan::plan(&z, &centre, a.stations, &x, &opts)?;
+    camreg::capture::plan::write(out, &presets, &x, a.force)?;
+    println!(
+        "{} stations -> {}: second-axis rotation {:.1}° RMS, translation condition {:.1}",
+        presets.len(),
+        out.display(),
+        d.second_axis_rotation_deg,
+        d.translation_condition
+    );
+    for w in &d.warnings {
+        println!("warning: {w}");
+    }
+    Ok(0)
+}

@@ -1,0 +1,275 @@
+//! Camera and hand-eye calibration on real and synthetic data, against OpenCV and ground truth.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use camreg::calib::handeye::{self, Method};
+use camreg::calib::{self, Board, BoardView, IntrinsicsOptions};
+use camreg::geometry::Iso3;
+use camreg::io::Unit;
+
+fn board(name: &str) -> Board {
+    Board::read(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("calib-targets")
+            .join(name),
+    )
+    .unwrap()
+}
+
+fn views(dir: &Path, prefix: &str, board: &Board) -> (Vec<String>, Vec<BoardView>) {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy().to_string();
+            n.starts_with(prefix) && (n.ends_with(".jpg") || n.ends_with(".png"))
+        })
+        .collect();
+    paths.sort();
+    let pb = indicatif::ProgressBar::hidden();
+    let found = calib::detect::detect_files(&paths, board, &pb).unwrap();
+    let names = paths.iter().map(|p| p.display().to_string()).collect();
+    (names, found.into_iter().map(|r| r.unwrap()).collect())
+}
+
+fn reference(name: &str) -> serde_json::Value {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name);
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+fn iso(v: &serde_json::Value) -> Iso3 {
+    camreg::io::json::iso_from_value(v, "reference").unwrap()
+}
+
+fn robot_poses(dir: &Path) -> Vec<Iso3> {
+    camreg::capture::import::read_pose_file(&dir.join("RobotPosesVec.txt"), Unit::M)
+        .unwrap()
+        .iter()
+        .map(|p| *p.iso())
+        .collect()
+}
+
+fn method<'a>(r: &'a handeye::HandEyeResult, name: &str) -> &'a handeye::MethodResult {
+    r.methods
+        .iter()
+        .find(|(n, _)| n == name)
+        .unwrap()
+        .1
+        .as_ref()
+        .unwrap()
+}
+
+fn distance(a: &Iso3, b: &Iso3) -> (f64, f64) {
+    (
+        (a.translation.vector - b.translation.vector).norm(),
+        a.rotation.angle_to(&b.rotation).to_degrees(),
+    )
+}
+
+/// OpenCV's left_intrinsics.yml (13 views, 9×6, 25 mm, fixed aspect ratio): fx = fy = 535.916,
+/// cx 342.283, cy 235.571, RMS 0.393 px. Every image must be used, including left12 on which
+/// the detector reports a 7×10 grid.
+#[test]
+fn intrinsics_match_opencv_on_its_sample_images() {
+    let Some(data) = common::shared_data() else {
+        return;
+    };
+    let b = board("chessboard-9x6-25mm.toml");
+    let (names, v) = views(&data.join("opencv-chessboard"), "left", &b);
+    assert_eq!(v.len(), 13);
+    let r = calib::calibrate(&v, &names, &IntrinsicsOptions::default()).unwrap();
+    let c = r.camera;
+    for (f, name) in [(c.fx, "fx"), (c.fy, "fy")] {
+        assert!((f / 535.9157 - 1.0).abs() < 0.005, "{name} {f}");
+    }
+    assert!(
+        (c.cx - 342.283).abs() < 2.0 && (c.cy - 235.571).abs() < 2.0,
+        "{c:?}"
+    );
+    assert!(r.rms_px <= 0.393 + 0.05, "RMS {}", r.rms_px);
+    assert!(r.images.iter().all(|i| i.used), "{:?}", r.images);
+}
+
+#[test]
+fn hand_eye_on_kuka2_agrees_with_opencv() {
+    let Some(data) = common::shared_data() else {
+        return;
+    };
+    let dir = data.join("handeye-kuka2-real");
+    let b = board("chessboard-24x17-15mm.toml");
+    let (names, v) = views(&dir.join("images"), "im_", &b);
+    assert_eq!(v.len(), 28);
+    let cam = calib::calibrate(&v, &names, &IntrinsicsOptions::default()).unwrap();
+    let cv = reference("opencv_handeye_kuka2.json");
+    assert!((cam.camera.fx / cv["fx"].as_f64().unwrap() - 1.0).abs() < 0.002);
+    assert!((cam.camera.cx - cv["cx"].as_f64().unwrap()).abs() < 1.0);
+    let refs: Vec<&BoardView> = v.iter().collect();
+    let r = handeye::calibrate(&robot_poses(&dir), &refs, &cam.camera).unwrap();
+    for m in ["tsai", "park"] {
+        let ours = method(&r, m);
+        let theirs = iso(&cv["methods"][m]["T_flange_cam"]);
+        let (mm, deg) = distance(&ours.flange_from_cam, &theirs);
+        assert!(
+            mm < 1.0 && deg < 0.1,
+            "{m}: {mm:.3} mm / {deg:.4}° from OpenCV"
+        );
+        // The board stays put in the base frame to well under a millimetre per axis.
+        assert!(
+            ours.residuals.base_target_std_mm.iter().all(|s| *s < 0.5),
+            "{m}: {:?}",
+            ours.residuals
+        );
+    }
+    let refined = method(&r, "refined");
+    assert_eq!(r.recommended, "refined");
+    for m in ["tsai", "park"] {
+        let (mm, _) = distance(
+            &refined.flange_from_cam,
+            &iso(&cv["methods"][m]["T_flange_cam"]),
+        );
+        assert!(mm < 3.0, "refined is {mm:.2} mm from OpenCV's {m}");
+        assert!(refined.residuals.reprojection_px < method(&r, m).residuals.reprojection_px);
+    }
+    assert!(
+        refined.residuals.base_target_spread_mm < 1.0,
+        "{:?}",
+        refined.residuals
+    );
+    assert!(r.verdict.starts_with("ok"), "{}", r.verdict);
+}
+
+/// CS_synthetic_1: the truth is X = diag(1, −1, −1), t = 0. These rendered data are not
+/// consistent to the millimetre at 2–8 m (at the true X the board's implied base pose spreads by
+/// 2 mm, and our X reprojects better than the truth), so the translation bound is 6 mm; OpenCV's
+/// Park lands 7.1 mm off on the same images.
+#[test]
+fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
+    let Some(data) = common::shared_data() else {
+        return;
+    };
+    let dir = data.join("handeye-cs-synthetic1-gt");
+    let b = board("chessboard-9x6-200mm.toml");
+    let (names, v) = views(&dir.join("images"), "im_", &b);
+    let cam = calib::calibrate(&v, &names, &IntrinsicsOptions::default()).unwrap();
+    let refs: Vec<&BoardView> = v.iter().collect();
+    let r = handeye::calibrate(&robot_poses(&dir), &refs, &cam.camera).unwrap();
+    let truth = Iso3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::x_axis(),
+            std::f64::consts::PI,
+        ),
+    );
+    let (mm, deg) = distance(&r.flange_from_cam, &truth);
+    assert!(
+        mm < 6.0 && deg < 0.05,
+        "{mm:.2} mm / {deg:.4}° from the truth"
+    );
+    let cv = reference("opencv_handeye_cs_synthetic1.json");
+    let (cv_mm, _) = distance(&iso(&cv["methods"]["park"]["T_flange_cam"]), &truth);
+    assert!(mm < cv_mm, "ours {mm:.2} mm, OpenCV Park {cv_mm:.2} mm");
+}
+
+/// The peer script's synthetic sets (20 stations, 0.5 mm / 0.1° per axis on robot and board
+/// poses, 50 sets): OpenCV's medians are Tsai 0.11° / 0.87 mm, Park 0.10° / 0.81 mm, Horaud
+/// 0.10° / 0.80 mm, Andreff 0.17° / 1.47 mm, Daniilidis 0.19° / 0.99 mm with 8 of 50 failed.
+/// Our random sets differ from the script's, so the bounds carry 20 % for sampling (a median of 50 moves by about that much between draws).
+#[test]
+fn classic_solvers_match_opencv_accuracy_on_noisy_synthetic_sets() {
+    let bounds = [
+        (Method::Tsai, 0.11, 0.87),
+        (Method::Park, 0.10, 0.81),
+        (Method::Horaud, 0.10, 0.80),
+        (Method::Andreff, 0.17, 1.47),
+        (Method::Daniilidis, 0.19, 0.99),
+    ];
+    let mut failures = Vec::new();
+    let sets: Vec<_> = (0..50)
+        .map(|s| camreg::sim::handeye::handeye_set(s, 20, 0.5, 0.1))
+        .collect();
+    for (m, deg_bound, mm_bound) in bounds {
+        let (mut deg, mut mm) = (Vec::new(), Vec::new());
+        let mut refused = 0;
+        for s in &sets {
+            let ms = handeye::motions(&s.base_from_flange, &s.cam_from_target);
+            let Ok(x) = handeye::solve(&ms, m) else {
+                // Only Daniilidis may refuse a set, and it must say so rather than answer wrongly.
+                assert_eq!(m, Method::Daniilidis);
+                refused += 1;
+                continue;
+            };
+            let (t, r) = distance(&x, &s.flange_from_cam);
+            mm.push(t);
+            deg.push(r);
+        }
+        deg.sort_by(f64::total_cmp);
+        mm.sort_by(f64::total_cmp);
+        let n = deg.len();
+        assert!(refused <= 8, "{m:?} refused {refused} of 50 sets");
+        let (md, mt) = (deg[n / 2], mm[n / 2]);
+        eprintln!(
+            "{m:?}: median {md:.3}° / {mt:.3} mm, worst {:.3}° / {:.3} mm, refused {refused}",
+            deg[n - 1],
+            mm[n - 1]
+        );
+        if md > 1.2 * deg_bound || mt > 1.2 * mm_bound {
+            failures.push(format!("{m:?}: median {md:.3}° / {mt:.3} mm"));
+        }
+        // No silent failure: the worst set stays within a few noise levels.
+        assert!(
+            deg[n - 1] < 1.0 && mm[n - 1] < 6.0,
+            "{m:?}: worst {:.3}° / {:.3} mm",
+            deg[n - 1],
+            mm[n - 1]
+        );
+    }
+    assert!(failures.is_empty(), "{failures:?}");
+}
+
+#[test]
+fn degenerate_stations_are_refused_with_a_reason() {
+    let s = camreg::sim::handeye::handeye_set(3, 10, 0.0, 0.0);
+    let cam = camreg::camera::Intrinsics {
+        width: 640,
+        height: 480,
+        fx: 600.0,
+        fy: 600.0,
+        cx: 320.0,
+        cy: 240.0,
+        distortion: [0.0; 5],
+    };
+    let view = BoardView {
+        image_px: vec![[0.0, 0.0]; 4],
+        board_mm: vec![nalgebra::Point3::origin(); 4],
+        width: 640,
+        height: 480,
+        origin_ambiguous: false,
+        note: None,
+    };
+    let two = vec![&view, &view];
+    let e = handeye::calibrate(&s.base_from_flange[..2], &two, &cam)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("at least 3"), "{e}");
+    let e = handeye::calibrate(&s.base_from_flange[..3], &two, &cam)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("3 robot poses for 2"), "{e}");
+    // Pure translations.
+    let tr: Vec<Iso3> = (0..5)
+        .map(|i| Iso3::translation(10.0 * i as f64, (i * i) as f64, 3.0 * i as f64))
+        .collect();
+    let d = calib::plan::diagnose(&tr);
+    assert!(d.error.unwrap().contains("translations"));
+    let ms = handeye::motions(&tr, &tr);
+    for m in Method::ALL {
+        assert!(
+            handeye::solve(&ms, m).is_err(),
+            "{m:?} solved a translation-only set"
+        );
+    }
+}
