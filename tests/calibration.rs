@@ -108,7 +108,8 @@ fn hand_eye_on_kuka2_agrees_with_opencv() {
     assert!((cam.camera.fx / cv["fx"].as_f64().unwrap() - 1.0).abs() < 0.002);
     assert!((cam.camera.cx - cv["cx"].as_f64().unwrap()).abs() < 1.0);
     let refs: Vec<&BoardView> = v.iter().collect();
-    let r = handeye::calibrate(&robot_poses(&dir), &refs, &cam.camera).unwrap();
+    let r =
+        handeye::calibrate(&robot_poses(&dir), &refs, &cam.camera, &Default::default()).unwrap();
     for m in ["tsai", "park"] {
         let ours = method(&r, m);
         let theirs = iso(&cv["methods"][m]["T_flange_cam"]);
@@ -126,23 +127,34 @@ fn hand_eye_on_kuka2_agrees_with_opencv() {
     }
     let refined = method(&r, "refined");
     assert_eq!(r.recommended, "refined");
+    // The refined model's reprojection error (with the robot-pose corrections it estimates) is
+    // below the classic solvers', and the board stays put to under 0.5 mm per axis.
+    let model_px = r.refinement.as_ref().unwrap().model_reprojection_px;
     for m in ["tsai", "park"] {
         let (mm, _) = distance(
             &refined.flange_from_cam,
             &iso(&cv["methods"][m]["T_flange_cam"]),
         );
         assert!(mm < 3.0, "refined is {mm:.2} mm from OpenCV's {m}");
-        assert!(refined.residuals.reprojection_px < method(&r, m).residuals.reprojection_px);
+        assert!(
+            model_px < method(&r, m).residuals.reprojection_px,
+            "{model_px} px"
+        );
     }
     assert!(
-        refined.residuals.base_target_spread_mm < 1.0,
+        refined
+            .residuals
+            .base_target_std_mm
+            .iter()
+            .all(|s| *s < 0.5),
         "{:?}",
         refined.residuals
     );
     assert!(r.verdict.starts_with("ok"), "{}", r.verdict);
 }
 
-/// CS_synthetic_1: the truth is X = diag(1, −1, −1), t = 0. These rendered data are not
+/// CS_synthetic_1: the truth is X = diag(1, −1, −1), t = 0; the robot poses are exact, so the
+/// refinement takes them as exact. These rendered data are not
 /// consistent to the millimetre at 2–8 m (at the true X the board's implied base pose spreads by
 /// 2 mm, and our X reprojects better than the truth), so the translation bound is 6 mm; OpenCV's
 /// Park lands 7.1 mm off on the same images.
@@ -156,7 +168,12 @@ fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
     let (names, v) = views(&dir.join("images"), "im_", &b);
     let cam = calib::calibrate(&v, &names, &IntrinsicsOptions::default()).unwrap();
     let refs: Vec<&BoardView> = v.iter().collect();
-    let r = handeye::calibrate(&robot_poses(&dir), &refs, &cam.camera).unwrap();
+    let exact = handeye::RefineOptions {
+        robot_sigma_mm: 0.0,
+        robot_sigma_deg: 0.0,
+    };
+    let r = handeye::calibrate(&robot_poses(&dir), &refs, &cam.camera, &exact).unwrap();
+    assert_eq!(r.recommended, "refined");
     let truth = Iso3::from_parts(
         nalgebra::Translation3::identity(),
         nalgebra::UnitQuaternion::from_axis_angle(
@@ -251,11 +268,11 @@ fn degenerate_stations_are_refused_with_a_reason() {
         note: None,
     };
     let two = vec![&view, &view];
-    let e = handeye::calibrate(&s.base_from_flange[..2], &two, &cam)
+    let e = handeye::calibrate(&s.base_from_flange[..2], &two, &cam, &Default::default())
         .unwrap_err()
         .to_string();
     assert!(e.contains("at least 3"), "{e}");
-    let e = handeye::calibrate(&s.base_from_flange[..3], &two, &cam)
+    let e = handeye::calibrate(&s.base_from_flange[..3], &two, &cam, &Default::default())
         .unwrap_err()
         .to_string();
     assert!(e.contains("3 robot poses for 2"), "{e}");
@@ -272,4 +289,174 @@ fn degenerate_stations_are_refused_with_a_reason() {
             "{m:?} solved a translation-only set"
         );
     }
+}
+
+fn sim_camera() -> camreg::camera::Intrinsics {
+    camreg::camera::Intrinsics {
+        width: 640,
+        height: 480,
+        fx: 600.0,
+        fy: 602.5,
+        cx: 318.7,
+        cy: 243.2,
+        distortion: [-0.22, 0.07, 0.0012, -0.0008, 0.0],
+    }
+}
+
+/// Largest pixel distance between where two cameras put the same points, over the part of
+/// the image the board's corners covered (outside it distortion is extrapolated).
+fn model_difference(
+    a: &camreg::camera::Intrinsics,
+    b: &camreg::camera::Intrinsics,
+    views: &[BoardView],
+) -> f64 {
+    let mut covered = [[false; 16]; 12];
+    for p in views.iter().flat_map(|v| &v.image_px) {
+        covered[(p[1] / 40.0) as usize][(p[0] / 40.0) as usize] = true;
+    }
+    let mut worst: f64 = 0.0;
+    for v in (20..460).step_by(20) {
+        for u in (20..620).step_by(20) {
+            if !covered[v / 40][u / 40] {
+                continue;
+            }
+            let p = a.back_project(u as f64, v as f64, 1.0);
+            let (x, y) = b.project(&p).unwrap();
+            worst = worst.max((x - u as f64).hypot(y - v as f64));
+        }
+    }
+    worst
+}
+
+fn synthetic_intrinsics(
+    board: &Board,
+    texture: &dyn camreg::sim::handeye::BoardTexture,
+    extent: [f64; 2],
+) {
+    let cam = sim_camera();
+    let poses = camreg::sim::handeye::calibration_views(&cam, extent, 12, 7);
+    assert_eq!(poses.len(), 12);
+    let images = camreg::sim::handeye::render_board_views(texture, &cam, &poses, 2.0, 1);
+    let views: Vec<BoardView> = images
+        .iter()
+        .enumerate()
+        .map(|(i, im)| calib::detect(im, board, &format!("view {i}")).unwrap())
+        .collect();
+    let names: Vec<String> = (0..views.len()).map(|i| format!("view {i}")).collect();
+    let r = calib::calibrate(&views, &names, &IntrinsicsOptions::default()).unwrap();
+    let c = r.camera;
+    assert!(
+        (c.fx / cam.fx - 1.0).abs() < 0.002 && (c.fy / cam.fy - 1.0).abs() < 0.002,
+        "{c:?}"
+    );
+    assert!(
+        (c.cx - cam.cx).abs() < 1.0 && (c.cy - cam.cy).abs() < 1.0,
+        "{c:?}"
+    );
+    assert!(r.rms_px < 0.15, "RMS {}", r.rms_px);
+    // The whole model, distortion included, maps the image like the truth to a fraction of a pixel.
+    let d = model_difference(&cam, &c, &views);
+    assert!(
+        d < 0.3,
+        "calibrated camera differs from the truth by {d:.3} px"
+    );
+    // The board poses too.
+    for (img, truth) in r.images.iter().zip(&poses) {
+        let est = img.cam_from_target.unwrap();
+        let (mm, deg) = distance(&est, truth);
+        assert!(
+            mm < 1.0 && deg < 0.2,
+            "{}: {mm:.3} mm / {deg:.3}°",
+            img.image
+        );
+    }
+}
+
+#[test]
+fn intrinsics_recover_a_simulated_camera_from_chessboard_views() {
+    let b = board("chessboard-9x6-25mm.toml");
+    let tex = camreg::sim::handeye::ChessTexture {
+        square_mm: 25.0,
+        squares: [10, 7],
+    };
+    synthetic_intrinsics(&b, &tex, [200.0, 125.0]);
+}
+
+#[test]
+fn intrinsics_recover_a_simulated_camera_from_charuco_views() {
+    let b = board("charuco-11x8-25mm-4x4.toml");
+    let mut doc = b.charuco_document().unwrap();
+    doc.render.png_dpi = 254; // 10 px per mm
+    let layout = doc.resolve_layout().unwrap();
+    let png = calib_targets::printable::render_target_bundle(&doc)
+        .unwrap()
+        .png_bytes;
+    let tex = camreg::sim::handeye::RasterTexture {
+        image: image::load_from_memory(&png).unwrap().to_luma8(),
+        px_per_mm: 10.0,
+        origin_mm: [layout.board_origin_mm[0], layout.board_origin_mm[1]],
+    };
+    synthetic_intrinsics(&b, &tex, [275.0, 200.0]);
+}
+
+/// Hand-eye from rendered images with known X, 0.1 mm / 0.02° robot noise: the refinement
+/// (robot noise modelled) is within 0.5 mm / 0.05° of the truth, as close as Park–Martin, and
+/// its robot-pose corrections are of the size of the noise.
+#[test]
+fn hand_eye_recovers_a_simulated_mount_from_rendered_views() {
+    let cam = sim_camera();
+    let b = board("chessboard-9x6-25mm.toml");
+    let tex = camreg::sim::handeye::ChessTexture {
+        square_mm: 25.0,
+        squares: [10, 7],
+    };
+    let poses = camreg::sim::handeye::calibration_views(&cam, [200.0, 125.0], 15, 11);
+    let images = camreg::sim::handeye::render_board_views(&tex, &cam, &poses, 2.0, 2);
+    let views: Vec<BoardView> = images
+        .iter()
+        .map(|im| calib::detect(im, &b, "view").unwrap())
+        .collect();
+    let x = Iso3::from_parts(
+        nalgebra::Vector3::new(35.0, -20.0, 95.0).into(),
+        nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.1, -0.3, 1.2)),
+    );
+    let z = Iso3::from_parts(
+        nalgebra::Vector3::new(600.0, 50.0, -100.0).into(),
+        nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(3.0, 0.2, 0.1)),
+    );
+    let noisy = camreg::sim::handeye::handeye_set(4, poses.len(), 0.1, 0.02);
+    // Robot poses F_i = Z C_i⁻¹ X⁻¹, perturbed by the noise of another set's flange poses.
+    let robot: Vec<Iso3> = poses
+        .iter()
+        .zip(noisy.base_from_flange.iter().zip(&noisy.cam_from_target))
+        .map(|(c, (nf, nc))| {
+            let clean = z * c.inverse() * x.inverse();
+            let exact = noisy.base_from_target * nc.inverse() * noisy.flange_from_cam.inverse();
+            clean * (exact.inverse() * nf)
+        })
+        .collect();
+    let refs: Vec<&BoardView> = views.iter().collect();
+    let r = handeye::calibrate(&robot, &refs, &cam, &Default::default()).unwrap();
+    let (mm, deg) = distance(&r.flange_from_cam, &x);
+    assert_eq!(r.recommended, "refined");
+    assert!(
+        mm < 0.5 && deg < 0.05,
+        "refined X {mm:.3} mm / {deg:.4}° from the truth"
+    );
+    let (pmm, pdeg) = distance(&method(&r, "park").flange_from_cam, &x);
+    assert!(
+        mm < 1.5 * pmm + 0.05 && deg < 1.5 * pdeg + 0.005,
+        "refined {mm:.3}/{deg:.4} vs Park {pmm:.3}/{pdeg:.4}"
+    );
+    let f = r.refinement.as_ref().unwrap();
+    assert!(
+        f.robot_correction_rms_mm < 0.5 && f.robot_correction_rms_deg < 0.1,
+        "{f:?}"
+    );
+    let (zmm, zdeg) = distance(&r.base_from_target, &z);
+    assert!(
+        zmm < 1.0 && zdeg < 0.05,
+        "T_base_target {zmm:.3} mm / {zdeg:.4}°"
+    );
+    assert!(r.verdict == "ok", "{} {:?}", r.verdict, r.warnings);
 }

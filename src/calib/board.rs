@@ -28,7 +28,8 @@ pub struct Board {
     #[serde(default)]
     pub name: String,
     pub kind: BoardKind,
-    /// Inner corners along x (`cols`) and y (`rows`); OpenCV's `patternSize`.
+    /// Inner corners along x (`cols`) and y (`rows`); OpenCV's `patternSize`. A ChArUco
+    /// board of `C × R` squares has `(C − 1) × (R − 1)` inner corners.
     pub inner_corners: [u32; 2],
     /// Side of one square (mm).
     pub square_mm: f64,
@@ -81,6 +82,7 @@ impl Board {
                     "a ChArUco board needs marker_mm (0 < marker_mm < square_mm) and a dictionary",
                 ));
             }
+            self.charuco_spec(what)?;
         }
         Ok(())
     }
@@ -118,10 +120,63 @@ impl Board {
         self.kind == BoardKind::Charuco || (self.cols() % 2) != (self.rows() % 2)
     }
 
-    /// A printable SVG at 1:1 scale (mm), with a one-square white margin and a caption.
-    /// ChArUco boards are drawn as their chessboard; the markers come from the detector's
-    /// dictionary and are not rendered here.
-    pub fn to_svg(&self) -> String {
+    /// The detector's description of a ChArUco board (OpenCV layout: markers in the white
+    /// squares, numbered row by row).
+    pub fn charuco_spec(&self, what: &str) -> Result<calib_targets::charuco::CharucoBoardSpec> {
+        let name = self.dictionary.as_deref().unwrap_or("");
+        let dict = calib_targets::aruco::builtins::builtin_dictionary(name).ok_or_else(|| {
+            Error::invalid(
+                what,
+                format!("unknown marker dictionary `{name}` (e.g. DICT_4X4_50, DICT_6X6_250)"),
+            )
+        })?;
+        Ok(calib_targets::charuco::CharucoBoardSpec::new(
+            self.rows() + 1,
+            self.cols() + 1,
+            self.square_mm as f32,
+            (self.marker_mm.unwrap_or(0.0) / self.square_mm) as f32,
+            dict,
+        ))
+    }
+
+    /// A printable SVG at 1:1 scale (mm). Chessboards are drawn here, with a one-square white
+    /// margin and a caption; ChArUco boards by the detector crate's renderer, so the printed
+    /// markers are exactly those it decodes.
+    pub fn to_svg(&self) -> Result<String> {
+        if self.kind == BoardKind::Charuco {
+            let doc = self.charuco_document()?;
+            let bundle = calib_targets::printable::render_target_bundle(&doc).map_err(|e| {
+                Error::Numerical {
+                    what: "board rendering",
+                    message: e.to_string(),
+                }
+            })?;
+            return Ok(bundle.svg_text);
+        }
+        Ok(self.chessboard_svg())
+    }
+
+    /// The renderer's document of a ChArUco board, on a page of the board's size plus a 10 mm
+    /// margin.
+    pub fn charuco_document(&self) -> Result<calib_targets::printable::PrintableTargetDocument> {
+        let spec = self.charuco_spec("board")?;
+        let mut doc = calib_targets::generate::charuco_document(
+            spec.rows,
+            spec.cols,
+            self.square_mm,
+            spec.marker_size_rel as f64,
+            spec.dictionary,
+        );
+        let margin = 10.0;
+        doc.page.margin_mm = margin;
+        doc.page.size = calib_targets::printable::PageSize::Custom {
+            width_mm: spec.cols as f64 * self.square_mm + 2.0 * margin,
+            height_mm: spec.rows as f64 * self.square_mm + 2.0 * margin,
+        };
+        Ok(doc)
+    }
+
+    fn chessboard_svg(&self) -> String {
         let s = self.square_mm;
         let (nx, ny) = (self.cols() + 1, self.rows() + 1);
         let (w, h) = ((nx + 2) as f64 * s, (ny + 2) as f64 * s + 10.0);
@@ -169,7 +224,19 @@ mod tests {
         assert!(!Board::chessboard(8, 6, 20.0).unwrap().origin_is_unique());
         assert!(Board::chessboard(2, 6, 20.0).is_err());
         assert!(Board::chessboard(9, 6, -1.0).is_err());
-        let svg = Board::chessboard(9, 6, 25.0).unwrap().to_svg();
+        let svg = Board::chessboard(9, 6, 25.0).unwrap().to_svg().unwrap();
         assert_eq!(svg.matches("fill=\"black\"").count(), 35);
+        let ch: Board = toml::from_str(
+            "kind = \"charuco\"\ninner_corners = [4, 6]\nsquare_mm = 40.0\nmarker_mm = 20.0\ndictionary = \"DICT_6X6_250\"\n",
+        )
+        .unwrap();
+        assert!(ch.to_svg().unwrap().contains("<svg"));
+        let bad = "kind = \"charuco\"\ninner_corners = [4, 6]\nsquare_mm = 40.0\nmarker_mm = 20.0\ndictionary = \"DICT_9X9_1\"\n";
+        let b: Board = toml::from_str(bad).unwrap();
+        assert!(b
+            .validate("b")
+            .unwrap_err()
+            .to_string()
+            .contains("unknown marker dictionary"));
     }
 }

@@ -35,11 +35,8 @@ pub struct BoardView {
 
 /// Finds `board` in `img`; `what` names the image in errors.
 pub fn detect(img: &GrayImage, board: &Board, what: &str) -> Result<BoardView> {
-    if board.kind != BoardKind::Chessboard {
-        return Err(Error::invalid(
-            what,
-            "only chessboard detection is implemented; ChArUco boards are defined but not detected yet",
-        ));
+    if board.kind == BoardKind::Charuco {
+        return detect_charuco(img, board, what);
     }
     let cfg = calib_targets::detect::default_chess_config();
     let sweep = ChessboardParams::sweep_default();
@@ -113,6 +110,96 @@ pub fn detect_files(
             Ok(r)
         })
         .collect()
+}
+
+/// A ChArUco board: every corner carries its id, so partial views are fine (at least 6
+/// corners) and the origin never jumps. The board frame is the detector's: origin at the
+/// board's outer top-left corner, x along the columns, y along the rows.
+fn detect_charuco(img: &GrayImage, board: &Board, what: &str) -> Result<BoardView> {
+    let spec = board.charuco_spec(what)?;
+    let sweep = calib_targets::charuco::CharucoParams::sweep_for_board(&spec);
+    let det = calib_targets::detect::detect_charuco_best(img, &sweep)
+        .map_err(|e| Error::invalid(what, format!("no ChArUco board found ({e})")))?;
+    if det.corners.len() < 6 {
+        return Err(Error::invalid(
+            what,
+            format!(
+                "only {} ChArUco corners found; at least 6 are needed for a pose",
+                det.corners.len()
+            ),
+        ));
+    }
+    let mut corners: Vec<_> = det.corners.iter().collect();
+    corners.sort_by_key(|c| c.id);
+    // Square size in pixels: the median distance from a corner to its nearest neighbour.
+    let px: Vec<[f64; 2]> = corners
+        .iter()
+        .map(|c| [c.position.x as f64, c.position.y as f64])
+        .collect();
+    let mut nearest: Vec<f64> = px
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            px.iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, q)| (p[0] - q[0]).hypot(p[1] - q[1]))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    nearest.sort_by(f64::total_cmp);
+    let cell = nearest[nearest.len() / 2];
+    let half = (0.3 * cell).clamp(2.0, 11.0).round() as i32;
+    // Marker edges in the window would pull the saddle: pixels whose board position (through a
+    // homography of the corners within two squares, so lens distortion stays small) falls on a
+    // marker, with a 1 mm margin, are left out.
+    let board_xy: Vec<[f64; 2]> = corners
+        .iter()
+        .map(|c| [c.target_position.x as f64, c.target_position.y as f64])
+        .collect();
+    let (sq, mk) = (board.square_mm, board.marker_mm.unwrap_or(0.0));
+    let (lo, hi) = ((sq - mk) / 2.0 - 1.0, (sq + mk) / 2.0 + 1.0);
+    let mut image_px = Vec::with_capacity(px.len());
+    for (k, p) in px.iter().enumerate() {
+        let near: Vec<usize> = (0..px.len())
+            .filter(|&j| {
+                (board_xy[j][0] - board_xy[k][0])
+                    .abs()
+                    .max((board_xy[j][1] - board_xy[k][1]).abs())
+                    <= 2.0 * sq + 1e-6
+            })
+            .collect();
+        let local = (near.len() >= 4)
+            .then(|| {
+                let (a, b): (Vec<[f64; 2]>, Vec<[f64; 2]>) =
+                    near.iter().map(|&j| (px[j], board_xy[j])).unzip();
+                super::intrinsics::homography(&a, &b).ok()
+            })
+            .flatten();
+        let q = match local {
+            Some(h) => {
+                let on_marker = |x: f64, y: f64| {
+                    let q = h * nalgebra::Vector3::new(x, y, 1.0);
+                    let (bx, by) = ((q.x / q.z).rem_euclid(sq), (q.y / q.z).rem_euclid(sq));
+                    bx > lo && bx < hi && by > lo && by < hi
+                };
+                refine_corner_masked(img, *p, half, &on_marker)
+            }
+            None => *p,
+        };
+        image_px.push(q);
+    }
+    Ok(BoardView {
+        image_px,
+        board_mm: corners
+            .iter()
+            .map(|c| Point3::new(c.target_position.x as f64, c.target_position.y as f64, 0.0))
+            .collect(),
+        width: img.width(),
+        height: img.height(),
+        origin_ambiguous: false,
+        note: None,
+    })
 }
 
 type Grid = HashMap<(i32, i32), [f64; 2]>;
@@ -323,6 +410,16 @@ fn sample(img: &GrayImage, x: f64, y: f64) -> Option<f64> {
 /// Moves `p` to the point where every image gradient in a (2·half+1)² window is orthogonal to
 /// the line from the point to the pixel: the saddle of a chessboard corner.
 pub fn refine_corner(img: &GrayImage, p: [f64; 2], half: i32) -> [f64; 2] {
+    refine_corner_masked(img, p, half, &|_, _| false)
+}
+
+/// [`refine_corner`] leaving out the pixels for which `skip(x, y)` holds.
+pub fn refine_corner_masked(
+    img: &GrayImage,
+    p: [f64; 2],
+    half: i32,
+    skip: &dyn Fn(f64, f64) -> bool,
+) -> [f64; 2] {
     let mut q = p;
     let sigma2 = (half as f64 * 0.6).powi(2).max(1.0);
     for _ in 0..40 {
@@ -330,6 +427,9 @@ pub fn refine_corner(img: &GrayImage, p: [f64; 2], half: i32) -> [f64; 2] {
         for dy in -half..=half {
             for dx in -half..=half {
                 let (x, y) = (q[0] + dx as f64, q[1] + dy as f64);
+                if skip(x, y) {
+                    continue;
+                }
                 let (Some(xl), Some(xr), Some(yu), Some(yd)) = (
                     sample(img, x - 1.0, y),
                     sample(img, x + 1.0, y),
@@ -418,6 +518,34 @@ mod tests {
                 let err = (px[0] - truth[0]).hypot(px[1] - truth[1]);
                 assert!(err < 0.05, "corner ({u}, {v}) off by {err} px");
             }
+        }
+    }
+
+    #[test]
+    fn a_rendered_charuco_board_is_found_whole_in_board_millimetres() {
+        let board: Board = toml::from_str(
+            "kind = \"charuco\"\ninner_corners = [6, 4]\nsquare_mm = 30.0\nmarker_mm = 22.0\ndictionary = \"DICT_4X4_50\"\n",
+        )
+        .unwrap();
+        let mut doc = board.charuco_document().unwrap();
+        // 127 dpi = 5 px/mm: square edges on pixel edges (the renderer does not anti-alias).
+        doc.render.png_dpi = 127;
+        let layout = doc.resolve_layout().unwrap();
+        let png = calib_targets::printable::render_target_bundle(&doc)
+            .unwrap()
+            .png_bytes;
+        let img = image::load_from_memory(&png).unwrap().to_luma8();
+        let view = detect(&img, &board, "rendered").unwrap();
+        assert_eq!(view.image_px.len(), 24);
+        let s = 127.0 / 25.4;
+        for (px, mm) in view.image_px.iter().zip(&view.board_mm) {
+            // Pixel centres at integers: the page point (x mm) is at pixel x·s − 0.5.
+            let ex = (layout.board_origin_mm[0] + mm.x) * s - 0.5;
+            let ey = (layout.board_origin_mm[1] + mm.y) * s - 0.5;
+            assert!(
+                (px[0] - ex).hypot(px[1] - ey) < 0.3,
+                "{px:?} vs ({ex}, {ey}) for {mm:?}"
+            );
         }
     }
 

@@ -420,13 +420,20 @@ pub fn mean_pose(poses: &[Iso3]) -> Iso3 {
     Iso3::from_parts(nalgebra::Translation3::from(t), q)
 }
 
-/// Residuals of `x` on the stations; the reprojection term needs the views and the camera.
+/// Board views and the camera they were taken with: what the reprojection terms need.
+#[derive(Debug, Clone, Copy)]
+pub struct Images<'a> {
+    pub views: &'a [&'a BoardView],
+    pub camera: &'a Intrinsics,
+}
+
+/// Residuals of `x` on the stations; the reprojection term (NaN without images) needs the
+/// views and the camera.
 pub fn residuals(
     base_from_flange: &[Iso3],
     cam_from_target: &[Iso3],
     x: &Iso3,
-    views: &[&BoardView],
-    camera: &Intrinsics,
+    images: Option<Images>,
 ) -> Residuals {
     let ms = motions(base_from_flange, cam_from_target);
     let (mut rd, mut tm) = (0.0, 0.0);
@@ -465,7 +472,9 @@ pub fn residuals(
         translation_mm: tm / n,
         base_target_spread_mm: spread_mm,
         base_target_spread_deg: spread_rad.to_degrees(),
-        reprojection_px: reprojection(base_from_flange, views, camera, x, &zm),
+        reprojection_px: images.map_or(f64::NAN, |im| {
+            reprojection(base_from_flange, im.views, im.camera, x, &zm)
+        }),
     }
 }
 
@@ -493,87 +502,186 @@ pub fn reprojection(
     (sum / n.max(1) as f64).sqrt()
 }
 
-/// Joint refinement of `Y = T_cam_flange = X⁻¹` and `Z = T_base_target` over the corners,
-/// optionally with the intrinsics (a robot–world–hand–eye bundle adjustment).
+/// How much to trust the data in the refinement.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RefineOptions {
+    /// Standard deviation of a robot pose, per axis: translation (mm) and rotation (degrees).
+    /// A robot arm repeats to ~0.1 mm but is accurate to a few tenths; both 0 take the robot
+    /// poses as exact (simulated or rendered data).
+    pub robot_sigma_mm: f64,
+    pub robot_sigma_deg: f64,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions {
+            robot_sigma_mm: 0.2,
+            robot_sigma_deg: 0.03,
+        }
+    }
+}
+
+/// The refinement as an errors-in-variables bundle: `Y = T_cam_flange = X⁻¹`,
+/// `Z = T_base_target` and a small correction `δ_i` of every robot pose
+/// (`T_base_flange_i · exp(δ_i)`), minimising the corners' reprojection errors over their
+/// noise plus the corrections over the robot's noise. With the robot taken as exact the pixel
+/// fit alone bends X to absorb the robot's errors (on simulated stations with 0.1 mm / 0.02°
+/// of robot noise it moved X by 1 mm / 0.15°, against 0.17 mm / 0.03° for Park–Martin).
+/// Intrinsics stay fixed: freeing them lets the focal length soak up robot errors too.
 struct Refine<'a> {
     base_from_flange: &'a [Iso3],
     views: &'a [&'a BoardView],
-    intrinsics: bool,
+    k: IntrinsicVector,
+    /// 1/σ of a pixel, of a robot translation (1/mm) and rotation (1/rad).
+    w_px: f64,
+    w_t: f64,
+    w_r: f64,
+    /// Robot poses taken as exact: no corrections.
+    exact_robot: bool,
 }
 
-type RefineState = (Iso3, Iso3, IntrinsicVector);
+#[derive(Clone)]
+struct RefineState {
+    y: Iso3,
+    z: Iso3,
+    delta: Vec<[f64; 6]>,
+}
+
+fn correction(d: &[f64; 6]) -> Iso3 {
+    Iso3::from_parts(
+        Vector3::new(d[3], d[4], d[5]).into(),
+        UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2])),
+    )
+}
+
+impl Refine<'_> {
+    /// The corner residuals of view `i` (pixels) with its corrected robot pose.
+    fn camera_from_target(&self, s: &RefineState, i: usize) -> Iso3 {
+        s.y * self.flange(s, i).inverse() * s.z
+    }
+
+    /// The robot pose of view `i`, corrected when the robot is not taken as exact.
+    fn flange(&self, s: &RefineState, i: usize) -> Iso3 {
+        match s.delta.get(i) {
+            Some(d) => self.base_from_flange[i] * correction(d),
+            None => self.base_from_flange[i],
+        }
+    }
+
+    fn prior(&self, d: &[f64; 6]) -> f64 {
+        let (r, t) = (
+            d[0] * d[0] + d[1] * d[1] + d[2] * d[2],
+            d[3] * d[3] + d[4] * d[4] + d[5] * d[5],
+        );
+        self.w_r * self.w_r * r + self.w_t * self.w_t * t
+    }
+}
 
 impl Problem for Refine<'_> {
     type State = RefineState;
     fn dim(&self) -> usize {
-        if self.intrinsics {
-            21
-        } else {
+        if self.exact_robot {
             12
+        } else {
+            12 + 6 * self.views.len()
         }
     }
     fn cost(&self, s: &RefineState) -> f64 {
-        let (y, z, k) = s;
         let mut sum = 0.0;
-        for (f, v) in self.base_from_flange.iter().zip(self.views) {
-            let c = y * f.inverse() * z;
+        for (i, v) in self.views.iter().enumerate() {
+            let c = self.camera_from_target(s, i);
             for (p, px) in v.board_mm.iter().zip(&v.image_px) {
-                match projection::project(k, &(c * p)) {
-                    Some(pr) => sum += (pr.pixel.x - px[0]).powi(2) + (pr.pixel.y - px[1]).powi(2),
+                match projection::project(&self.k, &(c * p)) {
+                    Some(pr) => {
+                        sum += self.w_px
+                            * self.w_px
+                            * ((pr.pixel.x - px[0]).powi(2) + (pr.pixel.y - px[1]).powi(2))
+                    }
                     None => return f64::INFINITY,
                 }
+            }
+            if let Some(d) = s.delta.get(i) {
+                sum += self.prior(d);
             }
         }
         sum
     }
     fn normal_equations(&self, s: &RefineState) -> (f64, DMatrix<f64>, DVector<f64>) {
-        let (y, z, k) = s;
         let n = self.dim();
-        let mut jtj = SMatrix::<f64, 21, 21>::zeros();
-        let mut jtr = SMatrix::<f64, 21, 1>::zeros();
+        let mut jtj = DMatrix::zeros(n, n);
+        let mut jtr = DVector::zeros(n);
         let mut cost = 0.0;
-        for (f, v) in self.base_from_flange.iter().zip(self.views) {
-            let fi = f.inverse();
-            let rc = (y.rotation * fi.rotation).to_rotation_matrix().into_inner();
+        for (i, v) in self.views.iter().enumerate() {
+            let fi = self.flange(s, i).inverse();
+            let rc = (s.y.rotation * fi.rotation)
+                .to_rotation_matrix()
+                .into_inner();
+            let ry = s.y.rotation.to_rotation_matrix().into_inner();
+            let (mut a, mut g) = (
+                SMatrix::<f64, 18, 18>::zeros(),
+                SMatrix::<f64, 18, 1>::zeros(),
+            );
             for (p, px) in v.board_mm.iter().zip(&v.image_px) {
-                let rzp = z.rotation * p.coords;
-                let p_base = rzp + z.translation.vector;
-                let q = fi * nalgebra::Point3::from(p_base);
-                let ryq = y.rotation * q.coords;
-                let p_cam = nalgebra::Point3::from(ryq + y.translation.vector);
-                let Some(pr) = projection::project(k, &p_cam) else {
+                let rzp = s.z.rotation * p.coords;
+                let q = fi * nalgebra::Point3::from(rzp + s.z.translation.vector);
+                let ryq = s.y.rotation * q.coords;
+                let Some(pr) = projection::project(&self.k, &(ryq + s.y.translation.vector).into())
+                else {
                     return (f64::INFINITY, DMatrix::identity(n, n), DVector::zeros(n));
                 };
-                let mut j = SMatrix::<f64, 2, 21>::zeros();
+                // ∂q/∂δ for q' = exp(δ)⁻¹ q: [q]× for the rotation, −I for the translation.
+                let qx = q.coords;
+                let dq = SMatrix::<f64, 3, 6>::from_row_slice(&[
+                    0.0, -qx.z, qx.y, -1.0, 0.0, 0.0, qx.z, 0.0, -qx.x, 0.0, -1.0, 0.0, -qx.y,
+                    qx.x, 0.0, 0.0, 0.0, -1.0,
+                ]);
+                let mut j = SMatrix::<f64, 2, 18>::zeros();
                 j.fixed_columns_mut::<6>(0)
                     .copy_from(&(pr.d_point * d_pose(&ryq)));
                 j.fixed_columns_mut::<6>(6)
                     .copy_from(&(pr.d_point * rc * d_pose(&rzp)));
-                if self.intrinsics {
-                    j.fixed_columns_mut::<9>(12).copy_from(&pr.d_intrinsics);
-                }
-                let r = nalgebra::Vector2::new(pr.pixel.x - px[0], pr.pixel.y - px[1]);
+                j.fixed_columns_mut::<6>(12)
+                    .copy_from(&(pr.d_point * ry * dq));
+                let j = j * self.w_px;
+                let r = nalgebra::Vector2::new(pr.pixel.x - px[0], pr.pixel.y - px[1]) * self.w_px;
                 cost += r.norm_squared();
-                jtj += j.transpose() * j;
-                jtr += j.transpose() * r;
+                a += j.transpose() * j;
+                g += j.transpose() * r;
+            }
+            // The robot prior on δ_i.
+            let blocks = if let Some(d) = s.delta.get(i) {
+                for k in 0..6 {
+                    let w = if k < 3 { self.w_r } else { self.w_t };
+                    a[(12 + k, 12 + k)] += w * w;
+                    g[12 + k] += w * w * d[k];
+                }
+                cost += self.prior(d);
+                18
+            } else {
+                12
+            };
+            let idx = |k: usize| if k < 12 { k } else { 12 + 6 * i + (k - 12) };
+            for r in 0..blocks {
+                jtr[idx(r)] += g[r];
+                for c in 0..blocks {
+                    jtj[(idx(r), idx(c))] += a[(r, c)];
+                }
             }
         }
-        let jtj = DMatrix::from_fn(n, n, |r, c| jtj[(r, c)]);
-        let jtr = DVector::from_fn(n, |r, _| jtr[r]);
         (cost, jtj, jtr)
     }
     fn plus(&self, s: &RefineState, d: &DVector<f64>) -> RefineState {
-        let mut k = s.2;
-        if self.intrinsics {
-            for (c, kc) in k.iter_mut().enumerate() {
-                *kc += d[12 + c];
-            }
+        let d = d.as_slice();
+        RefineState {
+            y: pose_plus(&s.y, &d[0..6]),
+            z: pose_plus(&s.z, &d[6..12]),
+            delta: s
+                .delta
+                .iter()
+                .enumerate()
+                .map(|(i, v)| std::array::from_fn(|k| v[k] + d[12 + 6 * i + k]))
+                .collect(),
         }
-        (
-            pose_plus(&s.0, &d.as_slice()[0..6]),
-            pose_plus(&s.1, &d.as_slice()[6..12]),
-            k,
-        )
     }
 }
 
@@ -583,6 +691,20 @@ pub struct MethodResult {
     #[serde(serialize_with = "crate::io::json::ser_iso", rename = "T_flange_cam")]
     pub flange_from_cam: Iso3,
     pub residuals: Residuals,
+}
+
+/// The refinement's own figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct RefinementReport {
+    /// Corner noise assumed: the median per-view RMS of the board poses alone (px).
+    pub pixel_sigma_px: f64,
+    pub options: RefineOptions,
+    /// RMS reprojection error under the refined model with its robot-pose corrections (px).
+    pub model_reprojection_px: f64,
+    /// RMS of the robot-pose corrections (mm, degrees): an estimate of the robot's own error.
+    pub robot_correction_rms_mm: f64,
+    pub robot_correction_rms_deg: f64,
+    pub solver: lm::LmReport,
 }
 
 /// The outcome of a hand-eye calibration.
@@ -598,6 +720,8 @@ pub struct HandEyeResult {
     /// Each classic method, then `"refined"`.
     pub methods: Vec<(String, std::result::Result<MethodResult, String>)>,
     pub stations: usize,
+    /// How the refinement went, when it ran (board images given).
+    pub refinement: Option<RefinementReport>,
     pub diagnosis: super::plan::Diagnosis,
     pub verdict: String,
     pub warnings: Vec<String>,
@@ -608,6 +732,7 @@ pub fn calibrate(
     base_from_flange: &[Iso3],
     views: &[&BoardView],
     camera: &Intrinsics,
+    opts: &RefineOptions,
 ) -> Result<HandEyeResult> {
     if base_from_flange.len() != views.len() {
         return Err(Error::invalid(
@@ -633,12 +758,56 @@ pub fn calibrate(
         .enumerate()
         .map(|(i, v)| super::pose::estimate_board_pose(v, camera, &format!("station {i}")))
         .collect::<Result<_>>()?;
+    solve_stations(
+        base_from_flange,
+        &cam_from_target,
+        Some(Images { views, camera }),
+        opts,
+    )
+}
+
+/// Calibrates from flange poses and target poses measured some other way (the RGB-D bracket):
+/// the classic solvers only, the most consistent one recommended.
+pub fn calibrate_poses(
+    base_from_flange: &[Iso3],
+    cam_from_target: &[Iso3],
+) -> Result<HandEyeResult> {
+    if base_from_flange.len() != cam_from_target.len() {
+        return Err(Error::invalid(
+            "hand-eye stations",
+            format!(
+                "{} robot poses for {} target poses",
+                base_from_flange.len(),
+                cam_from_target.len()
+            ),
+        ));
+    }
+    solve_stations(
+        base_from_flange,
+        cam_from_target,
+        None,
+        &RefineOptions::default(),
+    )
+}
+
+fn solve_stations(
+    base_from_flange: &[Iso3],
+    cam_from_target: &[Iso3],
+    images: Option<Images>,
+    opts: &RefineOptions,
+) -> Result<HandEyeResult> {
+    if base_from_flange.len() < 3 {
+        return Err(Error::invalid(
+            "hand-eye stations",
+            format!("needs at least 3 stations, got {}", base_from_flange.len()),
+        ));
+    }
     let diagnosis = super::plan::diagnose(base_from_flange);
     if let Some(e) = &diagnosis.error {
         return Err(Error::invalid("robot poses", e.clone()));
     }
     let mut warnings = diagnosis.warnings.clone();
-    let ms = motions(base_from_flange, &cam_from_target);
+    let ms = motions(base_from_flange, cam_from_target);
     // The rotation angle of A and B must agree: a mismatch means the robot poses and images are
     // paired wrongly, or a pose is in another convention.
     let mut mismatch: Vec<f64> = ms
@@ -660,52 +829,115 @@ pub fn calibrate(
     let mut methods = Vec::new();
     for m in Method::ALL {
         let r = solve(&ms, m).map(|x| MethodResult {
-            residuals: residuals(base_from_flange, &cam_from_target, &x, views, camera),
+            residuals: residuals(base_from_flange, cam_from_target, &x, images),
             flange_from_cam: x,
         });
         methods.push((m.name().to_string(), r.map_err(|e| e.to_string())));
     }
-    // Start the refinement from the classic answer that reprojects best.
+    // The best classic answer: the one that reprojects best, or without images the most
+    // consistent one; the refinement starts from it.
+    let key = |r: &MethodResult| match images {
+        Some(_) => r.residuals.reprojection_px,
+        None => r.residuals.base_target_spread_mm,
+    };
     let best = methods
         .iter()
         .filter_map(|(n, r)| r.as_ref().ok().map(|r| (n.clone(), r.clone())))
-        .min_by(|a, b| {
-            a.1.residuals
-                .reprojection_px
-                .total_cmp(&b.1.residuals.reprojection_px)
-        })
+        .min_by(|a, b| key(&a.1).total_cmp(&key(&b.1)))
         .ok_or_else(|| degenerate("every solver failed"))?;
     let x0 = best.1.flange_from_cam;
-    let z0 = mean_pose(&base_from_target(base_from_flange, &cam_from_target, &x0));
-    let problem = Refine {
-        base_from_flange,
-        views,
-        intrinsics: false,
-    };
-    let ((y, z, kr), report) = lm::solve(
-        &problem,
-        (x0.inverse(), z0, projection::to_vector(camera)),
-        100,
-        1e-12,
-    );
-    let x = y.inverse();
-    debug_assert_eq!(kr, projection::to_vector(camera));
-    let refined_rms = reprojection(base_from_flange, views, camera, &x, &z);
-    let mut res = residuals(base_from_flange, &cam_from_target, &x, views, camera);
-    res.reprojection_px = refined_rms;
-    let refined_ok = report.converged && refined_rms <= best.1.residuals.reprojection_px;
-    methods.push((
-        "refined".into(),
-        Ok(MethodResult {
-            flange_from_cam: x,
-            residuals: res,
-        }),
-    ));
-    let (recommended, x_rec, z_rec, rec_res) = if refined_ok {
-        ("refined".to_string(), x, z, res)
-    } else {
-        warnings.push("the reprojection refinement did not improve on the classic solvers".into());
-        (best.0.clone(), x0, z0, best.1.residuals)
+    let z0 = mean_pose(&base_from_target(base_from_flange, cam_from_target, &x0));
+    let exact_robot = opts.robot_sigma_mm <= 0.0 && opts.robot_sigma_deg <= 0.0;
+    let mut refinement = None;
+    let (recommended, x_rec, z_rec, rec_res) = match images {
+        None => (best.0.clone(), x0, z0, best.1.residuals),
+        Some(im) => {
+            // Pixel noise: what the board poses leave over in each view on its own.
+            let mut pnp: Vec<f64> = im
+                .views
+                .iter()
+                .zip(cam_from_target)
+                .map(|(v, c)| super::intrinsics::reprojection_rms(v, im.camera, c))
+                .collect();
+            pnp.sort_by(f64::total_cmp);
+            let sigma_px = pnp[pnp.len() / 2].max(0.02);
+            let problem = Refine {
+                base_from_flange,
+                views: im.views,
+                k: projection::to_vector(im.camera),
+                w_px: 1.0 / sigma_px,
+                w_t: 1.0 / opts.robot_sigma_mm.max(1e-6),
+                w_r: 1.0 / opts.robot_sigma_deg.to_radians().max(1e-9),
+                exact_robot,
+            };
+            let start = RefineState {
+                y: x0.inverse(),
+                z: z0,
+                delta: if exact_robot {
+                    Vec::new()
+                } else {
+                    vec![[0.0; 6]; base_from_flange.len()]
+                },
+            };
+            let (fit, report) = lm::solve(&problem, start, 100, 1e-12);
+            let (x, z) = (fit.y.inverse(), fit.z);
+            let mut res = residuals(base_from_flange, cam_from_target, &x, images);
+            res.reprojection_px = reprojection(base_from_flange, im.views, im.camera, &x, &z);
+            // The model's own error: with the robot corrections it estimated.
+            let corrected: Vec<Iso3> = (0..base_from_flange.len())
+                .map(|i| problem.flange(&fit, i))
+                .collect();
+            let model_px = reprojection(&corrected, im.views, im.camera, &x, &z);
+            let n = fit.delta.len().max(1) as f64;
+            let corr_mm = (fit
+                .delta
+                .iter()
+                .map(|d| d[3] * d[3] + d[4] * d[4] + d[5] * d[5])
+                .sum::<f64>()
+                / n)
+                .sqrt();
+            let corr_deg = (fit
+                .delta
+                .iter()
+                .map(|d| d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+                .sum::<f64>()
+                / n)
+                .sqrt()
+                .to_degrees();
+            refinement = Some(RefinementReport {
+                pixel_sigma_px: sigma_px,
+                options: *opts,
+                model_reprojection_px: model_px,
+                robot_correction_rms_mm: corr_mm,
+                robot_correction_rms_deg: corr_deg,
+                solver: report,
+            });
+            if !exact_robot
+                && (corr_mm > 5.0 * opts.robot_sigma_mm || corr_deg > 5.0 * opts.robot_sigma_deg)
+            {
+                warnings.push(format!(
+                    "the refinement moved the robot poses by {corr_mm:.2} mm / {corr_deg:.3}° RMS, far more than the \
+                     {} mm / {}° assumed: the data are less consistent than the robot's noise explains",
+                    opts.robot_sigma_mm, opts.robot_sigma_deg
+                ));
+            }
+            let refined_ok = report.converged && model_px <= best.1.residuals.reprojection_px;
+            methods.push((
+                "refined".into(),
+                Ok(MethodResult {
+                    flange_from_cam: x,
+                    residuals: res,
+                }),
+            ));
+            if refined_ok {
+                ("refined".to_string(), x, z, res)
+            } else {
+                warnings.push(
+                    "the reprojection refinement did not improve on the classic solvers".into(),
+                );
+                (best.0.clone(), x0, z0, best.1.residuals)
+            }
+        }
     };
     // A solver far from the others is worth a word (OpenCV's Daniilidis fails silently).
     for (n, r) in &methods {
@@ -745,7 +977,8 @@ pub fn calibrate(
         base_from_target: z_rec,
         recommended,
         methods,
-        stations: views.len(),
+        stations: base_from_flange.len(),
+        refinement,
         diagnosis,
         verdict: verdict.into(),
         warnings,

@@ -12,5 +12,7 @@ pub mod projection;
 pub use board::{Board, BoardKind};
 pub use detect::{detect, BoardView};
 pub use intrinsics::{calibrate, IntrinsicsOptions, IntrinsicsResult};
+pub mod bracket;
 pub mod handeye;
+pub mod pivot;
 pub mod plan;

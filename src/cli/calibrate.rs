@@ -33,12 +33,50 @@ pub enum CalibrateCommand {
     HandEye(HandEyeArgs),
     /// Propose calibration stations around a board, or diagnose a robot pose file.
     Plan(PlanArgs),
+    /// Tip offset of a tool pivoted about a fixed point (poses T_base_tool, one per line).
+    Pivot(PivotArgs),
+    /// Pose of an angle bracket (three orthogonal faces) in a depth cloud: the RGB-D target.
+    Bracket(BracketArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct PivotArgs {
+    /// Pose file: one row-major 4x4 T_base_tool (or T_base_flange) per line.
+    #[arg(long)]
+    poses: PathBuf,
+    #[arg(long, value_enum, default_value = "mm")]
+    pose_unit: Unit,
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct BracketArgs {
+    /// Depth cloud of the bracket in the camera frame (.ply, .pcd).
+    #[arg(long)]
+    cloud: PathBuf,
+    #[arg(long, value_enum, default_value = "mm")]
+    unit: Unit,
+    /// Arm lengths x,y,z of the bracket (mm); they must differ.
+    #[arg(long)]
+    arms: String,
+    /// RANSAC inlier distance (mm).
+    #[arg(long, default_value_t = 1.0)]
+    threshold_mm: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Debug, Args)]
 pub struct HandEyeArgs {
     /// Board images with robot poses; or give --capture instead.
-    #[arg(long, required_unless_present = "capture")]
+    #[arg(long, required_unless_present_any = ["capture", "target_poses"])]
     board: Option<PathBuf>,
     #[arg(long, num_args = 1..)]
     images: Vec<String>,
@@ -51,10 +89,20 @@ pub struct HandEyeArgs {
     /// A capture folder of board images (its manifest gives the poses and the camera).
     #[arg(long)]
     capture: Option<PathBuf>,
+    /// Target poses measured otherwise (e.g. `calibrate bracket`): one row-major 4x4
+    /// T_cam_target per line (mm), line i with robot pose i; replaces --board/--images.
+    #[arg(long, conflicts_with_all = ["capture", "images", "board"])]
+    target_poses: Option<PathBuf>,
     /// Camera file (from `calibrate intrinsics`); without it the intrinsics are calibrated from
     /// the same images first.
     #[arg(long)]
     camera: Option<PathBuf>,
+    /// Robot pose noise per axis assumed by the refinement: translation (mm)…
+    #[arg(long, default_value_t = 0.2)]
+    robot_sigma_mm: f64,
+    /// …and rotation (degrees).
+    #[arg(long, default_value_t = 0.03)]
+    robot_sigma_deg: f64,
     #[arg(long, short)]
     out: PathBuf,
     #[arg(long)]
@@ -136,12 +184,14 @@ pub fn run(c: CalibrateCommand, g: &Global) -> Result<i32> {
         CalibrateCommand::Intrinsics(a) => intrinsics(a, g),
         CalibrateCommand::HandEye(a) => hand_eye(a, g),
         CalibrateCommand::Plan(a) => plan(a),
+        CalibrateCommand::Pivot(a) => pivot(a),
+        CalibrateCommand::Bracket(a) => bracket(a),
     }
 }
 
 fn board_svg(a: BoardArgs) -> Result<i32> {
     let b = Board::read(&a.board)?;
-    let svg = b.to_svg();
+    let svg = b.to_svg()?;
     atomic_write(&a.out, a.force, |w| {
         std::io::Write::write_all(w, svg.as_bytes()).map_err(|e| camreg::Error::io(&a.out, e))
     })?;
@@ -274,6 +324,31 @@ fn read_camera(path: &Path) -> Result<Intrinsics> {
 
 fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
     check_output(&a.out, a.force)?;
+    if let Some(tp) = &a.target_poses {
+        let rp = a
+            .robot_poses
+            .as_ref()
+            .context("--target-poses needs --robot-poses")?;
+        let robot: Vec<Iso3> = read_pose_file(rp, a.pose_unit)?
+            .iter()
+            .map(|p| *p.iso())
+            .collect();
+        let target: Vec<Iso3> = read_pose_file(tp, Unit::Mm)?
+            .iter()
+            .map(|p| *p.iso())
+            .collect();
+        if robot.len() != target.len() {
+            bail!(
+                "{} robot poses in {} but {} target poses in {}",
+                robot.len(),
+                rp.display(),
+                target.len(),
+                tp.display()
+            );
+        }
+        let r = handeye::calibrate_poses(&robot, &target)?;
+        return report_hand_eye(&a.out, a.force, &r, json!(null), None, 0.0);
+    }
     let board_path = a.board.clone().context("--board is needed")?;
     let (paths, poses, camera) = match &a.capture {
         Some(dir) => {
@@ -339,8 +414,29 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
         .map(|&i| views[i].as_ref().expect("kept"))
         .collect();
     let t = std::time::Instant::now();
-    let r = handeye::calibrate(&station_poses, &station_views, &camera)?;
+    let opts = handeye::RefineOptions {
+        robot_sigma_mm: a.robot_sigma_mm,
+        robot_sigma_deg: a.robot_sigma_deg,
+    };
+    let r = handeye::calibrate(&station_poses, &station_views, &camera, &opts)?;
     let elapsed = t.elapsed().as_secs_f64();
+    let images = json!(names
+        .iter()
+        .zip(&views)
+        .map(|(n, v)| json!({"image": n, "board_found": v.is_some()}))
+        .collect::<Vec<_>>());
+    report_hand_eye(&a.out, a.force, &r, images, Some(&camera), elapsed)
+}
+
+/// Writes the hand-eye result file and prints the comparison table.
+fn report_hand_eye(
+    out_path: &Path,
+    force: bool,
+    r: &handeye::HandEyeResult,
+    images: serde_json::Value,
+    camera: Option<&Intrinsics>,
+    elapsed: f64,
+) -> Result<i32> {
     let mut methods = serde_json::Map::new();
     for (n, m) in &r.methods {
         methods.insert(
@@ -357,14 +453,15 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
         "recommended": r.recommended,
         "methods": methods,
         "stations": r.stations,
-        "images": names.iter().zip(&views).map(|(n, v)| json!({"image": n, "board_found": v.is_some()})).collect::<Vec<_>>(),
+        "refinement": r.refinement,
+        "images": images,
         "diagnosis": r.diagnosis,
         "verdict": r.verdict,
         "warnings": r.warnings,
         "camera": camera,
         "time_s": elapsed,
     });
-    cjson::write_json(&a.out, &out, a.force)?;
+    cjson::write_json(out_path, &out, force)?;
     println!(
         "{:<11} {:>9} {:>9} {:>11} {:>11} {:>9}",
         "method", "rot °", "trans mm", "spread mm", "spread °", "reproj px"
@@ -385,6 +482,12 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
             Err(e) => println!("{n:<11} failed: {e}"),
         }
     }
+    if let Some(f) = &r.refinement {
+        println!(
+            "refined model: {:.3} px with robot-pose corrections of {:.3} mm / {:.4}° RMS (pixel noise {:.3} px)",
+            f.model_reprojection_px, f.robot_correction_rms_mm, f.robot_correction_rms_deg, f.pixel_sigma_px
+        );
+    }
     let tv = r.flange_from_cam.translation.vector;
     println!(
         "recommended: {} — T_flange_cam t = ({:.2}, {:.2}, {:.2}) mm, {} stations; verdict: {} -> {}",
@@ -394,7 +497,7 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
         tv.z,
         r.stations,
         r.verdict,
-        a.out.display()
+        out_path.display()
     );
     Ok(if r.verdict.starts_with("poor") { 1 } else { 0 })
 }
@@ -458,5 +561,59 @@ fn plan(a: PlanArgs) -> Result<i32> {
     for w in &d.warnings {
         println!("warning: {w}");
     }
+    Ok(0)
+}
+
+fn pivot(a: PivotArgs) -> Result<i32> {
+    check_output(&a.out, a.force)?;
+    let poses: Vec<Iso3> = read_pose_file(&a.poses, a.pose_unit)?
+        .iter()
+        .map(|p| *p.iso())
+        .collect();
+    let p = calib::pivot::pivot(&poses)?;
+    let t = p.tip_tool_mm;
+    let out = json!({
+        "tip_tool_mm": t,
+        "pivot_base_mm": p.pivot_base_mm,
+        "T_flange_tool": [[1.0, 0.0, 0.0, t[0]], [0.0, 1.0, 0.0, t[1]], [0.0, 0.0, 1.0, t[2]], [0.0, 0.0, 0.0, 1.0]],
+        "note": "pivoting fixes the tip, not the tool's axes: T_flange_tool carries the flange's orientation",
+        "rms_mm": p.rms_mm,
+        "max_mm": p.max_mm,
+        "rotation_range_deg": p.rotation_range_deg,
+        "poses": poses.len(),
+        "warnings": p.warnings,
+    });
+    cjson::write_json(&a.out, &out, a.force)?;
+    for w in &p.warnings {
+        tracing::warn!("{w}");
+    }
+    println!(
+        "tip ({:.2}, {:.2}, {:.2}) mm in the tool frame, pivot ({:.2}, {:.2}, {:.2}) mm; RMS {:.3} mm, max {:.3} mm over {} poses -> {}",
+        t[0], t[1], t[2], p.pivot_base_mm[0], p.pivot_base_mm[1], p.pivot_base_mm[2], p.rms_mm, p.max_mm, poses.len(), a.out.display()
+    );
+    Ok(0)
+}
+
+fn bracket(a: BracketArgs) -> Result<i32> {
+    check_output(&a.out, a.force)?;
+    let arms: [f64; 3] = super::parse_numbers(&a.arms, "--arms")?;
+    let cloud = super::read_cloud(&a.cloud, a.unit)?;
+    cloud.validate(&a.cloud.display().to_string())?;
+    let params = camreg::cloud::ransac::RansacParams {
+        threshold_mm: a.threshold_mm,
+        seed: a.seed,
+        ..Default::default()
+    };
+    // The cloud is in the camera frame: the camera sits at its origin.
+    let b = calib::bracket::bracket_pose(&cloud.points, arms, &Point3::origin(), &params)?;
+    cjson::write_json(&a.out, &b, a.force)?;
+    for w in &b.warnings {
+        tracing::warn!("{w}");
+    }
+    let t = b.pose.translation.vector;
+    println!(
+        "bracket corner at ({:.2}, {:.2}, {:.2}) mm, arms {:.1} / {:.1} / {:.1} mm, planes RMS {:.3} mm, {:.2}° from orthogonal -> {}",
+        t.x, t.y, t.z, b.arms_mm[0], b.arms_mm[1], b.arms_mm[2], b.plane_rms_mm, b.orthogonality_deg, a.out.display()
+    );
     Ok(0)
 }

@@ -91,3 +91,156 @@ pub fn handeye_set(seed: u64, n: usize, noise_mm: f64, noise_deg: f64) -> HandEy
         cam_from_target: c,
     }
 }
+
+/// How a board looks: its ink at a board-frame point (mm), 0 black … 1 white.
+pub trait BoardTexture: Sync {
+    fn ink(&self, x_mm: f64, y_mm: f64) -> f64;
+}
+
+/// The chessboard of a definition, drawn as [`crate::calib::Board::to_svg`] prints it (black
+/// inner square at the origin), with a one-square white margin.
+pub struct ChessTexture {
+    pub square_mm: f64,
+    pub squares: [i64; 2],
+}
+
+impl BoardTexture for ChessTexture {
+    fn ink(&self, x: f64, y: f64) -> f64 {
+        let (i, j) = (
+            (x / self.square_mm).floor() as i64 + 1,
+            (y / self.square_mm).floor() as i64 + 1,
+        );
+        let inside = i >= 0 && j >= 0 && i < self.squares[0] && j < self.squares[1];
+        if inside && (i + j) % 2 == 0 {
+            0.0
+        } else {
+            1.0
+        }
+    }
+}
+
+/// A raster of the board (e.g. a rendered ChArUco page): `px_per_mm`, and the page position
+/// of the board frame's origin (mm).
+pub struct RasterTexture {
+    pub image: image::GrayImage,
+    pub px_per_mm: f64,
+    pub origin_mm: [f64; 2],
+}
+
+impl BoardTexture for RasterTexture {
+    fn ink(&self, x: f64, y: f64) -> f64 {
+        let u = ((x + self.origin_mm[0]) * self.px_per_mm).floor();
+        let v = ((y + self.origin_mm[1]) * self.px_per_mm).floor();
+        if u < 0.0 || v < 0.0 || u >= self.image.width() as f64 || v >= self.image.height() as f64 {
+            return 1.0;
+        }
+        self.image.get_pixel(u as u32, v as u32)[0] as f64 / 255.0
+    }
+}
+
+/// Renders the board at each `T_cam_target` through `camera` (distortion included), 3×3
+/// supersampled, with Gaussian pixel noise of `noise` grey levels; the viewing rays are
+/// computed once for all views.
+pub fn render_board_views(
+    texture: &dyn BoardTexture,
+    camera: &crate::camera::Intrinsics,
+    cam_from_target: &[Iso3],
+    noise: f64,
+    seed: u64,
+) -> Vec<image::GrayImage> {
+    use rayon::prelude::*;
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    const S: usize = 3;
+    let rays: Vec<Vector3<f64>> = (0..w * h * S * S)
+        .into_par_iter()
+        .map(|k| {
+            let (pix, sub) = (k / (S * S), k % (S * S));
+            let u = (pix % w) as f64 + ((sub % S) as f64 + 0.5) / S as f64 - 0.5;
+            let v = (pix / w) as f64 + ((sub / S) as f64 + 0.5) / S as f64 - 0.5;
+            camera.back_project(u, v, 1.0).coords
+        })
+        .collect();
+    cam_from_target
+        .iter()
+        .enumerate()
+        .map(|(view, pose)| {
+            let inv = pose.inverse();
+            let o = inv.translation.vector;
+            let data: Vec<u8> = (0..w * h)
+                .into_par_iter()
+                .map(|pix| {
+                    let mut acc = 0.0;
+                    for ray in &rays[pix * S * S..(pix + 1) * S * S] {
+                        // The ray from the camera centre, in the board frame, meets z = 0.
+                        let d = inv.rotation * ray;
+                        let t = -o.z / d.z;
+                        let ink = if d.z.abs() > 1e-12 && t > 0.0 {
+                            texture.ink(o.x + t * d.x, o.y + t * d.y)
+                        } else {
+                            0.5
+                        };
+                        acc += 30.0 + 200.0 * ink;
+                    }
+                    let mut rng = ChaCha8Rng::seed_from_u64(
+                        seed ^ ((view * w * h + pix) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                    );
+                    let n: f64 = StandardNormal.sample(&mut rng);
+                    (acc / (S * S) as f64 + noise * n).clamp(0.0, 255.0) as u8
+                })
+                .collect();
+            image::GrayImage::from_raw(camera.width, camera.height, data).expect("sized")
+        })
+        .collect()
+}
+
+/// Board poses for an intrinsics calibration: `n` views of a board of `size_mm` from 350–550
+/// mm, tilted up to 35° about varied axes and rolled, each with the whole board inside the
+/// image (a 20 px margin).
+pub fn calibration_views(
+    camera: &crate::camera::Intrinsics,
+    size_mm: [f64; 2],
+    n: usize,
+    seed: u64,
+) -> Vec<Iso3> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let centre = Vector3::new(size_mm[0] / 2.0, size_mm[1] / 2.0, 0.0);
+    let corners = [
+        [0.0, 0.0],
+        [size_mm[0], 0.0],
+        [0.0, size_mm[1]],
+        [size_mm[0], size_mm[1]],
+    ];
+    let mut out = Vec::new();
+    let mut tries = 0;
+    while out.len() < n && tries < 100_000 {
+        tries += 1;
+        let tilt = normal3(&mut rng)
+            .component_mul(&Vector3::new(1.0, 1.0, 0.0))
+            .normalize()
+            * rng.random_range(10f64..35.0).to_radians();
+        let roll = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(-0.6..0.6));
+        let r = UnitQuaternion::from_scaled_axis(tilt) * roll;
+        let dist = rng.random_range(350.0..550.0);
+        let shift = Vector3::new(
+            rng.random_range(-80.0..80.0),
+            rng.random_range(-60.0..60.0),
+            dist,
+        );
+        // Board centre at `shift` in the camera frame.
+        let pose = Iso3::from_parts((shift - r * centre).into(), r);
+        let inside = corners.iter().all(|c| {
+            camera
+                .project(&(pose * Point3::new(c[0], c[1], 0.0)))
+                .is_some_and(|(u, v)| {
+                    u > 20.0
+                        && v > 20.0
+                        && u < camera.width as f64 - 20.0
+                        && v < camera.height as f64 - 20.0
+                })
+        });
+        if inside {
+            out.push(pose);
+        }
+    }
+    out
+}
