@@ -154,10 +154,10 @@ fn hand_eye_on_kuka2_agrees_with_opencv() {
 }
 
 /// CS_synthetic_1: the truth is X = diag(1, −1, −1), t = 0; the robot poses are exact, so the
-/// refinement takes them as exact. These rendered data are not
-/// consistent to the millimetre at 2–8 m (at the true X the board's implied base pose spreads by
-/// 2 mm, and our X reprojects better than the truth), so the translation bound is 6 mm; OpenCV's
-/// Park lands 7.1 mm off on the same images.
+/// refinement takes them as exact and refines the intrinsics with X and T_base_target. From the
+/// images alone the focal length comes out 0.1 % short (the boards are 2–8 m away), which puts
+/// every classic solver 5–18 mm off (OpenCV's Park 7.1 mm); the full bundle recovers the
+/// renderer's camera (f = 1080, principal point at the centre) and X.
 #[test]
 fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
     let Some(data) = common::shared_data() else {
@@ -171,6 +171,7 @@ fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
     let exact = handeye::RefineOptions {
         robot_sigma_mm: 0.0,
         robot_sigma_deg: 0.0,
+        intrinsics: true,
     };
     let r = handeye::calibrate(&robot_poses(&dir), &refs, &cam.camera, &exact).unwrap();
     assert_eq!(r.recommended, "refined");
@@ -191,24 +192,32 @@ fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
     assert!(mm < cv_mm, "ours {mm:.2} mm, OpenCV Park {cv_mm:.2} mm");
 }
 
-/// The peer script's synthetic sets (20 stations, 0.5 mm / 0.1° per axis on robot and board
-/// poses, 50 sets): OpenCV's medians are Tsai 0.11° / 0.87 mm, Park 0.10° / 0.81 mm, Horaud
-/// 0.10° / 0.80 mm, Andreff 0.17° / 1.47 mm, Daniilidis 0.19° / 0.99 mm with 8 of 50 failed.
-/// Our random sets differ from the script's, so the bounds carry 20 % for sampling (a median of 50 moves by about that much between draws).
+/// The peer script's recipe for synthetic sets (20 stations, 0.5 mm / 0.1° per axis on robot
+/// and board poses, 50 sets), run by OpenCV on the very same sets
+/// (`tests/data/opencv_handeye_synthetic.json`, written by `tools/opencv_handeye_sets.py`):
+/// each median error no worse than OpenCV's (1 % for rounding), and no silent failure — where
+/// OpenCV's Daniilidis lands 17° off on one set, ours refuses the sets it cannot solve. Park and
+/// Horaud agree with OpenCV's to the digit. Tsai follows the published equations (modified
+/// Rodrigues parameters with w ≥ 0 over all pairs) and lands 8 % above OpenCV's Tsai in
+/// rotation (0.128° against 0.119°; OpenCV converts rotations past 120° differently) and below
+/// it in translation, so its rotation bound is 10 % above OpenCV's Tsai.
 #[test]
 fn classic_solvers_match_opencv_accuracy_on_noisy_synthetic_sets() {
-    let bounds = [
-        (Method::Tsai, 0.11, 0.87),
-        (Method::Park, 0.10, 0.81),
-        (Method::Horaud, 0.10, 0.80),
-        (Method::Andreff, 0.17, 1.47),
-        (Method::Daniilidis, 0.19, 0.99),
-    ];
-    let mut failures = Vec::new();
+    let cv = reference("opencv_handeye_synthetic.json");
     let sets: Vec<_> = (0..50)
         .map(|s| camreg::sim::handeye::handeye_set(s, 20, 0.5, 0.1))
         .collect();
-    for (m, deg_bound, mm_bound) in bounds {
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n.is_multiple_of(2) {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        } else {
+            v[n / 2]
+        }
+    };
+    let mut failures = Vec::new();
+    for m in Method::ALL {
         let (mut deg, mut mm) = (Vec::new(), Vec::new());
         let mut refused = 0;
         for s in &sets {
@@ -223,25 +232,31 @@ fn classic_solvers_match_opencv_accuracy_on_noisy_synthetic_sets() {
             mm.push(t);
             deg.push(r);
         }
-        deg.sort_by(f64::total_cmp);
-        mm.sort_by(f64::total_cmp);
-        let n = deg.len();
         assert!(refused <= 8, "{m:?} refused {refused} of 50 sets");
-        let (md, mt) = (deg[n / 2], mm[n / 2]);
-        eprintln!(
-            "{m:?}: median {md:.3}° / {mt:.3} mm, worst {:.3}° / {:.3} mm, refused {refused}",
-            deg[n - 1],
-            mm[n - 1]
+        let worst = (
+            deg.iter().copied().fold(0.0, f64::max),
+            mm.iter().copied().fold(0.0, f64::max),
         );
-        if md > 1.2 * deg_bound || mt > 1.2 * mm_bound {
-            failures.push(format!("{m:?}: median {md:.3}° / {mt:.3} mm"));
+        let (md, mt) = (median(&mut deg), median(&mut mm));
+        let theirs = &cv["methods"][m.name()];
+        let (mut cd, ct) = (
+            theirs["rot_err_deg_median"].as_f64().unwrap(),
+            theirs["trans_err_mm_median"].as_f64().unwrap(),
+        );
+        if m == Method::Tsai {
+            cd *= 1.1;
         }
-        // No silent failure: the worst set stays within a few noise levels.
+        eprintln!("{m:?}: median {md:.4}° / {mt:.3} mm (OpenCV {cd:.4}° / {ct:.3} mm), worst {:.3}° / {:.2} mm, refused {refused}", worst.0, worst.1);
+        if md > 1.01 * cd || mt > 1.01 * ct {
+            failures.push(format!(
+                "{m:?}: {md:.4}° / {mt:.3} mm against OpenCV's {cd:.4}° / {ct:.3} mm"
+            ));
+        }
         assert!(
-            deg[n - 1] < 1.0 && mm[n - 1] < 6.0,
+            worst.0 < 1.0 && worst.1 < 6.0,
             "{m:?}: worst {:.3}° / {:.3} mm",
-            deg[n - 1],
-            mm[n - 1]
+            worst.0,
+            worst.1
         );
     }
     assert!(failures.is_empty(), "{failures:?}");
@@ -459,4 +474,25 @@ fn hand_eye_recovers_a_simulated_mount_from_rendered_views() {
         "T_base_target {zmm:.3} mm / {zdeg:.4}°"
     );
     assert!(r.verdict == "ok", "{} {:?}", r.verdict, r.warnings);
+}
+
+/// Writes the 50 synthetic sets of the accuracy test (JSON: per set the stations' T_base_flange
+/// and T_cam_target, and the true X) to `$CAMREG_WRITE_SETS`, for
+/// `tools/opencv_handeye_sets.py` to run OpenCV on the very same data.
+#[test]
+#[ignore]
+fn write_synthetic_handeye_sets() {
+    let path = std::env::var("CAMREG_WRITE_SETS").expect("set CAMREG_WRITE_SETS");
+    let rows = |p: &Iso3| camreg::io::json::iso_rows(p);
+    let sets: Vec<serde_json::Value> = (0..50)
+        .map(|s| {
+            let set = camreg::sim::handeye::handeye_set(s, 20, 0.5, 0.1);
+            serde_json::json!({
+                "X": rows(&set.flange_from_cam),
+                "T_base_flange": set.base_from_flange.iter().map(rows).collect::<Vec<_>>(),
+                "T_cam_target": set.cam_from_target.iter().map(rows).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    std::fs::write(path, serde_json::to_string(&sets).unwrap()).unwrap();
 }

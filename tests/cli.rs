@@ -1,26 +1,13 @@
 //! The `camreg` binary: the result file's keys, exit codes, and bad input (each gives an error
 //! naming the file or value at fault, no panic, and no output file).
 
+mod common;
+
+use common::{camreg, expect_error, read_json, s, stderr};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use camreg::geometry::Point3;
 use camreg::io::{write_cloud, WriteOptions};
-
-fn camreg(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_camreg"))
-        .args(args)
-        .output()
-        .expect("run camreg")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// A small case written by `camreg bench-case`.
 fn case(dir: &Path) -> PathBuf {
@@ -37,10 +24,6 @@ fn case(dir: &Path) -> PathBuf {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     c
-}
-
-fn read_json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
 #[test]
@@ -165,18 +148,6 @@ fn expect_align_error(
     args.extend_from_slice(extra);
     args.extend_from_slice(&["--out", s(out)]);
     expect_error(&args, out, must_contain);
-}
-
-fn expect_error(args: &[&str], out: &Path, must_contain: &str) {
-    let o = camreg(args);
-    assert_eq!(o.status.code(), Some(2), "args {args:?}: {}", stderr(&o));
-    let e = stderr(&o);
-    assert!(
-        e.contains(must_contain),
-        "expected `{must_contain}` in: {e}"
-    );
-    assert!(!e.contains("panicked"), "{e}");
-    assert!(!out.exists(), "{} was written", out.display());
 }
 
 #[test]

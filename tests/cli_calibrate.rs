@@ -1,24 +1,11 @@
 //! `camreg calibrate` end to end on rendered board images (truth known), and its bad input.
 
+mod common;
+
+use common::{camreg, expect_error, read_json, s, stderr};
 use std::path::Path;
-use std::process::{Command, Output};
 
 use camreg::geometry::Iso3;
-
-fn camreg(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_camreg"))
-        .args(args)
-        .output()
-        .expect("run camreg")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 fn board_file() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -75,22 +62,6 @@ fn station_set(dir: &Path, n: usize) -> (Vec<String>, std::path::PathBuf, Iso3) 
     let robot = dir.join("robot.txt");
     std::fs::write(&robot, lines).unwrap();
     (names, robot, x)
-}
-
-fn read_json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-}
-
-fn expect_error(args: &[&str], out: &Path, must_contain: &str) {
-    let o = camreg(args);
-    assert_eq!(o.status.code(), Some(2), "args {args:?}: {}", stderr(&o));
-    let e = stderr(&o);
-    assert!(
-        e.contains(must_contain),
-        "expected `{must_contain}` in: {e}"
-    );
-    assert!(!e.contains("panicked"), "{e}");
-    assert!(!out.exists(), "{} was written", out.display());
 }
 
 #[test]

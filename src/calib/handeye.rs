@@ -92,11 +92,16 @@ fn iso(r: &Matrix3<f64>, t: Vector3<f64>) -> Iso3 {
 }
 
 /// Least-squares translation of `X` given its rotation: `(R_A − I) t = R_X t_B − t_A`.
+/// The pairs enter as the motion from station j back to station i (`A⁻¹`, `B⁻¹`), OpenCV's
+/// direction: the two directions weigh the robot's and the camera's translation noise
+/// differently, and this one is the more accurate on the peer script's data (0.76 against
+/// 0.88 mm median for Park–Martin).
 fn translation(ms: &[Motion], rx: &Matrix3<f64>) -> Result<Vector3<f64>> {
     let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
     for m in ms {
-        let c = rot(&m.a) - Matrix3::identity();
-        let d = rx * m.b.translation.vector - m.a.translation.vector;
+        let (a, b) = (m.a.inverse(), m.b.inverse());
+        let c = rot(&a) - Matrix3::identity();
+        let d = rx * b.translation.vector - a.translation.vector;
         ata += c.transpose() * c;
         atb += c.transpose() * d;
     }
@@ -225,13 +230,11 @@ fn horaud_rotation(ms: &[Motion]) -> Result<Matrix3<f64>> {
         let d = la - rb;
         s += d.transpose() * d;
     }
-    let e = s.symmetric_eigen();
-    let mut idx: Vec<usize> = (0..4).collect();
-    idx.sort_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]));
-    if e.eigenvalues[idx[1]] <= 1e-9 * e.eigenvalues[idx[3]].max(1e-300) {
+    let (values, vectors) = super::ascending_eigen(DMatrix::from_column_slice(4, 4, s.as_slice()));
+    if values[1] <= 1e-9 * values[3].max(1e-300) {
         return Err(degenerate("the motions rotate about parallel axes only"));
     }
-    let v = e.eigenvectors.column(idx[0]);
+    let v = vectors.column(0);
     let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[0], v[1], v[2], v[3]));
     Ok(q.to_rotation_matrix().into_inner())
 }
@@ -244,13 +247,11 @@ fn andreff_rotation(ms: &[Motion]) -> Result<Matrix3<f64>> {
         let k = rot(&m.a).kronecker(&id) - id.kronecker(&rot(&m.b).transpose());
         s += k.transpose() * k;
     }
-    let e = s.symmetric_eigen();
-    let mut idx: Vec<usize> = (0..9).collect();
-    idx.sort_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]));
-    if e.eigenvalues[idx[1]] <= 1e-9 * e.eigenvalues[idx[8]].max(1e-300) {
+    let (values, vectors) = super::ascending_eigen(DMatrix::from_column_slice(9, 9, s.as_slice()));
+    if values[1] <= 1e-9 * values[8].max(1e-300) {
         return Err(degenerate("the motions rotate about parallel axes only"));
     }
-    let v = e.eigenvectors.column(idx[0]);
+    let v = vectors.column(0);
     let mut r = Matrix3::new(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8]);
     let det = r.determinant();
     if det.abs() < 1e-12 {
@@ -310,16 +311,11 @@ fn daniilidis(ms: &[Motion]) -> Result<Iso3> {
         put(&mut t, r + 3, 0, &(ad - bd), &skew(&(ad + bd)));
         put(&mut t, r + 3, 4, &(a - b), &skew(&(a + b)));
     }
-    let svd = (t.transpose() * &t).symmetric_eigen();
-    let mut idx: Vec<usize> = (0..8).collect();
-    idx.sort_by(|&i, &j| svd.eigenvalues[i].total_cmp(&svd.eigenvalues[j]));
-    if svd.eigenvalues[idx[2]] <= 1e-9 * svd.eigenvalues[idx[7]].max(1e-300) {
+    let (values, vectors) = super::ascending_eigen(t.transpose() * &t);
+    if values[2] <= 1e-9 * values[7].max(1e-300) {
         return Err(degenerate("the motions rotate about parallel axes only"));
     }
-    let (v7, v8) = (
-        svd.eigenvectors.column(idx[0]),
-        svd.eigenvectors.column(idx[1]),
-    );
+    let (v7, v8) = (vectors.column(0), vectors.column(1));
     let (u1, w1) = (v7.fixed_rows::<4>(0), v7.fixed_rows::<4>(4));
     let (u2, w2) = (v8.fixed_rows::<4>(0), v8.fixed_rows::<4>(4));
     // λ1 v7 + λ2 v8 with |q| = 1 and q·q' = 0: a quadratic in s = λ1 / λ2.
@@ -510,6 +506,9 @@ pub struct RefineOptions {
     /// poses as exact (simulated or rendered data).
     pub robot_sigma_mm: f64,
     pub robot_sigma_deg: f64,
+    /// Refine the intrinsics too (a full robot–world–hand–eye bundle). Only with accurate robot
+    /// poses: otherwise the focal length soaks up the robot's errors.
+    pub intrinsics: bool,
 }
 
 impl Default for RefineOptions {
@@ -517,6 +516,7 @@ impl Default for RefineOptions {
         RefineOptions {
             robot_sigma_mm: 0.2,
             robot_sigma_deg: 0.03,
+            intrinsics: false,
         }
     }
 }
@@ -527,11 +527,11 @@ impl Default for RefineOptions {
 /// noise plus the corrections over the robot's noise. With the robot taken as exact the pixel
 /// fit alone bends X to absorb the robot's errors (on simulated stations with 0.1 mm / 0.02°
 /// of robot noise it moved X by 1 mm / 0.15°, against 0.17 mm / 0.03° for Park–Martin).
-/// Intrinsics stay fixed: freeing them lets the focal length soak up robot errors too.
+/// The intrinsics stay fixed unless asked for ([`RefineOptions::intrinsics`]).
 struct Refine<'a> {
     base_from_flange: &'a [Iso3],
     views: &'a [&'a BoardView],
-    k: IntrinsicVector,
+    intrinsics: bool,
     /// 1/σ of a pixel, of a robot translation (1/mm) and rotation (1/rad).
     w_px: f64,
     w_t: f64,
@@ -545,6 +545,7 @@ struct RefineState {
     y: Iso3,
     z: Iso3,
     delta: Vec<[f64; 6]>,
+    k: IntrinsicVector,
 }
 
 fn correction(d: &[f64; 6]) -> Iso3 {
@@ -568,6 +569,15 @@ impl Refine<'_> {
         }
     }
 
+    /// Where the intrinsics sit in the increment: after X, Z and the robot corrections.
+    fn intrinsics_offset(&self) -> usize {
+        if self.exact_robot {
+            12
+        } else {
+            12 + 6 * self.views.len()
+        }
+    }
+
     fn prior(&self, d: &[f64; 6]) -> f64 {
         let (r, t) = (
             d[0] * d[0] + d[1] * d[1] + d[2] * d[2],
@@ -580,18 +590,14 @@ impl Refine<'_> {
 impl Problem for Refine<'_> {
     type State = RefineState;
     fn dim(&self) -> usize {
-        if self.exact_robot {
-            12
-        } else {
-            12 + 6 * self.views.len()
-        }
+        self.intrinsics_offset() + if self.intrinsics { 9 } else { 0 }
     }
     fn cost(&self, s: &RefineState) -> f64 {
         let mut sum = 0.0;
         for (i, v) in self.views.iter().enumerate() {
             let c = self.camera_from_target(s, i);
             for (p, px) in v.board_mm.iter().zip(&v.image_px) {
-                match projection::project(&self.k, &(c * p)) {
+                match projection::project(&s.k, &(c * p)) {
                     Some(pr) => {
                         sum += self.w_px
                             * self.w_px
@@ -618,14 +624,14 @@ impl Problem for Refine<'_> {
                 .into_inner();
             let ry = s.y.rotation.to_rotation_matrix().into_inner();
             let (mut a, mut g) = (
-                SMatrix::<f64, 18, 18>::zeros(),
-                SMatrix::<f64, 18, 1>::zeros(),
+                SMatrix::<f64, 27, 27>::zeros(),
+                SMatrix::<f64, 27, 1>::zeros(),
             );
             for (p, px) in v.board_mm.iter().zip(&v.image_px) {
                 let rzp = s.z.rotation * p.coords;
                 let q = fi * nalgebra::Point3::from(rzp + s.z.translation.vector);
                 let ryq = s.y.rotation * q.coords;
-                let Some(pr) = projection::project(&self.k, &(ryq + s.y.translation.vector).into())
+                let Some(pr) = projection::project(&s.k, &(ryq + s.y.translation.vector).into())
                 else {
                     return (f64::INFINITY, DMatrix::identity(n, n), DVector::zeros(n));
                 };
@@ -635,13 +641,16 @@ impl Problem for Refine<'_> {
                     0.0, -qx.z, qx.y, -1.0, 0.0, 0.0, qx.z, 0.0, -qx.x, 0.0, -1.0, 0.0, -qx.y,
                     qx.x, 0.0, 0.0, 0.0, -1.0,
                 ]);
-                let mut j = SMatrix::<f64, 2, 18>::zeros();
+                let mut j = SMatrix::<f64, 2, 27>::zeros();
                 j.fixed_columns_mut::<6>(0)
                     .copy_from(&(pr.d_point * d_pose(&ryq)));
                 j.fixed_columns_mut::<6>(6)
                     .copy_from(&(pr.d_point * rc * d_pose(&rzp)));
                 j.fixed_columns_mut::<6>(12)
                     .copy_from(&(pr.d_point * ry * dq));
+                if self.intrinsics {
+                    j.fixed_columns_mut::<9>(18).copy_from(&pr.d_intrinsics);
+                }
                 let j = j * self.w_px;
                 let r = nalgebra::Vector2::new(pr.pixel.x - px[0], pr.pixel.y - px[1]) * self.w_px;
                 cost += r.norm_squared();
@@ -649,21 +658,28 @@ impl Problem for Refine<'_> {
                 g += j.transpose() * r;
             }
             // The robot prior on δ_i.
-            let blocks = if let Some(d) = s.delta.get(i) {
+            let mut active: Vec<usize> = (0..12).collect();
+            if let Some(d) = s.delta.get(i) {
                 for k in 0..6 {
                     let w = if k < 3 { self.w_r } else { self.w_t };
                     a[(12 + k, 12 + k)] += w * w;
                     g[12 + k] += w * w * d[k];
                 }
                 cost += self.prior(d);
-                18
-            } else {
-                12
+                active.extend(12..18);
+            }
+            if self.intrinsics {
+                active.extend(18..27);
+            }
+            let off = self.intrinsics_offset();
+            let idx = |k: usize| match k {
+                0..12 => k,
+                12..18 => 12 + 6 * i + (k - 12),
+                _ => off + (k - 18),
             };
-            let idx = |k: usize| if k < 12 { k } else { 12 + 6 * i + (k - 12) };
-            for r in 0..blocks {
+            for &r in &active {
                 jtr[idx(r)] += g[r];
-                for c in 0..blocks {
+                for &c in &active {
                     jtj[(idx(r), idx(c))] += a[(r, c)];
                 }
             }
@@ -672,7 +688,15 @@ impl Problem for Refine<'_> {
     }
     fn plus(&self, s: &RefineState, d: &DVector<f64>) -> RefineState {
         let d = d.as_slice();
+        let mut k = s.k;
+        if self.intrinsics {
+            let off = self.intrinsics_offset();
+            for (c, kc) in k.iter_mut().enumerate() {
+                *kc += d[off + c];
+            }
+        }
         RefineState {
+            k,
             y: pose_plus(&s.y, &d[0..6]),
             z: pose_plus(&s.z, &d[6..12]),
             delta: s
@@ -704,6 +728,8 @@ pub struct RefinementReport {
     /// RMS of the robot-pose corrections (mm, degrees): an estimate of the robot's own error.
     pub robot_correction_rms_mm: f64,
     pub robot_correction_rms_deg: f64,
+    /// The refined intrinsics, when they were refined.
+    pub camera: Option<Intrinsics>,
     pub solver: lm::LmReport,
 }
 
@@ -864,7 +890,7 @@ fn solve_stations(
             let problem = Refine {
                 base_from_flange,
                 views: im.views,
-                k: projection::to_vector(im.camera),
+                intrinsics: opts.intrinsics,
                 w_px: 1.0 / sigma_px,
                 w_t: 1.0 / opts.robot_sigma_mm.max(1e-6),
                 w_r: 1.0 / opts.robot_sigma_deg.to_radians().max(1e-9),
@@ -878,16 +904,18 @@ fn solve_stations(
                 } else {
                     vec![[0.0; 6]; base_from_flange.len()]
                 },
+                k: projection::to_vector(im.camera),
             };
             let (fit, report) = lm::solve(&problem, start, 100, 1e-12);
             let (x, z) = (fit.y.inverse(), fit.z);
+            let camera = projection::from_vector(&fit.k, im.camera.width, im.camera.height);
             let mut res = residuals(base_from_flange, cam_from_target, &x, images);
-            res.reprojection_px = reprojection(base_from_flange, im.views, im.camera, &x, &z);
+            res.reprojection_px = reprojection(base_from_flange, im.views, &camera, &x, &z);
             // The model's own error: with the robot corrections it estimated.
             let corrected: Vec<Iso3> = (0..base_from_flange.len())
                 .map(|i| problem.flange(&fit, i))
                 .collect();
-            let model_px = reprojection(&corrected, im.views, im.camera, &x, &z);
+            let model_px = reprojection(&corrected, im.views, &camera, &x, &z);
             let n = fit.delta.len().max(1) as f64;
             let corr_mm = (fit
                 .delta
@@ -910,6 +938,7 @@ fn solve_stations(
                 model_reprojection_px: model_px,
                 robot_correction_rms_mm: corr_mm,
                 robot_correction_rms_deg: corr_deg,
+                camera: opts.intrinsics.then_some(camera),
                 solver: report,
             });
             if !exact_robot

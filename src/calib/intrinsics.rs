@@ -104,15 +104,8 @@ pub fn homography(board: &[[f64; 2]], image: &[[f64; 2]]) -> Result<Matrix3<f64>
             a[(2 * k + 1, c)] = r2[c];
         }
     }
-    let ata = a.transpose() * &a;
-    let eig = ata.symmetric_eigen();
-    let (imin, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .min_by(|x, y| x.1.total_cmp(y.1))
-        .unwrap();
-    let h = eig.eigenvectors.column(imin);
+    let (_, vectors) = super::ascending_eigen(a.transpose() * &a);
+    let h = vectors.column(0);
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let ti_inv = ti
         .try_inverse()
@@ -151,14 +144,8 @@ pub fn closed_form_k(hs: &[Matrix3<f64>], width: u32, height: u32) -> Result<Mat
     }
     rows.push([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
     let m = DMatrix::from_fn(rows.len(), 6, |r, c| rows[r][c]);
-    let eig = (m.transpose() * &m).symmetric_eigen();
-    let (imin, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .min_by(|x, y| x.1.total_cmp(y.1))
-        .unwrap();
-    let b = eig.eigenvectors.column(imin);
+    let (_, vectors) = super::ascending_eigen(m.transpose() * &m);
+    let b = vectors.column(0);
     let zhang = || -> Option<Matrix3<f64>> {
         let sign = if b[0] < 0.0 { -1.0 } else { 1.0 };
         let (b11, b12, b22, b13, b23, b33) = (

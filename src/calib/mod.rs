@@ -16,3 +16,17 @@ pub mod bracket;
 pub mod handeye;
 pub mod pivot;
 pub mod plan;
+
+/// Eigenvalues of a symmetric matrix in ascending order, with the eigenvectors as columns in
+/// the same order: the null-space fits (homography, Zhang's conic, the hand-eye solvers) take
+/// the first column and judge degeneracy by the second value.
+pub(crate) fn ascending_eigen(m: nalgebra::DMatrix<f64>) -> (Vec<f64>, nalgebra::DMatrix<f64>) {
+    let e = m.symmetric_eigen();
+    let mut idx: Vec<usize> = (0..e.eigenvalues.len()).collect();
+    idx.sort_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]));
+    let values = idx.iter().map(|&i| e.eigenvalues[i]).collect();
+    let vectors = nalgebra::DMatrix::from_fn(e.eigenvectors.nrows(), idx.len(), |r, c| {
+        e.eigenvectors[(r, idx[c])]
+    });
+    (values, vectors)
+}

@@ -100,9 +100,12 @@ pub struct HandEyeArgs {
     /// Robot pose noise per axis assumed by the refinement: translation (mm)…
     #[arg(long, default_value_t = 0.2)]
     robot_sigma_mm: f64,
-    /// …and rotation (degrees).
+    /// …and rotation (degrees). Both 0 take the robot poses as exact.
     #[arg(long, default_value_t = 0.03)]
     robot_sigma_deg: f64,
+    /// Refine the intrinsics with X and T_base_target (only with accurate robot poses).
+    #[arg(long)]
+    refine_intrinsics: bool,
     #[arg(long, short)]
     out: PathBuf,
     #[arg(long)]
@@ -417,6 +420,7 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
     let opts = handeye::RefineOptions {
         robot_sigma_mm: a.robot_sigma_mm,
         robot_sigma_deg: a.robot_sigma_deg,
+        intrinsics: a.refine_intrinsics,
     };
     let r = handeye::calibrate(&station_poses, &station_views, &camera, &opts)?;
     let elapsed = t.elapsed().as_secs_f64();

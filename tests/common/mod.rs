@@ -60,3 +60,37 @@ pub fn assert_pose_close(
     );
     e
 }
+
+/// Runs the `camreg` binary.
+pub fn camreg(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_camreg"))
+        .args(args)
+        .output()
+        .expect("run camreg")
+}
+
+pub fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+pub fn s(p: &std::path::Path) -> &str {
+    p.to_str().unwrap()
+}
+
+pub fn read_json(p: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// Runs camreg expecting exit code 2, a message containing `must_contain`, no panic, and no
+/// `out` written.
+pub fn expect_error(args: &[&str], out: &std::path::Path, must_contain: &str) {
+    let o = camreg(args);
+    assert_eq!(o.status.code(), Some(2), "args {args:?}: {}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains(must_contain),
+        "expected `{must_contain}` in: {e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(!out.exists(), "{} was written", out.display());
+}
