@@ -72,7 +72,7 @@ fn intrinsics_then_hand_eye_from_rendered_views() {
     let board = board_file();
     let cam = d.join("camera.json");
     let pattern = d.join("view_*.png").display().to_string();
-    let o = camreg(&[
+    let intrinsics = [
         "calibrate",
         "intrinsics",
         "--board",
@@ -82,7 +82,8 @@ fn intrinsics_then_hand_eye_from_rendered_views() {
         "--out",
         s(&cam),
         "-q",
-    ]);
+    ];
+    let o = camreg(&intrinsics);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let c = read_json(&cam);
     for k in [
@@ -96,17 +97,7 @@ fn intrinsics_then_hand_eye_from_rendered_views() {
     );
     assert_eq!(c["images"].as_array().unwrap().len(), 10);
     // Refuses to overwrite.
-    let o = camreg(&[
-        "calibrate",
-        "intrinsics",
-        "--board",
-        &board,
-        "--images",
-        &pattern,
-        "--out",
-        s(&cam),
-        "-q",
-    ]);
+    let o = camreg(&intrinsics);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--force"));
 

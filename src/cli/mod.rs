@@ -7,6 +7,8 @@ mod case;
 mod cloud;
 mod ct;
 mod demo;
+mod igtl;
+mod position;
 mod register;
 mod sim;
 
@@ -65,6 +67,12 @@ pub enum Command {
     /// Camera intrinsics, hand-eye, calibration poses, pivot and bracket calibration.
     #[command(subcommand, after_help = calibrate::EXAMPLE)]
     Calibrate(calibrate::CalibrateCommand),
+    /// OpenIGTLink: send a TRANSFORM or STRING, or listen and log messages.
+    #[command(subcommand, after_help = igtl::EXAMPLE)]
+    Igtl(igtl::IgtlCommand),
+    /// The flange goal pose for a plan in CT (entry, target, stand-off), from a registration.
+    #[command(after_help = position::EXAMPLE)]
+    Position(position::PositionArgs),
     /// CT volumes: info, skin surface.
     #[command(subcommand)]
     Ct(ct::CtCommand),
@@ -133,6 +141,8 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Cloud(c) => cloud::run(c, &cli.global),
         Command::Calibrate(c) => calibrate::run(c, &cli.global),
         Command::Ct(c) => ct::run(c),
+        Command::Igtl(c) => igtl::run(c),
+        Command::Position(a) => position::run(a),
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),
         Command::Register(a) => register::run(a, &cli.global),

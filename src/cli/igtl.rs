@@ -1,0 +1,243 @@
+//! `camreg igtl send|listen`: OpenIGTLink messages to and from 3D Slicer, PLUS or a robot.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use serde_json::json;
+
+use camreg::igtl::{self, net, Body, Message};
+use camreg::io::{atomic_write, check_output};
+
+pub const EXAMPLE: &str = "Examples:
+  camreg igtl listen --port 18944 --count 2 --out messages.jsonl
+  camreg igtl send --host 127.0.0.1 --port 18944 --device Registration --transform result.json --key T_base_ct
+  camreg igtl send --host 127.0.0.1 --port 18944 --device Command --string 'hello'";
+
+#[derive(Debug, Subcommand)]
+pub enum IgtlCommand {
+    /// Send a TRANSFORM and/or a STRING message (both on one connection, TRANSFORM first).
+    Send(SendArgs),
+    /// Receive messages and write them as JSON lines.
+    Listen(ListenArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SendArgs {
+    #[arg(long, default_value = "127.0.0.1")]
+    host: String,
+    #[arg(long, default_value_t = 18944)]
+    port: u16,
+    /// Device name (up to 20 bytes).
+    #[arg(long)]
+    device: String,
+    /// JSON file with a 4x4 row-major matrix under "matrix", or a camreg result (see --key).
+    #[arg(long, required_unless_present = "string")]
+    transform: Option<PathBuf>,
+    /// Key of the matrix in a camreg result file (default: "matrix", else the only or first T_* key).
+    #[arg(long)]
+    key: Option<String>,
+    #[arg(long)]
+    string: Option<String>,
+    /// Device name of the STRING when both are sent (default: --device).
+    #[arg(long)]
+    string_device: Option<String>,
+    /// Send header version 2 (OpenIGTLink v3, with an extended header).
+    #[arg(long)]
+    v2_header: bool,
+    #[arg(long, default_value_t = 5.0)]
+    timeout_s: f64,
+}
+
+#[derive(Debug, Args)]
+pub struct ListenArgs {
+    #[arg(long, default_value_t = 18944)]
+    port: u16,
+    /// Address to listen on (127.0.0.1 keeps it local).
+    #[arg(long, default_value = "127.0.0.1")]
+    bind: String,
+    /// Stop after this many messages.
+    #[arg(long)]
+    count: Option<usize>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    timeout_s: Option<f64>,
+    /// Largest body accepted (bytes).
+    #[arg(long, default_value_t = igtl::DEFAULT_MAX_BODY)]
+    max_body: u64,
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn run(c: IgtlCommand) -> Result<i32> {
+    match c {
+        IgtlCommand::Send(a) => send(a),
+        IgtlCommand::Listen(a) => listen(a),
+    }
+}
+
+/// The matrix to send: "matrix", the given key, or the only / first `T_*` key.
+fn read_matrix(path: &std::path::Path, key: Option<&str>) -> Result<[[f64; 4]; 4]> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let key = match key {
+        Some(k) => k.to_string(),
+        None if v.get("matrix").is_some() => "matrix".to_string(),
+        None => {
+            let mut keys: Vec<&String> = v
+                .as_object()
+                .map(|o| o.keys().filter(|k| k.starts_with("T_")).collect())
+                .unwrap_or_default();
+            keys.sort();
+            match keys.first() {
+                Some(k) => {
+                    if keys.len() > 1 {
+                        tracing::info!(
+                            "{}: sending {k} (of {}); choose with --key",
+                            path.display(),
+                            keys.len()
+                        );
+                    }
+                    k.to_string()
+                }
+                None => bail!("{}: no \"matrix\" and no T_* key", path.display()),
+            }
+        }
+    };
+    // Checked as a rigid transform, but sent as written: re-deriving it from a quaternion
+    // would change the last bits.
+    let what = format!("{} \"{key}\"", path.display());
+    let value = v
+        .get(&key)
+        .with_context(|| format!("{}: no \"{key}\"", path.display()))?;
+    camreg::io::json::iso_from_value(value, &what)?;
+    let rows: Vec<[f64; 4]> = match value {
+        serde_json::Value::Array(r) if r.len() == 4 => serde_json::from_value(value.clone())?,
+        _ => serde_json::from_value::<Vec<f64>>(value.clone())?
+            .chunks(4)
+            .map(|c| [c[0], c[1], c[2], c[3]])
+            .collect(),
+    };
+    rows.try_into()
+        .map_err(|_| anyhow::anyhow!("{what}: not a 4x4 matrix"))
+}
+
+fn send(a: SendArgs) -> Result<i32> {
+    let mut bodies = Vec::new();
+    if let Some(p) = &a.transform {
+        bodies.push((
+            a.device.clone(),
+            Body::transform(&read_matrix(p, a.key.as_deref())?),
+        ));
+    }
+    if let Some(s) = &a.string {
+        bodies.push((
+            a.string_device.clone().unwrap_or_else(|| a.device.clone()),
+            Body::string(s),
+        ));
+    }
+    if let Some((d, _)) = bodies.iter().find(|(d, _)| d.len() > 20) {
+        bail!("device name `{d}` is longer than the protocol's 20 bytes");
+    }
+    if bodies.is_empty() {
+        bail!("give --transform and/or --string");
+    }
+    let mut stream = net::connect(&a.host, a.port, Duration::from_secs_f64(a.timeout_s))?;
+    for (device, body) in bodies {
+        let mut m = Message::new(&device, body);
+        if a.v2_header {
+            m.header_version = 2;
+        }
+        net::send(&mut stream, &m)?;
+        println!(
+            "sent {} \"{device}\" to {}:{}",
+            m.body.kind(),
+            a.host,
+            a.port
+        );
+    }
+    Ok(0)
+}
+
+/// One message as a JSON object (the `listen` output line).
+pub fn message_json(m: &Message) -> serde_json::Value {
+    let mut o = json!({
+        "type": m.body.kind(),
+        "device": m.device,
+        "timestamp": m.timestamp.as_secs_f64(),
+        "header_version": m.header_version,
+    });
+    let body = match &m.body {
+        Body::Transform(_) => json!({"matrix": m.body.matrix()}),
+        Body::String { encoding, text } => json!({"string": text, "encoding": encoding}),
+        Body::Position {
+            position,
+            quaternion,
+        } => json!({"position": position, "quaternion": quaternion}),
+        Body::Status {
+            code,
+            subcode,
+            error_name,
+            message,
+        } => {
+            json!({"code": code, "subcode": subcode, "error_name": error_name, "message": message})
+        }
+        Body::Point(p) => json!({"points": p.iter().map(|e| json!({
+            "name": e.name, "group": e.group, "rgba": e.rgba, "position": e.position,
+            "diameter": e.diameter, "owner": e.owner,
+        })).collect::<Vec<_>>()}),
+        Body::Other { content, .. } => json!({"body_bytes": content.len()}),
+    };
+    for (k, v) in body.as_object().expect("object") {
+        o[k] = v.clone();
+    }
+    if !m.metadata.is_empty() {
+        o["metadata"] = m
+            .metadata
+            .iter()
+            .map(|(k, v)| (k.clone(), json!(v)))
+            .collect::<serde_json::Map<_, _>>()
+            .into();
+    }
+    o
+}
+
+fn listen(a: ListenArgs) -> Result<i32> {
+    check_output(&a.out, a.force)?;
+    let listener = std::net::TcpListener::bind((a.bind.as_str(), a.port))
+        .with_context(|| format!("cannot listen on {}:{}", a.bind, a.port))?;
+    tracing::info!("listening on {}:{}", a.bind, a.port);
+    let deadline = a
+        .timeout_s
+        .map(|s| Instant::now() + Duration::from_secs_f64(s));
+    let mut lines = Vec::new();
+    let report = net::listen(&listener, a.count, deadline, a.max_body, |m| {
+        tracing::info!("received {} \"{}\"", m.body.kind(), m.device);
+        lines.push(message_json(&m).to_string());
+    })?;
+    let text = lines.iter().map(|l| format!("{l}\n")).collect::<String>();
+    atomic_write(&a.out, a.force, |w| {
+        std::io::Write::write_all(w, text.as_bytes()).map_err(|e| camreg::Error::io(&a.out, e))
+    })?;
+    println!(
+        "{} messages -> {}{}{}",
+        report.received,
+        a.out.display(),
+        if report.rejected.is_empty() {
+            String::new()
+        } else {
+            format!(", {} rejected", report.rejected.len())
+        },
+        if report.timed_out { " (timed out)" } else { "" }
+    );
+    Ok(if a.count.is_some_and(|c| report.received < c) {
+        1
+    } else {
+        0
+    })
+}

@@ -1,0 +1,178 @@
+//! `camreg position`: the flange goal pose for a plan in CT, from a registration result.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde_json::json;
+
+use camreg::geometry::pose::{Base, Ct, Flange, Tool};
+use camreg::geometry::{Point3, Pose};
+use camreg::io::json::{iso_from_value, iso_rows, read_transform, write_json};
+use camreg::position::{goal, Plan, ReachBox};
+
+pub const EXAMPLE: &str = "Example:
+  camreg position --registration result.json --tool tip.json --plan plan.json \\
+      --current flange.json --out goal.json
+
+plan.json: {\"entry_ct\": [x,y,z], \"target_ct\": [x,y,z], \"standoff_mm\": d} or {\"T_ct_tool\": 4x4},
+LPS mm; the tool's z axis runs from entry to target and its origin stops d short of the target.
+tool.json holds \"T_flange_tool\" (e.g. from `camreg calibrate pivot`); flange.json \"T_base_flange\".";
+
+#[derive(Debug, Args)]
+pub struct PositionArgs {
+    /// Registration result with "T_base_ct" (from `camreg register`).
+    #[arg(long)]
+    registration: PathBuf,
+    /// Tool calibration with "T_flange_tool".
+    #[arg(long)]
+    tool: PathBuf,
+    /// The plan in CT.
+    #[arg(long)]
+    plan: PathBuf,
+    /// Current flange pose with "T_base_flange" (for the move and to keep the tool's roll).
+    #[arg(long)]
+    current: Option<PathBuf>,
+    /// Reach box of the flange origin in the base frame: xmin,ymin,zmin,xmax,ymax,zmax (mm).
+    #[arg(long)]
+    reach_box: Option<String>,
+    /// Position even when the registration's verdict is not ok.
+    #[arg(long)]
+    allow_unverified: bool,
+    /// Also send the goal (and the registration) to 3D Slicer over OpenIGTLink: host:port.
+    #[arg(long)]
+    igtl: Option<String>,
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
+}
+
+fn read_plan(path: &std::path::Path) -> Result<Plan> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    if let Some(t) = v.get("T_ct_tool") {
+        return Ok(Plan::ToolPose(Pose::from_iso(iso_from_value(
+            t,
+            &format!("{} T_ct_tool", path.display()),
+        )?)));
+    }
+    let point = |k: &str| -> Result<Point3> {
+        let a: [f64; 3] = serde_json::from_value(v.get(k).cloned().unwrap_or_default())
+            .with_context(|| format!("{}: \"{k}\" must be [x, y, z] (LPS mm)", path.display()))?;
+        Ok(Point3::from(a))
+    };
+    let standoff_mm = v
+        .get("standoff_mm")
+        .and_then(|d| d.as_f64())
+        .with_context(|| {
+            format!(
+                "{}: \"standoff_mm\" (a number) is needed with entry_ct/target_ct",
+                path.display()
+            )
+        })?;
+    Ok(Plan::Trajectory {
+        entry: point("entry_ct")?,
+        target: point("target_ct")?,
+        standoff_mm,
+    })
+}
+
+pub fn run(a: PositionArgs) -> Result<i32> {
+    camreg::io::check_output(&a.out, a.force)?;
+    let text = std::fs::read_to_string(&a.registration)
+        .with_context(|| format!("reading {}", a.registration.display()))?;
+    let reg: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not JSON", a.registration.display()))?;
+    let verdict = reg
+        .get("verdict")
+        .and_then(|v| v.as_str())
+        .map(str::to_string);
+    if let Some(v) = &verdict {
+        if !v.starts_with("ok") && !a.allow_unverified {
+            bail!(
+                "{}: the registration's verdict is \"{v}\"; refusing to position the robot on it (--allow-unverified overrides)",
+                a.registration.display()
+            );
+        }
+    }
+    let base_from_ct: Pose<Base, Ct> =
+        Pose::from_iso(read_transform(&a.registration, "T_base_ct")?);
+    let flange_from_tool: Pose<Flange, Tool> =
+        Pose::from_iso(read_transform(&a.tool, "T_flange_tool")?);
+    let current: Option<Pose<Base, Flange>> = a
+        .current
+        .as_ref()
+        .map(|p| read_transform(p, "T_base_flange").map(Pose::from_iso))
+        .transpose()?;
+    let reach = match &a.reach_box {
+        Some(s) => {
+            let v: [f64; 6] = super::parse_numbers(s, "--reach-box")?;
+            if (0..3).any(|i| v[i] >= v[i + 3]) {
+                bail!("--reach-box: each min must be below its max");
+            }
+            ReachBox {
+                min_mm: [v[0], v[1], v[2]],
+                max_mm: [v[3], v[4], v[5]],
+            }
+        }
+        None => ReachBox::default(),
+    };
+    let plan = read_plan(&a.plan)?;
+    let g = goal(
+        &base_from_ct,
+        &flange_from_tool,
+        &plan,
+        current.as_ref(),
+        &reach,
+    )?;
+    let out = json!({
+        "T_base_flange_goal": g.base_from_flange.to_rows(),
+        "T_base_tool_goal": g.base_from_tool.to_rows(),
+        "T_ct_tool": g.ct_from_tool.to_rows(),
+        "move": g.movement,
+        "reachable": g.reachable,
+        "reach_box_mm": reach,
+        "registration": a.registration,
+        "registration_verdict": verdict,
+    });
+    write_json(&a.out, &out, a.force)?;
+    let t = g.base_from_flange.iso().translation.vector;
+    println!(
+        "flange goal at ({:.2}, {:.2}, {:.2}) mm in base{}{} -> {}",
+        t.x,
+        t.y,
+        t.z,
+        g.movement
+            .map(|m| format!(", move {:.1} mm and {:.2}°", m.distance_mm, m.rotation_deg))
+            .unwrap_or_default(),
+        if g.reachable {
+            ""
+        } else {
+            ", OUTSIDE the reach box"
+        },
+        a.out.display()
+    );
+    if let Some(hp) = &a.igtl {
+        let (host, port) = hp.rsplit_once(':').context("--igtl wants host:port")?;
+        let port: u16 = port.parse().context("--igtl port")?;
+        let mut s = camreg::igtl::net::connect(host, port, Duration::from_secs(5))?;
+        use camreg::igtl::{net, Body, Message};
+        net::send(
+            &mut s,
+            &Message::new("FlangeGoal", Body::transform(&g.base_from_flange.to_rows())),
+        )?;
+        // Slicer's patient space is RAS; T_base_ras = T_base_ct(LPS) · diag(−1, −1, 1).
+        let mut ras = iso_rows(base_from_ct.iso());
+        for row in ras.iter_mut().take(3) {
+            row[0] = -row[0];
+            row[1] = -row[1];
+        }
+        net::send(&mut s, &Message::new("CTToBase", Body::transform(&ras)))?;
+        println!("sent FlangeGoal and CTToBase (RAS) to {hp}");
+    }
+    Ok(if g.reachable { 0 } else { 1 })
+}

@@ -1,0 +1,113 @@
+//! `camreg position`: the flange goal from a registration, a tool calibration and a plan.
+
+mod common;
+
+use common::{camreg, expect_error, read_json, s, stderr};
+
+fn write(p: &std::path::Path, v: serde_json::Value) {
+    std::fs::write(p, v.to_string()).unwrap();
+}
+
+#[test]
+fn position_puts_the_tool_on_the_planned_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (reg, tool, plan, cur, out) = (
+        d.join("reg.json"),
+        d.join("tool.json"),
+        d.join("plan.json"),
+        d.join("cur.json"),
+        d.join("goal.json"),
+    );
+    // CT 400 mm in front of the base, turned 90° about z.
+    write(
+        &reg,
+        serde_json::json!({"T_base_ct": [[0,-1,0,400],[1,0,0,0],[0,0,1,200],[0,0,0,1]], "verdict": "ok"}),
+    );
+    write(
+        &tool,
+        serde_json::json!({"T_flange_tool": [[1,0,0,0],[0,1,0,0],[0,0,1,150],[0,0,0,1]]}),
+    );
+    write(
+        &plan,
+        serde_json::json!({"entry_ct": [10.0, 20.0, 80.0], "target_ct": [10.0, 20.0, 30.0], "standoff_mm": 15.0}),
+    );
+    write(
+        &cur,
+        serde_json::json!({"T_base_flange": [[1,0,0,300],[0,-1,0,0],[0,0,-1,600],[0,0,0,1]]}),
+    );
+    let o = camreg(&[
+        "position",
+        "--registration",
+        s(&reg),
+        "--tool",
+        s(&tool),
+        "--plan",
+        s(&plan),
+        "--current",
+        s(&cur),
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let g = read_json(&out);
+    let f = camreg::io::json::iso_from_value(&g["T_base_flange_goal"], "goal").unwrap();
+    let tool_in_base = f * nalgebra::Translation3::new(0.0, 0.0, 150.0);
+    // Target (10, 20, 30) in CT is (380, 10, 230) in base; the tool stops 15 mm short along −z_ct.
+    let tip = tool_in_base.translation.vector;
+    assert!(
+        (tip - nalgebra::Vector3::new(380.0, 10.0, 245.0)).norm() < 1e-9,
+        "{tip}"
+    );
+    let axis = tool_in_base.rotation * nalgebra::Vector3::z();
+    assert!(
+        (axis - nalgebra::Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9,
+        "{axis}"
+    );
+    assert_eq!(g["reachable"], true);
+    assert!(g["move"]["distance_mm"].as_f64().unwrap() > 0.0);
+    // An unverified registration is refused; a degenerate plan is an error.
+    write(
+        &reg,
+        serde_json::json!({"T_base_ct": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "verdict": "ambiguous"}),
+    );
+    let out2 = d.join("goal2.json");
+    expect_error(
+        &[
+            "position",
+            "--registration",
+            s(&reg),
+            "--tool",
+            s(&tool),
+            "--plan",
+            s(&plan),
+            "--out",
+            s(&out2),
+        ],
+        &out2,
+        "refusing",
+    );
+    write(
+        &reg,
+        serde_json::json!({"T_base_ct": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "verdict": "ok"}),
+    );
+    write(
+        &plan,
+        serde_json::json!({"entry_ct": [1.0, 1.0, 1.0], "target_ct": [1.0, 1.0, 1.0], "standoff_mm": 5.0}),
+    );
+    expect_error(
+        &[
+            "position",
+            "--registration",
+            s(&reg),
+            "--tool",
+            s(&tool),
+            "--plan",
+            s(&plan),
+            "--out",
+            s(&out2),
+        ],
+        &out2,
+        "coincide",
+    );
+}
