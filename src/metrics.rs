@@ -183,3 +183,106 @@ mod tests {
         assert!(DistanceStats::of(&[]).is_err());
     }
 }
+
+/// The errors of one placed tool against its plan (all in the base frame).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PlacementError {
+    /// `000` eq. 7: distance from the target to the measured tool origin pushed `d` along its
+    /// axis (mm).
+    pub e_p_mm: f64,
+    /// `000` eq. 8: angle between the planned direction (entry → target) and the measured tool
+    /// axis (degrees). `000` writes it with the needle's −z; here the tool's z points at the
+    /// target, so it is +z.
+    pub e_v_deg: f64,
+    /// `001` eq. 4: base-frame x–y distance between the planned entry point and the measured
+    /// trajectory's point nearest to it (mm).
+    pub e_t_mm: f64,
+    /// `001` eq. 5: √(Δroll² + Δpitch²) of the planned and measured tool frames (ZYX angles,
+    /// degrees).
+    pub e_r_deg: f64,
+}
+
+/// Roll (about x) and pitch (about y) of a rotation, `R = Rz · Ry · Rx`.
+fn roll_pitch(r: &nalgebra::UnitQuaternion<f64>) -> (f64, f64) {
+    let m = r.to_rotation_matrix().into_inner();
+    (
+        (m[(2, 1)]).atan2(m[(2, 2)]),
+        (-m[(2, 0)]).clamp(-1.0, 1.0).asin(),
+    )
+}
+
+fn wrap(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI
+}
+
+/// Placement errors of a measured tool pose `T_base_tool` against the planned one, the planned
+/// entry and target (base frame) and the stand-off `d` (mm).
+pub fn placement_error(
+    planned: &Iso3,
+    entry: &Point3,
+    target: &Point3,
+    standoff_mm: f64,
+    measured: &Iso3,
+) -> PlacementError {
+    let axis = measured.rotation * nalgebra::Vector3::z();
+    let origin = Point3::from(measured.translation.vector);
+    let tip = origin + axis * standoff_mm;
+    let dir = (target - entry).normalize();
+    let e_v = axis.cross(&dir).norm().atan2(axis.dot(&dir));
+    let nearest = origin + axis * axis.dot(&(entry - origin));
+    let e_t = (nearest.x - entry.x).hypot(nearest.y - entry.y);
+    let (rp, pp) = roll_pitch(&planned.rotation);
+    let (rm, pm) = roll_pitch(&measured.rotation);
+    PlacementError {
+        e_p_mm: (target - tip).norm(),
+        e_v_deg: e_v.to_degrees(),
+        e_t_mm: e_t,
+        e_r_deg: wrap(rp - rm).hypot(wrap(pp - pm)).to_degrees(),
+    }
+}
+
+#[cfg(test)]
+mod placement_tests {
+    use super::*;
+
+    #[test]
+    fn placement_errors_of_a_known_offset() {
+        // Planned: tool pointing down (−z base) onto a target 20 mm below the entry, d = 5 mm.
+        let planned = Iso3::from_parts(
+            nalgebra::Vector3::new(100.0, 50.0, 25.0).into(),
+            nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Vector3::x_axis(),
+                std::f64::consts::PI,
+            ),
+        );
+        let (entry, target) = (
+            Point3::new(100.0, 50.0, 40.0),
+            Point3::new(100.0, 50.0, 20.0),
+        );
+        let e = placement_error(&planned, &entry, &target, 5.0, &planned);
+        assert!(
+            e.e_p_mm < 1e-12 && e.e_v_deg < 1e-9 && e.e_t_mm < 1e-12 && e.e_r_deg < 1e-9,
+            "{e:?}"
+        );
+        // Shifted by (1, 2, 3) mm.
+        let shifted = nalgebra::Translation3::new(1.0, 2.0, 3.0) * planned;
+        let e = placement_error(&planned, &entry, &target, 5.0, &shifted);
+        assert!(
+            (e.e_p_mm - 14f64.sqrt()).abs() < 1e-12 && (e.e_t_mm - 5f64.sqrt()).abs() < 1e-12,
+            "{e:?}"
+        );
+        assert!(e.e_v_deg < 1e-9 && e.e_r_deg < 1e-9);
+        // Turned by 1° about its own x axis.
+        let turned = planned
+            * nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Vector3::x_axis(),
+                1f64.to_radians(),
+            );
+        let e = placement_error(&planned, &entry, &target, 5.0, &turned);
+        assert!(
+            (e.e_v_deg - 1.0).abs() < 1e-9 && (e.e_r_deg - 1.0).abs() < 1e-9,
+            "{e:?}"
+        );
+    }
+}

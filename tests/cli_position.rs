@@ -111,3 +111,50 @@ fn position_puts_the_tool_on_the_planned_path() {
         "coincide",
     );
 }
+
+#[test]
+fn placement_errors_of_measured_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (reg, plan, meas, out) = (
+        d.join("reg.json"),
+        d.join("plan.json"),
+        d.join("measured.txt"),
+        d.join("placement.json"),
+    );
+    write(
+        &reg,
+        serde_json::json!({"T_base_ct": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "verdict": "ok"}),
+    );
+    write(
+        &plan,
+        serde_json::json!({"entry_ct": [0.0, 0.0, 50.0], "target_ct": [0.0, 0.0, 0.0], "standoff_mm": 10.0}),
+    );
+    // The tool exactly on plan (z down, origin 10 mm above the target), then 1 mm off in x.
+    std::fs::write(
+        &meas,
+        "1 0 0 0  0 -1 0 0  0 0 -1 10  0 0 0 1\n1 0 0 1  0 -1 0 0  0 0 -1 10  0 0 0 1\n",
+    )
+    .unwrap();
+    let o = camreg(&[
+        "eval",
+        "placement",
+        "--registration",
+        s(&reg),
+        "--plan",
+        s(&plan),
+        "--measured",
+        s(&meas),
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = read_json(&out);
+    let p = r["placements"].as_array().unwrap();
+    assert!(p[0]["e_p_mm"].as_f64().unwrap() < 1e-9 && p[0]["e_v_deg"].as_f64().unwrap() < 1e-9);
+    assert!(
+        (p[1]["e_p_mm"].as_f64().unwrap() - 1.0).abs() < 1e-9
+            && (p[1]["e_t_mm"].as_f64().unwrap() - 1.0).abs() < 1e-9
+    );
+    assert!((r["e_p_mm"]["max"].as_f64().unwrap() - 1.0).abs() < 1e-9);
+}

@@ -7,6 +7,7 @@ mod case;
 mod cloud;
 mod ct;
 mod demo;
+mod eval;
 mod igtl;
 mod position;
 mod register;
@@ -67,6 +68,9 @@ pub enum Command {
     /// Camera intrinsics, hand-eye, calibration poses, pivot and bracket calibration.
     #[command(subcommand, after_help = calibrate::EXAMPLE)]
     Calibrate(calibrate::CalibrateCommand),
+    /// Evaluation: placement errors of measured tool poses against a plan.
+    #[command(subcommand)]
+    Eval(eval::EvalCommand),
     /// OpenIGTLink: send a TRANSFORM or STRING, or listen and log messages.
     #[command(subcommand, after_help = igtl::EXAMPLE)]
     Igtl(igtl::IgtlCommand),
@@ -142,6 +146,7 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Calibrate(c) => calibrate::run(c, &cli.global),
         Command::Ct(c) => ct::run(c),
         Command::Igtl(c) => igtl::run(c),
+        Command::Eval(c) => eval::run(c),
         Command::Position(a) => position::run(a),
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),

@@ -49,7 +49,8 @@ pub struct PositionArgs {
     force: bool,
 }
 
-fn read_plan(path: &std::path::Path) -> Result<Plan> {
+/// Reads a plan file (shared with `camreg eval placement`).
+pub fn read_plan(path: &std::path::Path) -> Result<Plan> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let v: serde_json::Value =
