@@ -72,21 +72,18 @@ fn position_puts_the_tool_on_the_planned_path() {
         serde_json::json!({"T_base_ct": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "verdict": "ambiguous"}),
     );
     let out2 = d.join("goal2.json");
-    expect_error(
-        &[
-            "position",
-            "--registration",
-            s(&reg),
-            "--tool",
-            s(&tool),
-            "--plan",
-            s(&plan),
-            "--out",
-            s(&out2),
-        ],
-        &out2,
-        "refusing",
-    );
+    let args = [
+        "position",
+        "--registration",
+        s(&reg),
+        "--tool",
+        s(&tool),
+        "--plan",
+        s(&plan),
+        "--out",
+        s(&out2),
+    ];
+    expect_error(&args, &out2, "refusing");
     write(
         &reg,
         serde_json::json!({"T_base_ct": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "verdict": "ok"}),
@@ -95,21 +92,7 @@ fn position_puts_the_tool_on_the_planned_path() {
         &plan,
         serde_json::json!({"entry_ct": [1.0, 1.0, 1.0], "target_ct": [1.0, 1.0, 1.0], "standoff_mm": 5.0}),
     );
-    expect_error(
-        &[
-            "position",
-            "--registration",
-            s(&reg),
-            "--tool",
-            s(&tool),
-            "--plan",
-            s(&plan),
-            "--out",
-            s(&out2),
-        ],
-        &out2,
-        "coincide",
-    );
+    expect_error(&args, &out2, "coincide");
 }
 
 #[test]
