@@ -328,3 +328,47 @@ fn board_plan_pivot_and_bracket_commands() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("differ"), "{}", stderr(&o));
 }
+
+/// Target poses measured otherwise (the RGB-D bracket) go in through `--target-poses`.
+#[test]
+fn hand_eye_from_target_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let set = camreg::sim::handeye::handeye_set(5, 12, 0.0, 0.0);
+    let (robot, target) = (d.join("robot.txt"), d.join("target.txt"));
+    std::fs::write(
+        &robot,
+        set.base_from_flange
+            .iter()
+            .map(rows)
+            .collect::<Vec<_>>()
+            .join("\n"),
+    )
+    .unwrap();
+    std::fs::write(
+        &target,
+        set.cam_from_target
+            .iter()
+            .map(rows)
+            .collect::<Vec<_>>()
+            .join("\n"),
+    )
+    .unwrap();
+    let out = d.join("he.json");
+    let o = camreg(&[
+        "calibrate",
+        "hand-eye",
+        "--target-poses",
+        s(&target),
+        "--robot-poses",
+        s(&robot),
+        "--out",
+        s(&out),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let h = read_json(&out);
+    let x = camreg::io::json::iso_from_value(&h["T_flange_cam"], "X").unwrap();
+    assert!((x.translation.vector - set.flange_from_cam.translation.vector).norm() < 1e-5);
+    assert!(h["refinement"].is_null());
+}
