@@ -10,5 +10,6 @@
 pub mod import;
 pub mod manifest;
 pub mod plan;
+pub mod timing;
 
 pub use manifest::{Capture, Frame, Manifest, Provenance, FORMAT, FORMAT_VERSION};
