@@ -478,9 +478,11 @@ fn hand_eye_recovers_a_simulated_mount_from_rendered_views() {
 
 /// Writes the 50 synthetic sets of the accuracy test (JSON: per set the stations' T_base_flange
 /// and T_cam_target, and the true X) to `$CAMREG_WRITE_SETS`, for
-/// `tools/opencv_handeye_sets.py` to run OpenCV on the very same data.
+/// `tools/opencv_handeye_sets.py` to run OpenCV on the very same data. Ignored because it is a
+/// generator for that tool (it writes a file and checks nothing), not a test; its output lives in
+/// `tests/data/opencv_handeye_synthetic.json`, which the accuracy test reads.
 #[test]
-#[ignore]
+#[ignore = "writes the sets for tools/opencv_handeye_sets.py; run with --ignored"]
 fn write_synthetic_handeye_sets() {
     let path = std::env::var("CAMREG_WRITE_SETS").expect("set CAMREG_WRITE_SETS");
     let rows = |p: &Iso3| camreg::io::json::iso_rows(p);

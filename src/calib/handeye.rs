@@ -358,13 +358,8 @@ fn daniilidis(ms: &[Motion]) -> Result<Iso3> {
         ))
     };
     let score = |x: &Iso3| {
-        ms.iter()
-            .map(|m| {
-                let (l, r) = (m.a * x, x * m.b);
-                l.rotation.angle_to(&r.rotation)
-                    + (l.translation.vector - r.translation.vector).norm() / scale
-            })
-            .sum::<f64>()
+        let (r, t) = motion_residual(ms, x);
+        r + t / scale
     };
     cands
         .into_iter()
@@ -428,18 +423,11 @@ pub struct Images<'a> {
 pub fn residuals(
     base_from_flange: &[Iso3],
     cam_from_target: &[Iso3],
+    ms: &[Motion],
     x: &Iso3,
     images: Option<Images>,
 ) -> Residuals {
-    let ms = motions(base_from_flange, cam_from_target);
-    let (mut rd, mut tm) = (0.0, 0.0);
-    for m in &ms {
-        let l = m.a * x;
-        let r = x * m.b;
-        rd += l.rotation.angle_to(&r.rotation);
-        tm += (l.translation.vector - r.translation.vector).norm();
-    }
-    let n = ms.len().max(1) as f64;
+    let (rd, tm) = motion_residual(ms, x);
     let z = base_from_target(base_from_flange, cam_from_target, x);
     let zm = mean_pose(&z);
     let k = z.len().max(1) as f64;
@@ -463,9 +451,9 @@ pub fn residuals(
             .sqrt()
     });
     Residuals {
-        rotation_deg: (rd / n).to_degrees(),
+        rotation_deg: rd.to_degrees(),
         base_target_std_mm: std,
-        translation_mm: tm / n,
+        translation_mm: tm,
         base_target_spread_mm: spread_mm,
         base_target_spread_deg: spread_rad.to_degrees(),
         reprojection_px: images.map_or(f64::NAN, |im| {
@@ -855,7 +843,7 @@ fn solve_stations(
     let mut methods = Vec::new();
     for m in Method::ALL {
         let r = solve(&ms, m).map(|x| MethodResult {
-            residuals: residuals(base_from_flange, cam_from_target, &x, images),
+            residuals: residuals(base_from_flange, cam_from_target, &ms, &x, images),
             flange_from_cam: x,
         });
         methods.push((m.name().to_string(), r.map_err(|e| e.to_string())));
@@ -909,7 +897,7 @@ fn solve_stations(
             let (fit, report) = lm::solve(&problem, start, 100, 1e-12);
             let (x, z) = (fit.y.inverse(), fit.z);
             let camera = projection::from_vector(&fit.k, im.camera.width, im.camera.height);
-            let mut res = residuals(base_from_flange, cam_from_target, &x, images);
+            let mut res = residuals(base_from_flange, cam_from_target, &ms, &x, images);
             res.reprojection_px = reprojection(base_from_flange, im.views, &camera, &x, &z);
             // The model's own error: with the robot corrections it estimated.
             let corrected: Vec<Iso3> = (0..base_from_flange.len())

@@ -500,7 +500,7 @@ pub fn calibrate(
             });
         }
         let n_used: usize = idx.iter().map(|&i| views[i].image_px.len()).sum();
-        let rms_px = (s_cost(&bundle, &s) / n_used as f64).sqrt();
+        let rms_px = (bundle.cost(&s) / n_used as f64).sqrt();
         let coverage = coverage(views, &used);
         let mut warnings = Vec::new();
         if coverage < 0.5 {
@@ -527,10 +527,6 @@ pub fn calibrate(
             solver: report,
         });
     }
-}
-
-fn s_cost(b: &Bundle, s: &BundleState) -> f64 {
-    b.cost(s)
 }
 
 /// RMS reprojection error (px) of a view under a camera and a board pose.
