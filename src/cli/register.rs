@@ -12,7 +12,10 @@ use camreg::ct::skin::{skin_surface, SkinParams};
 use camreg::io::{self, json::iso_rows, Unit};
 use camreg::mesh::TriangleMesh;
 use camreg::reconstruct::{fuse_rgbd, FusionParams};
+use camreg::register::coarse::CoarseMethod;
+use camreg::register::mark::{MarkColour, MarkParams};
 use camreg::register::pipeline::{register_head, HeadRegistration, PipelineParams};
+use camreg::register::template::PatientPosition;
 
 use super::Global;
 
@@ -22,9 +25,17 @@ pub const EXAMPLE: &str = "Example:
 
 result.json holds \"T_base_ct\" (4x4 row-major: LPS CT mm → base mm), \"T_ct_base\", the fine
 fit (fitness, inlier RMSE, SRE, iterations, converged), every coarse candidate, timings, and a
-verdict (ok, ambiguous, not converged, low overlap, suspicious). Exit code 1 unless ok.
-Coarse registration today is the mark-free global search (FPFH + RANSAC); the mark/template
-method of seed 002 is being added.";
+verdict (ok, ambiguous, inconsistent, not converged, low overlap, suspicious). Exit code 1
+unless ok.
+
+Coarse registration (--coarse): `mark` finds the hand-drawn cross by colour (violet by default,
+--mark-colour) and matches the strip it delimits to the template of the patient position
+(seed 002: supine → template 1 anterior, prone → 2 posterior, left-lateral (lying on the left
+side, right ear up) → 4 right, right-lateral → 3 left); without --position all four templates
+are tried. `auto` (default) uses the mark when one is found and the mark-free `global` search
+(FPFH + RANSAC) otherwise; `pca` (whole clouds) and `bbox` (bounding-box landmarks) are there
+to compare. A mark that does not land on its template after registration makes the verdict
+`inconsistent` (wrong --position).";
 
 #[derive(Debug, Args)]
 pub struct RegisterArgs {
@@ -48,7 +59,19 @@ pub struct RegisterArgs {
     /// mapped into base.
     #[arg(long)]
     targets: Option<PathBuf>,
-    /// Seed of the global search.
+    /// How the coarse pose is found.
+    #[arg(long, value_enum, default_value = "auto")]
+    coarse: CoarseMethod,
+    /// Patient position (picks the template the mark is matched to).
+    #[arg(long, value_enum)]
+    position: Option<PatientPosition>,
+    /// Template number 1–4 (overrides the position's).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=4))]
+    template: Option<u8>,
+    /// Colour of the drawn mark: violet, purple, blue, green or #RRGGBB.
+    #[arg(long, default_value = "violet")]
+    mark_colour: String,
+    /// Seed of the random steps (RANSAC, sampling).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[arg(long, short)]
@@ -100,9 +123,13 @@ pub fn result_json(
     let mut v = json!({
         "T_base_ct": iso_rows(&r.ct_from_base.inverse()),
         "T_ct_base": iso_rows(&r.ct_from_base),
+        "T_ct_base_coarse": iso_rows(&r.coarse),
         "verdict": r.verdict,
         "ambiguous": r.ambiguous,
-        "coarse_method": "global (FPFH + RANSAC)",
+        "warnings": r.warnings,
+        "coarse_method": r.method.name(),
+        "template": r.template,
+        "mark": r.mark,
         "fine": {
             "fitness": r.fine.fitness, "inlier_rmse_mm": r.fine.inlier_rmse_mm, "sre_mm": sre_mm,
             "iterations": r.fine.iterations, "converged": r.fine.converged, "verdict": r.fine.verdict,
@@ -148,6 +175,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         (None, None) => unreachable!("clap requires one"),
     };
     let reconstruct_s = t.elapsed().as_secs_f64();
+    let colour = MarkColour::parse(&a.mark_colour)?;
     let skin = ct_skin(&a.ct, a.skin_threshold)?;
     let pb = camreg::progress::spinner("registering", g.quiet);
     let r = register_head(
@@ -155,6 +183,13 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         &skin,
         &PipelineParams {
             seed: a.seed,
+            coarse: a.coarse,
+            position: a.position,
+            template: a.template,
+            mark: MarkParams {
+                colour,
+                ..Default::default()
+            },
             ..Default::default()
         },
     )?;
@@ -184,6 +219,16 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
             ""
         }
     );
+    println!(
+        "  coarse      {}{}",
+        r.method.name(),
+        r.template
+            .map(|n| format!(", template {n}"))
+            .unwrap_or_default()
+    );
+    for w in &r.warnings {
+        println!("  warning     {w}");
+    }
     println!(
         "  fitness     {:.4}, inlier RMSE {:.3} mm, SRE {:.3} mm",
         r.fine.fitness, r.fine.inlier_rmse_mm, sre_mm

@@ -1,14 +1,17 @@
 //! The registration engine: ICP of a source cloud against a prepared target (a cloud with
 //! normals or a triangle mesh), returning a [`Registration`] that says how good it is.
 
+pub mod coarse;
 pub mod criteria;
 pub mod fpfh;
 pub mod global;
 pub mod icp;
 pub mod kernel;
+pub mod mark;
 pub mod pipeline;
 pub mod result;
 pub mod target;
+pub mod template;
 
 pub use criteria::ConvergenceCriteria;
 pub use icp::{icp, IcpParams, Method, Rejection};

@@ -1,20 +1,27 @@
 //! The surface part of `camreg register`: clean the intra-operative cloud (table plane, largest
-//! cluster), find a coarse pose without a guess (FPFH + RANSAC over several seeds, each refined
-//! by ICP), then fine point-to-plane ICP against the CT skin mesh. Every candidate is scored;
-//! two that differ by more than a few degrees yet fit alike make the result ambiguous.
+//! cluster, head sphere), find coarse pose hypotheses without a guess (the drawn mark against
+//! its template, whole-cloud PCA, bounding boxes, or FPFH + RANSAC), refine each on the whole
+//! head, then fine point-to-plane ICP against the CT skin mesh. Every candidate is scored; two
+//! that differ by more than a few degrees yet fit alike make the result ambiguous, and a mark
+//! that does not land on its template after registration makes it inconsistent.
 
 use std::time::Instant;
 
 use serde::Serialize;
 
+use super::coarse::{
+    bbox_hypotheses, extent, mean_direction, pca_hypotheses, strip_hypothesis, CoarseMethod,
+};
 use super::global::{FeatureMatches, GlobalParams};
-use super::{icp, IcpParams, MeshTarget, Registration};
+use super::mark::{extract_mark, Mark, MarkParams, Strip};
+use super::template::{PatientPosition, Template};
+use super::{evaluate, icp, CloudTarget, IcpParams, MeshTarget, Registration};
 use crate::cloud::cluster::euclidean_clusters;
 use crate::cloud::downsample::leaf_centroids;
 use crate::cloud::normals::{estimate_normals, Orientation};
-use crate::cloud::ransac::{ransac, Plane, RansacParams};
+use crate::cloud::ransac::{inside_sphere, ransac, Plane, RansacParams, Sphere};
 use crate::cloud::PointCloud;
-use crate::geometry::Iso3;
+use crate::geometry::{Iso3, Point3};
 use crate::mesh::TriangleMesh;
 use crate::{Error, Result};
 
@@ -27,6 +34,18 @@ pub struct PipelineParams {
     pub table_min_share: f64,
     /// Euclidean cluster tolerance for keeping the head (mm).
     pub cluster_tolerance_mm: f64,
+    /// Head extraction (`002`): a RANSAC sphere on the head cluster, keeping points within this
+    /// multiple of its radius.
+    pub head_sphere_factor: f64,
+    pub coarse: CoarseMethod,
+    /// Patient position: picks the template the mark is matched to. Unknown (`None`): all four
+    /// templates are tried and scored.
+    pub position: Option<PatientPosition>,
+    /// A template number (1–4) overriding the position's.
+    pub template: Option<u8>,
+    pub mark: MarkParams,
+    /// The strip cut around the mark; the mark's own extent when `None`.
+    pub strip: Option<Strip>,
     pub global: GlobalParams,
     /// Independent global searches (seeds `seed, seed + 1, …`), each refined by ICP.
     pub global_starts: usize,
@@ -46,9 +65,15 @@ impl Default for PipelineParams {
             table_threshold_mm: 2.0,
             table_min_share: 0.05,
             cluster_tolerance_mm: 4.0,
+            head_sphere_factor: 1.6,
+            coarse: CoarseMethod::Auto,
+            position: None,
+            template: None,
+            mark: MarkParams::default(),
+            strip: None,
             global: GlobalParams::default(),
             global_starts: 3,
-            fine_voxel_mm: 1.0,
+            fine_voxel_mm: 1.5,
             fine: IcpParams {
                 max_correspondence_mm: 5.0,
                 ..Default::default()
@@ -60,18 +85,22 @@ impl Default for PipelineParams {
     }
 }
 
-/// A coarse candidate after its ICP refinement.
+/// A coarse candidate: the pose its method found, that pose refined on the whole head at the
+/// coarse leaf size, and (for the best and its close rivals) the fine registration.
 #[derive(Debug, Clone, Serialize)]
 pub struct Candidate {
-    pub seed: u64,
-    pub feature_inliers: usize,
-    pub feature_matches: usize,
+    pub method: CoarseMethod,
+    /// Which hypothesis of the method: a seed, a sign choice, a template.
+    pub label: String,
+    pub template: Option<u8>,
     #[serde(
         rename = "T_ct_base_coarse",
         serialize_with = "crate::io::json::ser_iso"
     )]
     pub coarse: Iso3,
-    pub refined: Registration,
+    /// ICP of the coarse head cloud from `coarse`.
+    pub wide: Registration,
+    pub fine: Option<Registration>,
 }
 
 /// The result: `T_ct_base` with its quality and how it was found.
@@ -79,11 +108,22 @@ pub struct Candidate {
 pub struct HeadRegistration {
     #[serde(rename = "T_ct_base", serialize_with = "crate::io::json::ser_iso")]
     pub ct_from_base: Iso3,
+    /// The chosen candidate's coarse pose (before whole-head ICP).
+    #[serde(
+        rename = "T_ct_base_coarse",
+        serialize_with = "crate::io::json::ser_iso"
+    )]
+    pub coarse: Iso3,
     pub fine: Registration,
+    /// The method that produced the chosen candidate (`auto` resolves to `mark` or `global`).
+    pub method: CoarseMethod,
+    pub template: Option<u8>,
+    pub mark: Option<Mark>,
     pub candidates: Vec<Candidate>,
     pub chosen: usize,
     pub ambiguous: bool,
     pub verdict: String,
+    pub warnings: Vec<String>,
     /// Surface registration error of the head points (seed `002` eq. 4), mm.
     pub sre_mm: f64,
     pub points_in: usize,
@@ -92,37 +132,45 @@ pub struct HeadRegistration {
     pub timings_s: Vec<(String, f64)>,
 }
 
-/// Registers the CT skin `ct_skin` (CT frame) to the intra-operative `cloud` (base frame).
-pub fn register_head(
-    cloud: &PointCloud,
-    ct_skin: &TriangleMesh,
-    p: &PipelineParams,
-) -> Result<HeadRegistration> {
-    cloud.require_points("intra-operative cloud", 100)?;
-    ct_skin.validate("CT skin mesh")?;
-    let mut timings = Vec::new();
-    let t = Instant::now();
-    // 1. table plane, then the largest cluster
+/// The head as cleaned for registration.
+struct Head {
+    /// Leaf size `global.voxel_mm`, with outward normals.
+    coarse: PointCloud,
+    /// Leaf size `fine_voxel_mm`, colours kept.
+    fine: PointCloud,
+    /// A point inside the head (centre of the fitted sphere).
+    inside: Point3,
+    table_removed: usize,
+}
+
+/// Table plane off, largest cluster, then the `002` sphere: points within a multiple of the
+/// radius of a RANSAC sphere fitted to the cluster.
+fn clean(cloud: &PointCloud, p: &PipelineParams) -> Result<Head> {
+    // the plane is found on the coarse leaves (fast), then every point is judged by it
+    let leaves = leaf_centroids(cloud, p.global.voxel_mm)?;
     let mut head = cloud.clone();
     let mut table_removed = 0;
     if let Ok(plane) = ransac::<Plane>(
-        &head.points,
+        &leaves.points,
         &RansacParams {
             threshold_mm: p.table_threshold_mm,
             iterations: 500,
             seed: p.seed,
         },
     ) {
-        if plane.inliers.len() as f64 >= p.table_min_share * head.len() as f64 {
-            let mut keep = vec![true; head.len()];
-            plane.inliers.iter().for_each(|&i| keep[i] = false);
-            table_removed = plane.inliers.len();
+        if plane.inliers.len() as f64 >= p.table_min_share * leaves.len() as f64 {
+            let keep: Vec<bool> = head
+                .points
+                .iter()
+                .map(|q| plane.model.signed_distance(q).abs() > p.table_threshold_mm)
+                .collect();
+            table_removed = keep.iter().filter(|k| !**k).count();
             head = head.filter(&keep);
         }
     }
-    let coarse_cloud = leaf_centroids(&head, p.global.voxel_mm)?;
+    let coarse_all = leaf_centroids(&head, p.global.voxel_mm)?;
     let clusters = euclidean_clusters(
-        &coarse_cloud.points,
+        &coarse_all.points,
         p.cluster_tolerance_mm.max(1.5 * p.global.voxel_mm),
         10,
         usize::MAX,
@@ -133,114 +181,439 @@ pub fn register_head(
             "nothing left after removing the table: no head in view",
         ));
     };
-    let coarse_src = with_normals(coarse_cloud.select(largest))?;
-    // the fine cloud: points of the head cluster's neighbourhood
+    let mut coarse = coarse_all.select(largest);
+    let sphere = ransac::<Sphere>(
+        &coarse.points,
+        &RansacParams {
+            threshold_mm: 2.0 * p.global.voxel_mm,
+            iterations: 300,
+            seed: p.seed,
+        },
+    );
+    let inside = match sphere {
+        Ok(s) if (40.0..200.0).contains(&s.model.radius_mm) => {
+            let keep = inside_sphere(&coarse.points, &s.model, p.head_sphere_factor);
+            coarse = coarse.select(&keep);
+            s.model.center
+        }
+        _ => {
+            tracing::warn!("no head-sized sphere fits the largest cluster; keeping it whole");
+            crate::geometry::pca::mean_and_covariance(&coarse.points).0
+        }
+    };
+    coarse.require_points("head (after table and clutter removal)", 50)?;
+    let coarse = with_normals(coarse)?;
+    // the fine cloud: points of the head's neighbourhood at the fine leaf size
     let fine_all = leaf_centroids(&head, p.fine_voxel_mm)?;
-    let tree = crate::cloud::KdTree::new(&coarse_src.points)?;
+    let tree = crate::cloud::KdTree::new(&coarse.points)?;
     let keep: Vec<bool> = fine_all
         .points
         .iter()
         .map(|q| tree.nearest_within(q, 2.0 * p.global.voxel_mm).is_some())
         .collect();
-    let fine_src = fine_all.filter(&keep);
+    Ok(Head {
+        coarse,
+        fine: fine_all.filter(&keep),
+        inside,
+        table_removed,
+    })
+}
+
+/// A pose hypothesis of some method, before the whole-head refinement.
+struct Hypothesis {
+    method: CoarseMethod,
+    label: String,
+    template: Option<u8>,
+    ct_from_base: Iso3,
+}
+
+/// Mark → strip → template regions → region ICP (`002`): per template, one hypothesis for each
+/// end of the long line taken as the vertex. Unless a strip is given, the strip is cut to the
+/// template's shape: from the vertex end along the line as far as the template reaches, as wide
+/// as the template, about the long line.
+fn mark_hypotheses(
+    head: &Head,
+    ct_cloud: &PointCloud,
+    target: &MeshTarget,
+    p: &PipelineParams,
+) -> Result<(Mark, Vec<Hypothesis>)> {
+    let mark = extract_mark(&head.fine, &head.inside, &p.mark)?;
+    let pts = &head.coarse.points;
+    let normals = head.coarse.normals.as_deref().expect("with normals");
+    let templates: Vec<u8> = match (p.template, p.position) {
+        (Some(n), _) => vec![n],
+        (None, Some(pos)) => vec![pos.template().number],
+        (None, None) => vec![1, 2, 3, 4],
+    };
+    let region_icp = IcpParams {
+        max_correspondence_mm: 10.0,
+        ..p.fine
+    };
+    let (a0, a2) = (mark.axis(0), mark.axis(2));
+    let mut out = Vec::new();
+    for n in templates {
+        let t = Template::number(n)?;
+        let region_idx = t.region(&ct_cloud.points, 30)?;
+        let region: Vec<Point3> = region_idx.iter().map(|&i| ct_cloud.points[i]).collect();
+        let ct_normals = ct_cloud.normals.as_deref().expect("with normals");
+        let region_normal = mean_direction(region_idx.iter().map(|&i| ct_normals[i]));
+        let tf = super::coarse::principal_frame(&region)?;
+        let top = *region
+            .iter()
+            .max_by(|a, b| a.z.total_cmp(&b.z))
+            .expect("a template region has points");
+        let (lo0, hi0) = extent(&region, &tf.axes[0]);
+        let (lo1, hi1) = extent(&region, &tf.axes[1]);
+        for (k, sign) in [1.0, -1.0].into_iter().enumerate() {
+            let toward = a0 * sign;
+            let across = a2.cross(&toward);
+            let vertex_end = *mark
+                .ink
+                .iter()
+                .max_by(|a, b| a.coords.dot(&toward).total_cmp(&b.coords.dot(&toward)))
+                .expect("a mark has ink");
+            let idx: Vec<usize> = match &p.strip {
+                Some(strip) => mark.region(pts, normals, strip),
+                None => {
+                    // the long line's position across: the median of the ink (the short line
+                    // spreads to both sides of it)
+                    let mut off: Vec<f64> = mark
+                        .ink
+                        .iter()
+                        .map(|q| (q - vertex_end).dot(&across))
+                        .collect();
+                    off.sort_by(f64::total_cmp);
+                    let line = off[off.len() / 2];
+                    (0..pts.len())
+                        .filter(|&i| {
+                            let d = pts[i] - vertex_end;
+                            let (u, v) = (-d.dot(&toward), d.dot(&across) - line);
+                            (-5.0..=hi0 - lo0).contains(&u)
+                                && v.abs() <= 0.5 * (hi1 - lo1)
+                                && d.dot(&a2).abs() <= hi0 - lo0
+                                && normals[i].dot(&a2) > 0.0
+                        })
+                        .collect()
+                }
+            };
+            if idx.len() < 30 {
+                continue;
+            }
+            let strip: Vec<Point3> = idx.iter().map(|&i| pts[i]).collect();
+            // two readings of the surface's normal: the mean over each region, and the
+            // normal at the vertex itself (the same anatomical point on both sides)
+            let strip_normal = mean_direction(idx.iter().map(|&i| normals[i]));
+            let near = |q: &Point3, c: &Point3| (q - c).norm() < 12.0;
+            let vertex_normal = mean_direction(
+                (0..pts.len())
+                    .filter(|&i| near(&pts[i], &vertex_end))
+                    .map(|i| normals[i]),
+            );
+            let top_normal = mean_direction(
+                (0..ct_cloud.len())
+                    .filter(|&i| near(&ct_cloud.points[i], &top))
+                    .map(|i| ct_normals[i]),
+            );
+            for (reading, ns, nt) in [
+                ("mean normals", strip_normal, region_normal),
+                ("vertex normals", vertex_normal, top_normal),
+            ] {
+                let Ok(h) = strip_hypothesis(&strip, &ns, &toward, &vertex_end, &region, &nt)
+                else {
+                    continue;
+                };
+                let pose = icp(&strip, target, &h, &region_icp)
+                    .map(|r| r.target_from_source)
+                    .unwrap_or(h);
+                out.push(Hypothesis {
+                    method: CoarseMethod::Mark,
+                    label: format!(
+                        "template {n}, vertex at the {} end of the long line, {reading}",
+                        ["first", "other"][k]
+                    ),
+                    template: Some(n),
+                    ct_from_base: pose,
+                });
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(Error::invalid(
+            "mark",
+            "the strip around the mark holds fewer than 30 head points",
+        ));
+    }
+    Ok((mark, out))
+}
+
+fn global_hypotheses(
+    head: &Head,
+    ct_cloud: &PointCloud,
+    p: &PipelineParams,
+) -> Result<Vec<Hypothesis>> {
+    let features = FeatureMatches::new(&head.coarse, ct_cloud, &p.global)?;
+    Ok((0..p.global_starts.max(1))
+        .filter_map(|k| {
+            let seed = p.seed + k as u64;
+            let g = features.ransac(&GlobalParams { seed, ..p.global }).ok()?;
+            Some(Hypothesis {
+                method: CoarseMethod::Global,
+                label: format!(
+                    "seed {seed}: {} of {} feature matches agree",
+                    g.inliers, g.matches
+                ),
+                template: None,
+                ct_from_base: g.target_from_source,
+            })
+        })
+        .collect())
+}
+
+/// The CT side, prepared once for any number of registrations: the skin mesh's BVH and a
+/// cloud of it at the coarse leaf size with normals.
+pub struct PreparedCt {
+    target_mesh: MeshTarget,
+    ct_cloud: PointCloud,
+    voxel_mm: f64,
+    seed: u64,
+    /// Seconds it took.
+    pub prepare_s: f64,
+}
+
+impl PreparedCt {
+    pub fn new(ct_skin: &TriangleMesh, p: &PipelineParams) -> Result<PreparedCt> {
+        ct_skin.validate("CT skin mesh")?;
+        let t = Instant::now();
+        let target_mesh = MeshTarget::new(ct_skin)?;
+        // about two samples per leaf, one centroid per leaf, face normals averaged
+        let samples =
+            (2.0 * ct_skin.area() / (p.global.voxel_mm * p.global.voxel_mm)) as usize + 100;
+        let ct_cloud = with_normals(leaf_centroids(
+            &ct_skin.sample_surface(samples, p.seed)?,
+            p.global.voxel_mm,
+        )?)?;
+        Ok(PreparedCt {
+            target_mesh,
+            ct_cloud,
+            voxel_mm: p.global.voxel_mm,
+            seed: p.seed,
+            prepare_s: t.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// Registers the CT skin `ct_skin` (CT frame) to the intra-operative `cloud` (base frame).
+pub fn register_head(
+    cloud: &PointCloud,
+    ct_skin: &TriangleMesh,
+    p: &PipelineParams,
+) -> Result<HeadRegistration> {
+    cloud.require_points("intra-operative cloud", 100)?;
+    let ct = PreparedCt::new(ct_skin, p)?;
+    let mut r = register_prepared(cloud, &ct, p)?;
+    r.timings_s
+        .insert(0, ("ct_prepare".to_string(), ct.prepare_s));
+    Ok(r)
+}
+
+/// [`register_head`] against a CT prepared with the same leaf size and seed.
+pub fn register_prepared(
+    cloud: &PointCloud,
+    ct: &PreparedCt,
+    p: &PipelineParams,
+) -> Result<HeadRegistration> {
+    cloud.require_points("intra-operative cloud", 100)?;
+    if ct.voxel_mm != p.global.voxel_mm || ct.seed != p.seed {
+        return Err(Error::invalid(
+            "prepared CT",
+            "prepared with another leaf size or seed than these parameters",
+        ));
+    }
+    let (target_mesh, ct_cloud) = (&ct.target_mesh, &ct.ct_cloud);
+    let mut timings = Vec::new();
+    let mut warnings = Vec::new();
+    let t = Instant::now();
+    let head = clean(cloud, p)?;
     timings.push(("clean".to_string(), t.elapsed().as_secs_f64()));
 
-    // 2. coarse: global search from several seeds, each refined by ICP against the mesh
+    // 1. coarse hypotheses of the chosen method
     let t = Instant::now();
-    let target_mesh = MeshTarget::new(ct_skin)?;
-    // the CT side: about two samples per leaf, one centroid per leaf, face normals averaged
-    let samples = (2.0 * ct_skin.area() / (p.global.voxel_mm * p.global.voxel_mm)) as usize + 100;
-    let ct_cloud = with_normals(leaf_centroids(
-        &ct_skin.sample_surface(samples, p.seed)?,
-        p.global.voxel_mm,
-    )?)?;
-    let features = FeatureMatches::new(&coarse_src, &ct_cloud, &p.global)?;
+    let mut mark = None;
+    let hyps = match p.coarse {
+        CoarseMethod::Mark => {
+            let (m, h) = mark_hypotheses(&head, ct_cloud, target_mesh, p)?;
+            mark = Some(m);
+            h
+        }
+        CoarseMethod::Auto => match mark_hypotheses(&head, ct_cloud, target_mesh, p) {
+            Ok((m, h)) => {
+                mark = Some(m);
+                h
+            }
+            Err(e) => {
+                warnings.push(format!("{e}; fell back to the mark-free global search"));
+                tracing::warn!("{e}; falling back to the mark-free global search");
+                global_hypotheses(&head, ct_cloud, p)?
+            }
+        },
+        CoarseMethod::Pca => pca_hypotheses(&head.coarse.points, &ct_cloud.points)?
+            .into_iter()
+            .enumerate()
+            .map(|(k, h)| Hypothesis {
+                method: CoarseMethod::Pca,
+                label: format!("axis signs {k}"),
+                template: None,
+                ct_from_base: h,
+            })
+            .collect(),
+        CoarseMethod::Bbox => bbox_hypotheses(&head.coarse.points, &ct_cloud.points)?
+            .into_iter()
+            .enumerate()
+            .map(|(k, h)| Hypothesis {
+                method: CoarseMethod::Bbox,
+                label: format!("axis signs {k}"),
+                template: None,
+                ct_from_base: h,
+            })
+            .collect(),
+        CoarseMethod::Global => global_hypotheses(&head, ct_cloud, p)?,
+    };
+    timings.push(("coarse".to_string(), t.elapsed().as_secs_f64()));
+
+    // 2. the hypotheses that fit best as they are, refined on the whole head at the coarse
+    // leaf size against the CT cloud of that leaf size; equal ones kept once
+    let t = Instant::now();
     let wide = IcpParams {
         max_correspondence_mm: 4.0 * p.global.voxel_mm,
         ..p.fine
     };
-    // each seed's hypothesis, refined on the coarse cloud; equal refinements are kept once
-    let mut coarse: Vec<(u64, super::global::GlobalResult, Registration)> = Vec::new();
-    for k in 0..p.global_starts.max(1) {
-        let seed = p.seed + k as u64;
-        let Ok(g) = features.ransac(&GlobalParams { seed, ..p.global }) else {
+    let ct_target = CloudTarget::new(ct_cloud)?;
+    // as they are, scored by the truncated squared distance (see `cost` below)
+    let tau = wide.max_correspondence_mm;
+    let first_cost: Vec<f64> = hyps
+        .iter()
+        .map(|h| {
+            let f = evaluate(&head.coarse.points, &ct_target, &h.ct_from_base, tau);
+            f.fitness * f.inlier_rmse_mm.powi(2) + (1.0 - f.fitness) * tau * tau
+        })
+        .collect();
+    let best_first = first_cost.iter().cloned().fold(f64::INFINITY, f64::min);
+    // best first, so that of hypotheses refining to the same pose the best coarse one is kept
+    let mut order: Vec<(Hypothesis, f64)> = hyps.into_iter().zip(first_cost).collect();
+    order.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let mut candidates: Vec<Candidate> = Vec::new();
+    for (h, c0) in order {
+        if c0 > 3.0 * best_first {
+            continue;
+        }
+        let Ok(r) = icp(&head.coarse.points, &ct_target, &h.ct_from_base, &wide) else {
             continue;
         };
-        let Ok(r1) = icp(
-            &coarse_src.points,
-            &target_mesh,
-            &g.target_from_source,
-            &wide,
-        ) else {
-            continue;
-        };
-        let same = coarse.iter().any(|(_, _, r)| {
+        let same = candidates.iter().any(|c| {
             crate::metrics::max_displacement(
+                &c.wide.target_from_source,
                 &r.target_from_source,
-                &r1.target_from_source,
-                &coarse_src.points,
+                &head.coarse.points,
             ) < p.global.voxel_mm
         });
         if !same {
-            coarse.push((seed, g, r1));
+            candidates.push(Candidate {
+                method: h.method,
+                label: h.label,
+                template: h.template,
+                coarse: h.ct_from_base,
+                wide: r,
+                fine: None,
+            });
         }
     }
-    let mut candidates = Vec::new();
-    for (seed, g, r1) in coarse {
-        let Ok(refined) = icp(
-            &fine_src.points,
-            &target_mesh,
-            &r1.target_from_source,
-            &p.fine,
-        ) else {
-            continue;
-        };
-        candidates.push(Candidate {
-            seed,
-            feature_inliers: g.inliers,
-            feature_matches: g.matches,
-            coarse: g.target_from_source,
-            refined,
-        });
-    }
-    timings.push(("coarse".to_string(), t.elapsed().as_secs_f64()));
     if candidates.is_empty() {
         return Err(Error::Numerical {
             what: "registration",
             message: "no coarse candidate could be refined: does the cloud show the head?".into(),
         });
     }
-    // 3. choose: most overlap, then lowest RMSE; flag near-equal candidates far apart
-    let score = |c: &Candidate| (c.refined.fitness, -c.refined.inlier_rmse_mm);
-    let chosen = (0..candidates.len())
-        .max_by(|&a, &b| {
-            score(&candidates[a])
-                .partial_cmp(&score(&candidates[b]))
-                .unwrap_or(std::cmp::Ordering::Equal)
-                .then(b.cmp(&a))
+    timings.push(("whole_head_coarse".to_string(), t.elapsed().as_secs_f64()));
+    let t = Instant::now();
+    // 3. fine ICP for the best and every rival that fits nearly as well
+    // a truncated squared distance per source point: unmatched points cost the full
+    // correspondence distance, so overlap and accuracy weigh in one number (fitness alone
+    // saturates near 1 for any roughly aligned head)
+    let cost = |r: &Registration| {
+        let tau2 = r.max_correspondence_mm * r.max_correspondence_mm;
+        r.fitness * r.inlier_rmse_mm * r.inlier_rmse_mm + (1.0 - r.fitness) * tau2
+    };
+    let rank = |rs: &[Option<&Registration>]| {
+        (0..rs.len()).filter(|&i| rs[i].is_some()).min_by(|&a, &b| {
+            cost(rs[a].expect("some"))
+                .total_cmp(&cost(rs[b].expect("some")))
+                .then(a.cmp(&b))
         })
-        .expect("non-empty");
+    };
+    let close = |r: &Registration, best: &Registration| {
+        r.fitness >= best.fitness - 0.02
+            && r.inlier_rmse_mm <= best.inlier_rmse_mm * p.ambiguity_rmse_ratio
+    };
+    let wides: Vec<Option<&Registration>> = candidates.iter().map(|c| Some(&c.wide)).collect();
+    let best_wide = candidates[rank(&wides).expect("non-empty")].wide.clone();
+    for c in candidates.iter_mut() {
+        if cost(&c.wide) <= 4.0 * cost(&best_wide) {
+            c.fine = icp(
+                &head.fine.points,
+                target_mesh,
+                &c.wide.target_from_source,
+                &p.fine,
+            )
+            .ok();
+        }
+    }
+    let fines: Vec<Option<&Registration>> = candidates.iter().map(|c| c.fine.as_ref()).collect();
+    let Some(chosen) = rank(&fines) else {
+        return Err(Error::Numerical {
+            what: "registration",
+            message: "fine ICP failed from every coarse candidate".into(),
+        });
+    };
+    timings.push(("fine".to_string(), t.elapsed().as_secs_f64()));
     let best = &candidates[chosen];
-    let ambiguous = candidates.iter().any(|c| {
-        let apart = (c
-            .refined
+    let fine = best.fine.clone().expect("ranked among refined");
+    let ambiguous = candidates.iter().filter_map(|c| c.fine.as_ref()).any(|r| {
+        let apart = r
             .target_from_source
             .rotation
-            .angle_to(&best.refined.target_from_source.rotation))
-        .to_degrees()
+            .angle_to(&fine.target_from_source.rotation)
+            .to_degrees()
             > p.ambiguity_deg;
-        apart
-            && c.refined.fitness >= best.refined.fitness - 0.02
-            && c.refined.inlier_rmse_mm <= best.refined.inlier_rmse_mm * p.ambiguity_rmse_ratio
+        apart && close(r, &fine)
     });
-    let fine = best.refined.clone();
+    // the mark must land on its template once registered, or the position was wrong
+    let mut inconsistent = false;
+    if let (Some(m), Some(n)) = (&mark, best.template) {
+        let region: Vec<Point3> = Template::number(n)?
+            .region(&ct_cloud.points, 30)?
+            .iter()
+            .map(|&i| ct_cloud.points[i])
+            .collect();
+        let tree = crate::cloud::KdTree::new(&region)?;
+        let centre = fine.target_from_source * m.centre();
+        let (_, d) = tree.nearest(&centre);
+        if d > 20.0 {
+            inconsistent = true;
+            warnings.push(format!(
+                "after registration the mark lies {d:.0} mm from template {n} ({}): the patient position (or the template) does not match where the mark is drawn",
+                Template::number(n)?.side()
+            ));
+        }
+    }
     let verdict = if ambiguous {
         "ambiguous".to_string()
+    } else if inconsistent {
+        "inconsistent".to_string()
     } else {
         fine.verdict.to_string()
     };
     let sre_mm = crate::metrics::sre(
-        &fine_src.points,
+        &head.fine.points,
         target_mesh.bvh(),
         &fine.target_from_source,
         fine.max_correspondence_mm,
@@ -248,13 +621,18 @@ pub fn register_head(
     Ok(HeadRegistration {
         sre_mm,
         ct_from_base: fine.target_from_source,
+        coarse: best.coarse,
+        method: best.method,
+        template: best.template,
+        mark,
         fine,
         chosen,
         ambiguous,
         verdict,
+        warnings,
         points_in: cloud.len(),
-        points_head: fine_src.len(),
-        table_removed,
+        points_head: head.fine.len(),
+        table_removed: head.table_removed,
         candidates,
         timings_s: timings,
     })

@@ -5,6 +5,7 @@ pub mod ct;
 pub mod handeye;
 pub mod head;
 pub mod rgbd;
+pub mod scene;
 pub mod surface_case;
 
 pub use head::{fsaverage_head, internal_targets};

@@ -144,7 +144,7 @@ pub fn default_intrinsics(width: u32, height: u32) -> Intrinsics {
 }
 
 /// Procedural skin texture: smooth value noise over 3-D position, so stereo has detail.
-fn skin_albedo(p: &Point3) -> [f64; 3] {
+pub(crate) fn skin_albedo(p: &Point3) -> [f64; 3] {
     let n = value_noise(&(p.coords * 0.35)) * 0.6 + value_noise(&(p.coords * 1.3)) * 0.4;
     let k = 0.75 + 0.35 * (n - 0.5);
     [0.86 * k, 0.67 * k, 0.56 * k]
