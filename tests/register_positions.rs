@@ -66,13 +66,19 @@ fn every_position_and_turn_registers_within_a_millimetre() {
             )
             .unwrap();
             let (coarse, fine) = (tre_of(&c, &r.coarse), tre_of(&c, &r.ct_from_base));
+            let predicted = r.predicted.as_ref().unwrap().tre_mm;
             println!(
-                "{pl:?} {method:?}: coarse TRE {coarse:.2} mm, fine {fine:.3} mm, verdict {}, template {:?}, {:.2} s",
+                "{pl:?} {method:?}: coarse TRE {coarse:.2} mm, fine {fine:.3} mm (predicted {predicted:.3}), verdict {}, template {:?}, {:.2} s",
                 r.verdict,
                 r.template,
                 t.elapsed().as_secs_f64(),
             );
             assert_eq!(r.verdict, "ok", "{pl:?} {method:?}: {:?}", r.warnings);
+            // the scenes' errors are independent noise, which the prediction models
+            assert!(
+                (0.4..2.5).contains(&(predicted / fine)),
+                "{pl:?} {method:?}: predicted {predicted} for {fine}"
+            );
             assert!(fine < 1.0, "{pl:?} {method:?}: fine TRE {fine}");
             if method == CoarseMethod::Mark {
                 assert!(

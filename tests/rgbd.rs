@@ -10,9 +10,13 @@ use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
 #[test]
 fn fused_head_is_accurate_and_complete() {
     let dir = tempfile::tempdir().unwrap();
-    // depth noise and flying pixels only: robot and hand-eye errors move the whole cloud and are
-    // scored by the registration tests
+    // depth noise and flying pixels only: robot and hand-eye errors move the whole cloud, and the
+    // head frame adds points off the head; both are scored by the registration tests
     let params = RgbdParams {
+        scene: camreg::sim::scene::SceneParams {
+            head_frame: false,
+            ..Default::default()
+        },
         robot_noise_mm: 0.0,
         robot_noise_deg: 0.0,
         hand_eye_error_mm: 0.0,

@@ -84,6 +84,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         &skin,
         &PipelineParams {
             seed: a.seed,
+            position: Some(params.scene.placement.position),
             ..Default::default()
         },
     )?;
@@ -150,6 +151,19 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     println!(
         "  TRE (13 internal targets, vs truth.json): {:.3} mm RMS, {:.3} mm max",
         tre.rms_mm, tre.stats.max_mm
+    );
+    if let Some(p) = &reg.predicted {
+        println!(
+            "  predicted by the fit: {:.3} mm RMS (surface noise and shape only; calibration errors move the whole cloud and are not in it)",
+            p.tre_mm
+        );
+    }
+    println!(
+        "  coarse: {}{}",
+        reg.method.name(),
+        reg.template
+            .map(|n| format!(" (the drawn mark on template {n})"))
+            .unwrap_or_default()
     );
     println!("  SRE: {:.3} mm", reg.sre_mm);
     println!("  verdict: {}", reg.verdict);

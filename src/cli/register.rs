@@ -130,6 +130,7 @@ pub fn result_json(
         "coarse_method": r.method.name(),
         "template": r.template,
         "mark": r.mark,
+        "predicted_error": r.predicted,
         "fine": {
             "fitness": r.fine.fitness, "inlier_rmse_mm": r.fine.inlier_rmse_mm, "sre_mm": sre_mm,
             "iterations": r.fine.iterations, "converged": r.fine.converged, "verdict": r.fine.verdict,

@@ -9,7 +9,9 @@ use clap::Args;
 use camreg::capture::Capture;
 use camreg::io;
 use camreg::reconstruct::{fuse_rgbd, FusionParams};
+use camreg::register::template::PatientPosition;
 use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
+use camreg::sim::scene::{MarkDrawing, Placement, SceneParams};
 
 use super::Global;
 
@@ -19,8 +21,9 @@ pub const SIMULATE_EXAMPLE: &str = "Example:
 
 Writes a capture folder (manifest.json, rgb/, depth/), truth.json (\"T_base_ct\",
 \"T_flange_cam\", \"targets_base\"), targets_ct.csv (LPS), ct_skin.ply (the head surface in CT) and
-ct.nii.gz (a CT synthesised from it). Today: a supine head on a table; the drawn mark, clutter and
-the other patient positions come with the registration work.";
+ct.nii.gz (a CT synthesised from it). The head lies in --position (turned by --roll-deg about its
+own axis and --yaw-deg about the vertical) on a table, in a head frame, with a violet cross drawn
+on the template of that position (seed 002).";
 
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
@@ -38,6 +41,21 @@ pub struct SimulateArgs {
     width: u32,
     #[arg(long, default_value_t = 480)]
     height: u32,
+    /// How the patient lies (left-lateral: on the left side, right ear up).
+    #[arg(long, value_enum, default_value = "supine")]
+    position: PatientPosition,
+    /// Head turned about its own S–I axis (degrees).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    roll_deg: f64,
+    /// Patient turned about the vertical (degrees).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    yaw_deg: f64,
+    /// No drawn mark (for the mark-free methods).
+    #[arg(long)]
+    no_mark: bool,
+    /// No head frame around the head.
+    #[arg(long)]
+    no_frame: bool,
     /// Replace an earlier simulation in the folder.
     #[arg(long)]
     force: bool,
@@ -50,6 +68,16 @@ pub fn simulate(a: SimulateArgs, g: &Global) -> Result<i32> {
         height: a.height,
         depth: a.rgbd,
         seed: a.seed,
+        scene: SceneParams {
+            placement: Placement {
+                position: a.position,
+                roll_deg: a.roll_deg,
+                yaw_deg: a.yaw_deg,
+            },
+            mark: (!a.no_mark).then(MarkDrawing::default),
+            head_frame: !a.no_frame,
+            ..Default::default()
+        },
         ..Default::default()
     };
     for f in [

@@ -184,6 +184,26 @@ impl TriangleMesh {
     }
 }
 
+/// `n` points spread through the inside of a closed mesh: a deterministic set at 40 % of the way
+/// from the centre of its bounding box toward the box's faces, in Fibonacci-sphere directions.
+pub fn interior_points(mesh: &TriangleMesh, n: usize) -> Vec<Point3> {
+    let Some((lo, hi)) = crate::cloud::bounds(&mesh.vertices) else {
+        return Vec::new();
+    };
+    let c = nalgebra::center(&lo, &hi);
+    let half = (hi - lo) * 0.5;
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let a = golden * i as f64;
+            let d = Vector3::new(r * a.cos(), r * a.sin(), z);
+            c + d.component_mul(&half) * 0.4
+        })
+        .collect()
+}
+
 /// A closed, outward-wound UV sphere: handy for tests and examples.
 pub fn uv_sphere(center: Point3, radius_mm: f64, stacks: usize, slices: usize) -> TriangleMesh {
     use std::f64::consts::PI;

@@ -9,6 +9,7 @@ pub mod icp;
 pub mod kernel;
 pub mod mark;
 pub mod pipeline;
+pub mod predict;
 pub mod result;
 pub mod target;
 pub mod template;

@@ -14,8 +14,9 @@ use super::coarse::{
 };
 use super::global::{FeatureMatches, GlobalParams};
 use super::mark::{extract_mark, Mark, MarkParams, Strip};
+use super::predict::{predict_error, PredictedError};
 use super::template::{PatientPosition, Template};
-use super::{evaluate, icp, CloudTarget, IcpParams, MeshTarget, Registration};
+use super::{evaluate, icp, CloudTarget, ConvergenceCriteria, IcpParams, MeshTarget, Registration};
 use crate::cloud::cluster::euclidean_clusters;
 use crate::cloud::downsample::leaf_centroids;
 use crate::cloud::normals::{estimate_normals, Orientation};
@@ -124,6 +125,9 @@ pub struct HeadRegistration {
     pub ambiguous: bool,
     pub verdict: String,
     pub warnings: Vec<String>,
+    /// The target error the fit predicts at the CT targets (see [`super::predict`]); `None`
+    /// with a warning when it cannot be computed.
+    pub predicted: Option<PredictedError>,
     /// Surface registration error of the head points (seed `002` eq. 4), mm.
     pub sre_mm: f64,
     pub points_in: usize,
@@ -234,7 +238,7 @@ struct Hypothesis {
 fn mark_hypotheses(
     head: &Head,
     ct_cloud: &PointCloud,
-    target: &MeshTarget,
+    target: &CloudTarget,
     p: &PipelineParams,
 ) -> Result<(Mark, Vec<Hypothesis>)> {
     let mark = extract_mark(&head.fine, &head.inside, &p.mark)?;
@@ -247,6 +251,10 @@ fn mark_hypotheses(
     };
     let region_icp = IcpParams {
         max_correspondence_mm: 10.0,
+        criteria: ConvergenceCriteria {
+            max_iterations: 30,
+            ..p.fine.criteria
+        },
         ..p.fine
     };
     let (a0, a2) = (mark.axis(0), mark.axis(2));
@@ -372,6 +380,9 @@ fn global_hypotheses(
 /// The CT side, prepared once for any number of registrations: the skin mesh's BVH and a
 /// cloud of it at the coarse leaf size with normals.
 pub struct PreparedCt {
+    /// Where the predicted error is evaluated (CT frame): 13 points spread through the skin's
+    /// bounding box unless replaced with [`PreparedCt::with_targets`].
+    pub targets_ct: Vec<Point3>,
     target_mesh: MeshTarget,
     ct_cloud: PointCloud,
     voxel_mm: f64,
@@ -393,12 +404,23 @@ impl PreparedCt {
             p.global.voxel_mm,
         )?)?;
         Ok(PreparedCt {
+            targets_ct: crate::mesh::interior_points(ct_skin, 13),
             target_mesh,
             ct_cloud,
             voxel_mm: p.global.voxel_mm,
             seed: p.seed,
             prepare_s: t.elapsed().as_secs_f64(),
         })
+    }
+}
+
+impl PreparedCt {
+    /// Predicts the error at these targets (CT frame) instead; ignored when empty.
+    pub fn with_targets(mut self, targets_ct: &[Point3]) -> Self {
+        if !targets_ct.is_empty() {
+            self.targets_ct = targets_ct.to_vec();
+        }
+        self
     }
 }
 
@@ -409,7 +431,19 @@ pub fn register_head(
     p: &PipelineParams,
 ) -> Result<HeadRegistration> {
     cloud.require_points("intra-operative cloud", 100)?;
-    let ct = PreparedCt::new(ct_skin, p)?;
+    register_head_at(cloud, ct_skin, &[], p)
+}
+
+/// [`register_head`], predicting the error at `targets_ct` (CT frame; the default points when
+/// empty).
+pub fn register_head_at(
+    cloud: &PointCloud,
+    ct_skin: &TriangleMesh,
+    targets_ct: &[Point3],
+    p: &PipelineParams,
+) -> Result<HeadRegistration> {
+    cloud.require_points("intra-operative cloud", 100)?;
+    let ct = PreparedCt::new(ct_skin, p)?.with_targets(targets_ct);
     let mut r = register_prepared(cloud, &ct, p)?;
     r.timings_s
         .insert(0, ("ct_prepare".to_string(), ct.prepare_s));
@@ -438,14 +472,15 @@ pub fn register_prepared(
 
     // 1. coarse hypotheses of the chosen method
     let t = Instant::now();
+    let ct_target = CloudTarget::new(ct_cloud)?;
     let mut mark = None;
     let hyps = match p.coarse {
         CoarseMethod::Mark => {
-            let (m, h) = mark_hypotheses(&head, ct_cloud, target_mesh, p)?;
+            let (m, h) = mark_hypotheses(&head, ct_cloud, &ct_target, p)?;
             mark = Some(m);
             h
         }
-        CoarseMethod::Auto => match mark_hypotheses(&head, ct_cloud, target_mesh, p) {
+        CoarseMethod::Auto => match mark_hypotheses(&head, ct_cloud, &ct_target, p) {
             Ok((m, h)) => {
                 mark = Some(m);
                 h
@@ -487,7 +522,6 @@ pub fn register_prepared(
         max_correspondence_mm: 4.0 * p.global.voxel_mm,
         ..p.fine
     };
-    let ct_target = CloudTarget::new(ct_cloud)?;
     // as they are, scored by the truncated squared distance (see `cost` below)
     let tau = wide.max_correspondence_mm;
     let first_cost: Vec<f64> = hyps
@@ -612,6 +646,20 @@ pub fn register_prepared(
     } else {
         fine.verdict.to_string()
     };
+    let predicted = match predict_error(
+        &head.fine.points,
+        target_mesh,
+        &fine.target_from_source,
+        fine.max_correspondence_mm,
+        &ct.targets_ct,
+        1.0,
+    ) {
+        Ok(e) => Some(e),
+        Err(e) => {
+            warnings.push(format!("no predicted error: {e}"));
+            None
+        }
+    };
     let sre_mm = crate::metrics::sre(
         &head.fine.points,
         target_mesh.bvh(),
@@ -630,6 +678,7 @@ pub fn register_prepared(
         ambiguous,
         verdict,
         warnings,
+        predicted,
         points_in: cloud.len(),
         points_head: head.fine.len(),
         table_removed: head.table_removed,

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use crate::geometry::{Iso3, Point3, Vector3};
+
 use crate::mesh::TriangleMesh;
 use crate::Result;
 
@@ -27,27 +28,10 @@ pub fn fsaverage_head() -> Result<TriangleMesh> {
     Ok(mesh)
 }
 
-/// `n` internal targets spread through the inside of a head mesh: a deterministic set of points
-/// at 40 % of the way from the centre of the bounding box to the surface in fixed directions
-/// (seed `002` used 13 internal targets).
+/// `n` internal targets spread through the inside of a head mesh (seed `002` used 13): see
+/// [`crate::mesh::interior_points`].
 pub fn internal_targets(mesh: &TriangleMesh, n: usize) -> Vec<Point3> {
-    let (lo, hi) = crate::cloud::bounds(&mesh.vertices).expect("validated mesh");
-    let c = nalgebra::center(&lo, &hi);
-    let half = (hi - lo) * 0.5;
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    (0..n)
-        .map(|i| {
-            // Fibonacci sphere directions, scaled into the head's half-extents
-            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-            let r = (1.0 - z * z).sqrt();
-            let d = Vector3::new(
-                r * (golden * i as f64).cos(),
-                r * (golden * i as f64).sin(),
-                z,
-            );
-            c + d.component_mul(&half) * 0.4
-        })
-        .collect()
+    crate::mesh::interior_points(mesh, n)
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
-use super::head::{fsaverage_head, internal_targets};
+use super::scene::{Scene, SceneParams};
 use crate::camera::Intrinsics;
 use crate::capture::manifest::{self, Frame, Manifest, Provenance};
 use crate::geometry::pose::{Base, Cam, Ct, Flange};
@@ -46,6 +46,8 @@ pub struct RgbdParams {
     pub ct_spacing_mm: [f64; 3],
     /// Write depth images (an RGB-D capture); without, an RGB-only capture.
     pub depth: bool,
+    /// The scene: patient position, mark, table, head frame.
+    pub scene: SceneParams,
     pub seed: u64,
 }
 
@@ -65,6 +67,7 @@ impl Default for RgbdParams {
             hand_eye_error_deg: 0.05,
             ct_spacing_mm: [1.0, 1.0, 1.5],
             depth: true,
+            scene: SceneParams::default(),
             seed: 1,
         }
     }
@@ -79,13 +82,6 @@ pub struct RgbdTruth {
     /// The head surface in CT.
     pub head_ct: TriangleMesh,
     pub targets_ct: Vec<Point3>,
-}
-
-/// Material of a scene triangle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Material {
-    Skin,
-    Table,
 }
 
 /// Camera poses on two arcs over a head centred at `c` (base frame, z up): one of `~180°` across
@@ -177,7 +173,8 @@ fn value_noise(p: &Vector3) -> f64 {
     acc
 }
 
-/// Simulates a supine head on a table and writes an RGB-D capture folder into `dir`.
+/// Simulates the scene (by default a supine head with a drawn mark, on a table, in a head frame)
+/// and writes an RGB-D (or RGB) capture folder into `dir`.
 pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTruth> {
     if p.views == 0 || p.width < 16 || p.height < 16 {
         return Err(Error::param(
@@ -186,50 +183,10 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
             "need at least one view of at least 16×16 pixels",
         ));
     }
-    let mut head = fsaverage_head()?;
-    for _ in 0..2 {
-        head = head.subdivide_midpoint();
-    }
-    let targets_ct = internal_targets(&head, 13);
-    // supine: the back of the head (LPS +y, posterior) rests on the table (base z = 0), the
-    // patient's superior axis along base +x, face up (+z)
-    let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
-        Vector3::new(0.0, 1.0, 0.0),  // ct x (patient left) → base +y
-        Vector3::new(0.0, 0.0, -1.0), // ct y (posterior) → base −z
-        Vector3::new(1.0, 0.0, 0.0),  // ct z (superior) → base +x
-    ]));
-    let (lo, hi) = crate::cloud::bounds(&head.vertices).expect("validated");
-    let rq = nalgebra::UnitQuaternion::from_rotation_matrix(&rot);
-    // lift so the lowest point of the head touches z = 0, then place in the robot's workspace
-    let lowest = head
-        .vertices
-        .iter()
-        .map(|v| (rq * v.coords).z)
-        .fold(f64::INFINITY, f64::min);
-    let centre_ct = nalgebra::center(&lo, &hi);
-    let shift = Vector3::new(600.0, 0.0, 0.0) - rq * Vector3::new(centre_ct.x, centre_ct.y, 0.0)
-        + Vector3::new(0.0, 0.0, -lowest);
-    let base_from_ct: Pose<Base, Ct> = Pose::from_parts(rq, shift);
-    let head_base = head.transformed(base_from_ct.iso());
-    // scene: head + table
-    let mut scene = head_base.clone();
-    let mut materials = vec![Material::Skin; scene.faces.len()];
-    let (hlo, hhi) = crate::cloud::bounds(&head_base.vertices).expect("validated");
-    let c = nalgebra::center(&hlo, &hhi);
-    let v0 = scene.vertices.len() as u32;
-    for (dx, dy) in [
-        (-300.0, -300.0),
-        (300.0, -300.0),
-        (300.0, 300.0),
-        (-300.0, 300.0),
-    ] {
-        scene.vertices.push(Point3::new(c.x + dx, c.y + dy, -0.5));
-    }
-    scene
-        .faces
-        .extend([[v0, v0 + 1, v0 + 2], [v0, v0 + 2, v0 + 3]]);
-    materials.extend([Material::Table, Material::Table]);
-    let bvh = Bvh::new(&scene)?;
+    let scene = Scene::build(&p.scene)?;
+    let bvh = Bvh::new(&scene.mesh)?;
+    let base_from_ct = scene.base_from_ct;
+    let c = scene.head_centre;
 
     let intr = default_intrinsics(p.width, p.height);
     let flange_from_cam: Pose<Flange, Cam> = Pose::from_iso(Iso3::new(
@@ -249,7 +206,21 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
             source: "sim".into(),
             created_by: format!("camreg {}", env!("CARGO_PKG_VERSION")),
             seed: Some(p.seed),
-            notes: "simulated supine head on a table, RGB-D".into(),
+            notes: format!(
+                "simulated {} head{}{}, {}",
+                p.scene.placement.position.name(),
+                if p.scene.mark.is_some() {
+                    " with a drawn mark"
+                } else {
+                    ""
+                },
+                if p.scene.head_frame {
+                    " in a head frame"
+                } else {
+                    ""
+                },
+                if p.depth { "RGB-D" } else { "RGB" }
+            ),
         },
     );
     // the calibration the robot side believes in: off by a fixed hand-eye error
@@ -277,12 +248,7 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
                 let hit = bvh.ray_cast(&origin, &d, 5000.0)?;
                 let z = hit.t * d_cam.z;
                 let shade = 0.35 + 0.65 * hit.normal.dot(&light).abs();
-                let albedo = match materials[hit.face] {
-                    Material::Skin => {
-                        skin_albedo(&base_from_ct.inverse().transform_point(&hit.point))
-                    }
-                    Material::Table => [0.55, 0.58, 0.62],
-                };
+                let albedo = scene.albedo(hit.face, &hit.point);
                 Some((z, albedo.map(|a| a * shade)))
             })
             .collect();
@@ -349,8 +315,8 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
         base_from_ct,
         flange_from_cam,
         base_from_cam: views,
-        head_ct: head,
-        targets_ct,
+        head_ct: scene.head_ct,
+        targets_ct: scene.targets_ct,
     })
 }
 
@@ -382,6 +348,7 @@ impl RgbdTruth {
                 "hand_eye_error_deg": p.hand_eye_error_deg,
             },
             "ct_spacing_mm": p.ct_spacing_mm,
+            "scene": p.scene,
             "seed": p.seed,
             "units": "mm",
         });
