@@ -3,7 +3,7 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::geometry::{Iso3, Point3};
+use crate::geometry::{Iso3, Point3, Vector3};
 use crate::mesh::Bvh;
 use crate::{Error, Result};
 
@@ -61,24 +61,46 @@ pub fn cloud_to_mesh(points: &[Point3], mesh: &Bvh) -> Vec<f64> {
         .collect()
 }
 
-/// Surface registration error (seed `002` eq. 4): `sqrt(mean (nᵢ · (T pᵢ − qᵢ))²)`, with `qᵢ`
-/// the closest surface point to `T pᵢ` and `nᵢ` its normal, over points within `max_mm`.
-pub fn sre(points: &[Point3], mesh: &Bvh, mesh_from_points: &Iso3, max_mm: f64) -> Result<f64> {
-    let r: Vec<f64> = points
+/// A point moved onto a surface, the surface normal at its closest surface point, and the
+/// signed distance along that normal.
+pub type PlaneResidual = (Point3, Vector3, f64);
+
+/// [`PlaneResidual`]s of `points` moved by `mesh_from_points`, for those within `max_mm` of the
+/// surface.
+pub fn plane_residuals(
+    points: &[Point3],
+    mesh: &Bvh,
+    mesh_from_points: &Iso3,
+    max_mm: f64,
+) -> Vec<PlaneResidual> {
+    points
         .par_iter()
         .filter_map(|p| {
             let tp = mesh_from_points * p;
             mesh.closest(&tp, max_mm)
-                .map(|h| h.normal.dot(&(tp - h.point)))
+                .map(|h| (tp, h.normal, h.normal.dot(&(tp - h.point))))
         })
-        .collect();
-    if r.is_empty() {
+        .collect()
+}
+
+/// Surface registration error (seed `002` eq. 4): `sqrt(mean (nᵢ · (T pᵢ − qᵢ))²)`, with `qᵢ`
+/// the closest surface point to `T pᵢ` and `nᵢ` its normal, over points within `max_mm`.
+pub fn sre(points: &[Point3], mesh: &Bvh, mesh_from_points: &Iso3, max_mm: f64) -> Result<f64> {
+    sre_of(
+        &plane_residuals(points, mesh, mesh_from_points, max_mm),
+        max_mm,
+    )
+}
+
+/// [`sre`] from residuals already computed.
+pub fn sre_of(residuals: &[PlaneResidual], max_mm: f64) -> Result<f64> {
+    if residuals.is_empty() {
         return Err(Error::invalid(
             "SRE",
             format!("no point lies within {max_mm} mm of the surface"),
         ));
     }
-    Ok((r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt())
+    Ok((residuals.iter().map(|r| r.2 * r.2).sum::<f64>() / residuals.len() as f64).sqrt())
 }
 
 /// Target registration error at internal targets.
@@ -148,7 +170,6 @@ pub fn max_displacement(estimate: &Iso3, truth: &Iso3, points: &[Point3]) -> f64
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::Vector3;
     use crate::mesh::uv_sphere;
 
     #[test]

@@ -84,6 +84,7 @@ fn headsq_skin_is_a_closed_head_surface() {
         &SkinParams {
             threshold: 500.0,
             smoothing_iterations: 10,
+            ..Default::default()
         },
     )
     .unwrap();

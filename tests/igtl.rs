@@ -10,19 +10,7 @@ use std::process::{Command, Stdio};
 use common::{camreg, s};
 
 fn python() -> Option<String> {
-    let py = std::env::var("CAMREG_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&py)
-        .args(["-c", "import pyigtl, numpy"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if ok {
-        Some(py)
-    } else if std::env::var_os("CI").is_some() {
-        panic!("pyigtl is not importable by {py} under CI (.ci/run installs it)");
-    } else {
-        eprintln!("skipping: no python with pyigtl ({py})");
-        None
-    }
+    common::python_with("pyigtl, numpy")
 }
 
 fn free_port() -> u16 {

@@ -31,6 +31,10 @@ pub enum CtCommand {
         threshold: f32,
         #[arg(long, default_value_t = 10)]
         smoothing_iterations: usize,
+        /// Extract at about this voxel size (mm): finer CTs are block-averaged by whole factors;
+        /// 0 keeps the CT's voxels.
+        #[arg(long, default_value_t = 1.0)]
+        resolution_mm: f64,
         /// Output mesh (.ply, .stl, .obj).
         #[arg(long, short)]
         out: PathBuf,
@@ -70,6 +74,7 @@ pub fn run(cmd: CtCommand) -> Result<i32> {
             volume,
             threshold,
             smoothing_iterations,
+            resolution_mm,
             out,
             force,
         } => {
@@ -83,6 +88,7 @@ pub fn run(cmd: CtCommand) -> Result<i32> {
                 &SkinParams {
                     threshold,
                     smoothing_iterations,
+                    resolution_mm,
                 },
             )?;
             io::write_mesh(

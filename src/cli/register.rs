@@ -48,8 +48,8 @@ pub struct RegisterArgs {
     /// Unit of --cloud.
     #[arg(long, value_enum, default_value = "mm")]
     unit: Unit,
-    /// CT: a volume (.nii, .nii.gz, .mha, .mhd) whose skin is extracted, or a skin mesh in LPS mm
-    /// (.ply, .stl, .obj).
+    /// CT: a volume (.nii, .nii.gz, .mha, .mhd, .nrrd, a DICOM series folder or file) whose skin
+    /// is extracted, or a skin mesh in LPS mm (.ply, .stl, .obj).
     #[arg(long)]
     ct: PathBuf,
     /// Skin iso-level for a CT volume (HU).
@@ -82,11 +82,7 @@ pub struct RegisterArgs {
 
 /// Reads the CT as a skin mesh: a mesh file as it is, a volume through skin extraction.
 pub fn ct_skin(path: &Path, threshold: f32) -> Result<TriangleMesh> {
-    let name = path.to_string_lossy().to_ascii_lowercase();
-    if [".nii", ".nii.gz", ".mha", ".mhd", ".nrrd", ".nhdr"]
-        .iter()
-        .any(|e| name.ends_with(e))
-    {
+    if camreg::ct::is_volume_path(path) {
         let v = camreg::ct::read_volume(path)
             .with_context(|| format!("reading CT {}", path.display()))?;
         tracing::info!(

@@ -1,7 +1,9 @@
 //! CT (and MR) volumes: voxels with the index → patient (LPS, mm) affine their header gives.
 //! Readers: MetaImage ([`metaimage`], `.mha`/`.mhd` incl. multi-file slices) and NIfTI-1
-//! ([`nifti`], `.nii`/`.nii.gz`, RAS converted to LPS), NRRD ([`nrrd`], `.nrrd`/`.nhdr`).
+//! ([`nifti`], `.nii`/`.nii.gz`, RAS converted to LPS), NRRD ([`nrrd`], `.nrrd`/`.nhdr`) and DICOM
+//! series ([`dicom`], a folder of slices or one file of the series).
 
+pub mod dicom;
 pub mod metaimage;
 pub mod nifti;
 pub mod nifti_write;
@@ -153,13 +155,27 @@ impl Volume {
     }
 }
 
-/// Reads a volume by extension: `.mha`, `.mhd`, `.nii`, `.nii.gz`, `.nrrd`, `.nhdr`.
+/// True when `path` names something [`read_volume`] reads: a volume file by extension, a DICOM
+/// file, or a folder (of DICOM slices).
+pub fn is_volume_path(path: &Path) -> bool {
+    let name = path.to_string_lossy().to_ascii_lowercase();
+    path.is_dir()
+        || [".nii", ".nii.gz", ".mha", ".mhd", ".nrrd", ".nhdr", ".dcm"]
+            .iter()
+            .any(|e| name.ends_with(e))
+        || dicom::is_dicom(path)
+}
+
+/// Reads a volume by extension: `.mha`, `.mhd`, `.nii`, `.nii.gz`, `.nrrd`, `.nhdr`; a folder or
+/// a file of a DICOM series.
 pub fn read_volume(path: &Path) -> Result<Volume> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    let v = if name.ends_with(".mha") || name.ends_with(".mhd") {
+    let v = if path.is_dir() || name.ends_with(".dcm") || dicom::is_dicom(path) {
+        dicom::read_series(path)?
+    } else if name.ends_with(".mha") || name.ends_with(".mhd") {
         metaimage::read(path)?
     } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
         nifti::read(path)?
@@ -168,7 +184,7 @@ pub fn read_volume(path: &Path) -> Result<Volume> {
     } else {
         return Err(Error::UnsupportedFormat {
             path: path.into(),
-            message: "expected .mha, .mhd, .nii, .nii.gz, .nrrd or .nhdr".into(),
+            message: "expected .mha, .mhd, .nii, .nii.gz, .nrrd, .nhdr, or a DICOM series (folder or file)".into(),
         });
     };
     v.validate(&path.display().to_string())?;

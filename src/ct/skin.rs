@@ -7,14 +7,12 @@
 use std::collections::VecDeque;
 
 use nalgebra::Vector3;
+use rayon::prelude::*;
 
 use super::Volume;
 use crate::geometry::Point3;
 use crate::mesh::TriangleMesh;
 use crate::{Error, Result};
-
-/// A voxel or cell offset.
-type Offset = (i64, i64, i64);
 
 /// Skin extraction parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,6 +21,10 @@ pub struct SkinParams {
     pub threshold: f32,
     /// Taubin smoothing iterations (λ = 0.5, μ = −0.53): smooths without shrinking.
     pub smoothing_iterations: usize,
+    /// Voxel size the surface is extracted at (mm): finer CTs are block-averaged by whole
+    /// factors down to about this (0.5 mm in-plane → 1 mm), which keeps the surface where it is
+    /// and the mesh a size registration can use. 0 keeps the CT's voxels.
+    pub resolution_mm: f64,
 }
 
 impl Default for SkinParams {
@@ -30,18 +32,81 @@ impl Default for SkinParams {
         SkinParams {
             threshold: -500.0,
             smoothing_iterations: 10,
+            resolution_mm: 1.0,
         }
+    }
+}
+
+/// Averages `f[k]` voxels per block along each axis (the last block may be partial): the volume
+/// the surface is extracted from when the CT is finer than the skin needs. Averaging HU keeps the
+/// partial-volume information, so the iso-surface stays where it was to well below a voxel.
+pub fn block_average(v: &Volume, f: [usize; 3]) -> Volume {
+    if f == [1, 1, 1] {
+        return v.clone();
+    }
+    let [nx, ny, nz] = v.dims;
+    let d = [0, 1, 2].map(|k| v.dims[k].div_ceil(f[k]));
+    let data: Vec<f32> = (0..d[2])
+        .into_par_iter()
+        .flat_map_iter(|bz| {
+            let mut out = Vec::with_capacity(d[0] * d[1]);
+            for by in 0..d[1] {
+                for bx in 0..d[0] {
+                    let (mut sum, mut n) = (0.0f64, 0u32);
+                    for z in bz * f[2]..((bz + 1) * f[2]).min(nz) {
+                        for y in by * f[1]..((by + 1) * f[1]).min(ny) {
+                            for x in bx * f[0]..((bx + 1) * f[0]).min(nx) {
+                                sum += v.data[x + nx * (y + ny * z)] as f64;
+                                n += 1;
+                            }
+                        }
+                    }
+                    out.push((sum / n as f64) as f32);
+                }
+            }
+            out
+        })
+        .collect();
+    // the first block's centre: the mean of its voxel centres
+    let a = v.direction * nalgebra::Matrix3::from_diagonal(&Vector3::from(v.spacing_mm));
+    let shift = Vector3::new(
+        (f[0].min(nx) - 1) as f64 / 2.0,
+        (f[1].min(ny) - 1) as f64 / 2.0,
+        (f[2].min(nz) - 1) as f64 / 2.0,
+    );
+    Volume {
+        dims: d,
+        spacing_mm: [0, 1, 2].map(|k| v.spacing_mm[k] * f[k] as f64),
+        origin_lps: v.origin_lps + a * shift,
+        direction: v.direction,
+        data,
     }
 }
 
 /// The skin surface of `volume` as a closed mesh in LPS mm, outward-wound.
 pub fn skin_surface(volume: &Volume, p: &SkinParams) -> Result<TriangleMesh> {
     volume.validate("volume")?;
+    if !(p.resolution_mm.is_finite() && p.resolution_mm >= 0.0) {
+        return Err(Error::param(
+            "resolution_mm",
+            p.resolution_mm,
+            "must be a length ≥ 0 (0: the CT's own voxels)",
+        ));
+    }
+    let f = volume
+        .spacing_mm
+        .map(|s| ((p.resolution_mm / s).floor() as usize).max(1));
+    let reduced;
+    let volume = if f == [1, 1, 1] {
+        volume
+    } else {
+        reduced = block_average(volume, f);
+        &reduced
+    };
     let [nx, ny, nz] = volume.dims;
     let inside: Vec<bool> = volume.data.iter().map(|&v| v > p.threshold).collect();
     let mask = largest_component(&inside, volume.dims);
-    let count = mask.iter().filter(|&&m| m).count();
-    if count == 0 {
+    if !mask.iter().any(|&m| m) {
         return Err(Error::invalid(
             "CT",
             format!(
@@ -51,23 +116,26 @@ pub fn skin_surface(volume: &Volume, p: &SkinParams) -> Result<TriangleMesh> {
         ));
     }
     let mask = fill_holes(&mask, volume.dims);
-    // padded occupancy: outside the volume is air, so the surface closes
-    let occ = |x: i64, y: i64, z: i64| volume.voxel(x, y, z).is_some_and(|i| mask[i]);
-    let val = |x: i64, y: i64, z: i64| -> f32 {
-        match volume.voxel(x, y, z) {
-            Some(i) if mask[i] => volume.data[i].max(p.threshold + 1e-3),
-            Some(i) => volume.data[i].min(p.threshold),
-            None => f32::MIN,
+    // padded grid, one voxel of air around the volume so the surface closes
+    let (px, py, pz) = (nx + 2, ny + 2, nz + 2);
+    let pad = |x: usize, y: usize, z: usize| x + px * (y + py * z);
+    let mut occ = vec![false; px * py * pz];
+    let mut val = vec![f32::MIN; px * py * pz];
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                let i = x + nx * (y + ny * z);
+                let j = pad(x + 1, y + 1, z + 1);
+                occ[j] = mask[i];
+                val[j] = if mask[i] {
+                    volume.data[i].max(p.threshold + 1e-3)
+                } else {
+                    volume.data[i].min(p.threshold)
+                };
+            }
         }
-    };
-    // cells are indexed by their lowest corner, from −1 to n−1 on each axis
-    let (cx, cy, cz) = (nx + 1, ny + 1, nz + 1);
-    let cell = |x: i64, y: i64, z: i64| {
-        ((x + 1) as usize) + cx * (((y + 1) as usize) + cy * ((z + 1) as usize))
-    };
-    let mut vert_of_cell = vec![u32::MAX; cx * cy * cz];
-    let mut vertices: Vec<Point3> = Vec::new();
-    const CORNERS: [(i64, i64, i64); 8] = [
+    }
+    const CORNERS: [(usize, usize, usize); 8] = [
         (0, 0, 0),
         (1, 0, 0),
         (0, 1, 0),
@@ -91,94 +159,106 @@ pub fn skin_surface(volume: &Volume, p: &SkinParams) -> Result<TriangleMesh> {
         (2, 6),
         (3, 7),
     ];
-    for z in -1..nz as i64 {
-        for y in -1..ny as i64 {
-            for x in -1..nx as i64 {
-                let o: Vec<bool> = CORNERS
-                    .iter()
-                    .map(|&(a, b, c)| occ(x + a, y + b, z + c))
-                    .collect();
-                if o.iter().all(|&b| b) || o.iter().all(|&b| !b) {
-                    continue;
-                }
-                let v: Vec<f32> = CORNERS
-                    .iter()
-                    .map(|&(a, b, c)| val(x + a, y + b, z + c))
-                    .collect();
-                let (mut sum, mut n) = (Vector3::zeros(), 0.0);
-                for &(a, b) in &EDGES {
-                    if o[a] != o[b] {
-                        let (va, vb) = (v[a].max(-1e6) as f64, v[b].max(-1e6) as f64);
-                        let t = ((p.threshold as f64 - va) / (vb - va)).clamp(0.0, 1.0);
-                        let pa = Vector3::new(
-                            CORNERS[a].0 as f64,
-                            CORNERS[a].1 as f64,
-                            CORNERS[a].2 as f64,
-                        );
-                        let pb = Vector3::new(
-                            CORNERS[b].0 as f64,
-                            CORNERS[b].1 as f64,
-                            CORNERS[b].2 as f64,
-                        );
-                        sum += pa + (pb - pa) * t;
-                        n += 1.0;
+    // cells are indexed by their lowest padded corner, 0..=n on each axis (index −1..n−1)
+    let (cx, cy, cz) = (nx + 1, ny + 1, nz + 1);
+    let cell = |x: usize, y: usize, z: usize| x + cx * (y + cy * z);
+    let threshold = p.threshold as f64;
+    // one vertex per boundary cell, layer by layer in parallel, numbered in cell order
+    let layers: Vec<Vec<(usize, Point3)>> = (0..cz)
+        .into_par_iter()
+        .map(|z| {
+            let mut out = Vec::new();
+            for y in 0..cy {
+                for x in 0..cx {
+                    let mut bits = 0u8;
+                    for (k, &(a, b, c)) in CORNERS.iter().enumerate() {
+                        bits |= (occ[pad(x + a, y + b, z + c)] as u8) << k;
                     }
-                }
-                let ijk = Vector3::new(x as f64, y as f64, z as f64) + sum / n;
-                vert_of_cell[cell(x, y, z)] = vertices.len() as u32;
-                vertices.push(Point3::from(ijk));
-            }
-        }
-    }
-    // one quad per voxel edge whose ends differ, between the four cells around the edge
-    let mut faces = Vec::new();
-    for z in 0..=nz as i64 {
-        for y in 0..=ny as i64 {
-            for x in 0..=nx as i64 {
-                let here = occ(x, y, z);
-                // edges from (x, y, z) toward +x, +y, +z; the cells around each edge
-                let around: [(Offset, [Offset; 4]); 3] = [
-                    ((1, 0, 0), [(0, -1, -1), (0, 0, -1), (0, 0, 0), (0, -1, 0)]),
-                    ((0, 1, 0), [(-1, 0, -1), (-1, 0, 0), (0, 0, 0), (0, 0, -1)]),
-                    ((0, 0, 1), [(-1, -1, 0), (0, -1, 0), (0, 0, 0), (-1, 0, 0)]),
-                ];
-                for (d, cells) in around {
-                    let there = occ(x + d.0, y + d.1, z + d.2);
-                    if here == there {
+                    if bits == 0 || bits == 0xff {
                         continue;
                     }
-                    let q: Vec<u32> = cells
-                        .iter()
-                        .map(|&(a, b, c)| {
-                            let (ux, uy, uz) = (x + a, y + b, z + c);
-                            if ux < -1
-                                || uy < -1
-                                || uz < -1
-                                || ux >= nx as i64
-                                || uy >= ny as i64
-                                || uz >= nz as i64
-                            {
-                                u32::MAX
-                            } else {
-                                vert_of_cell[cell(ux, uy, uz)]
-                            }
-                        })
-                        .collect();
-                    if q.contains(&u32::MAX) {
-                        continue;
+                    let v = CORNERS.map(|(a, b, c)| val[pad(x + a, y + b, z + c)].max(-1e6) as f64);
+                    let (mut sum, mut n) = (Vector3::zeros(), 0.0);
+                    for &(a, b) in &EDGES {
+                        if (bits >> a) & 1 != (bits >> b) & 1 {
+                            let t = ((threshold - v[a]) / (v[b] - v[a])).clamp(0.0, 1.0);
+                            let pa = Vector3::new(
+                                CORNERS[a].0 as f64,
+                                CORNERS[a].1 as f64,
+                                CORNERS[a].2 as f64,
+                            );
+                            let pb = Vector3::new(
+                                CORNERS[b].0 as f64,
+                                CORNERS[b].1 as f64,
+                                CORNERS[b].2 as f64,
+                            );
+                            sum += pa + (pb - pa) * t;
+                            n += 1.0;
+                        }
                     }
-                    // winding: outward = from inside toward outside
-                    if here {
-                        faces.push([q[0], q[1], q[2]]);
-                        faces.push([q[0], q[2], q[3]]);
-                    } else {
-                        faces.push([q[0], q[2], q[1]]);
-                        faces.push([q[0], q[3], q[2]]);
+                    // voxel index space: padded index − 1
+                    let ijk =
+                        Vector3::new(x as f64 - 1.0, y as f64 - 1.0, z as f64 - 1.0) + sum / n;
+                    out.push((cell(x, y, z), Point3::from(ijk)));
+                }
+            }
+            out
+        })
+        .collect();
+    let mut vert_of_cell = vec![u32::MAX; cx * cy * cz];
+    let mut vertices: Vec<Point3> = Vec::with_capacity(layers.iter().map(Vec::len).sum());
+    for (c, v) in layers.into_iter().flatten() {
+        vert_of_cell[c] = vertices.len() as u32;
+        vertices.push(v);
+    }
+    // one quad per voxel edge whose ends differ, between the four cells around the edge; the
+    // edge from padded voxel (x, y, z) toward +x is shared by the cells with lowest corners
+    // (x, y−1, z−1), (x, y, z−1), (x, y, z), (x, y−1, z), and so on
+    type Around = ((usize, usize, usize), [(usize, usize, usize); 4]);
+    const AROUND: [Around; 3] = [
+        ((1, 0, 0), [(0, 1, 1), (0, 0, 1), (0, 0, 0), (0, 1, 0)]),
+        ((0, 1, 0), [(1, 0, 1), (1, 0, 0), (0, 0, 0), (0, 0, 1)]),
+        ((0, 0, 1), [(1, 1, 0), (0, 1, 0), (0, 0, 0), (1, 0, 0)]),
+    ];
+    let vertex_at = |x: usize, y: usize, z: usize, (a, b, c): (usize, usize, usize)| {
+        let (ux, uy, uz) = (x.checked_sub(a)?, y.checked_sub(b)?, z.checked_sub(c)?);
+        (ux < cx && uy < cy && uz < cz)
+            .then(|| vert_of_cell[cell(ux, uy, uz)])
+            .filter(|&v| v != u32::MAX)
+    };
+    let faces: Vec<[u32; 3]> = (0..pz - 1)
+        .into_par_iter()
+        .flat_map_iter(|z| {
+            let mut out = Vec::new();
+            for y in 0..py - 1 {
+                for x in 0..px - 1 {
+                    let here = occ[pad(x, y, z)];
+                    for ((dx, dy, dz), cells) in AROUND {
+                        if here == occ[pad(x + dx, y + dy, z + dz)] {
+                            continue;
+                        }
+                        // the cells' lowest corners are (x, y, z) minus the offsets
+                        let Some(q) = cells
+                            .iter()
+                            .map(|&o| vertex_at(x, y, z, o))
+                            .collect::<Option<Vec<u32>>>()
+                        else {
+                            continue;
+                        };
+                        // winding: outward = from inside toward outside
+                        if here {
+                            out.push([q[0], q[1], q[2]]);
+                            out.push([q[0], q[2], q[3]]);
+                        } else {
+                            out.push([q[0], q[2], q[1]]);
+                            out.push([q[0], q[3], q[2]]);
+                        }
                     }
                 }
             }
-        }
-    }
+            out
+        })
+        .collect();
     let mut mesh = TriangleMesh {
         vertices,
         faces,
@@ -361,6 +441,7 @@ mod tests {
             &SkinParams {
                 threshold: 0.0,
                 smoothing_iterations: 5,
+                ..Default::default()
             },
         )
         .unwrap();

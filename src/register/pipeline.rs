@@ -74,9 +74,16 @@ impl Default for PipelineParams {
             strip: None,
             global: GlobalParams::default(),
             global_starts: 3,
-            fine_voxel_mm: 1.5,
+            fine_voxel_mm: 2.0,
             fine: IcpParams {
                 max_correspondence_mm: 5.0,
+                // an update below a micrometre and 0.6 millidegrees changes no target by more
+                // than a micrometre
+                criteria: ConvergenceCriteria {
+                    rotation_tolerance_rad: 1e-5,
+                    translation_tolerance_mm: 1e-3,
+                    ..Default::default()
+                },
                 ..Default::default()
             },
             ambiguity_deg: 5.0,
@@ -646,26 +653,22 @@ pub fn register_prepared(
     } else {
         fine.verdict.to_string()
     };
-    let predicted = match predict_error(
+    let t = Instant::now();
+    let residuals = crate::metrics::plane_residuals(
         &head.fine.points,
-        target_mesh,
+        target_mesh.bvh(),
         &fine.target_from_source,
         fine.max_correspondence_mm,
-        &ct.targets_ct,
-        1.0,
-    ) {
+    );
+    let predicted = match predict_error(&residuals, &ct.targets_ct, 1.0) {
         Ok(e) => Some(e),
         Err(e) => {
             warnings.push(format!("no predicted error: {e}"));
             None
         }
     };
-    let sre_mm = crate::metrics::sre(
-        &head.fine.points,
-        target_mesh.bvh(),
-        &fine.target_from_source,
-        fine.max_correspondence_mm,
-    )?;
+    let sre_mm = crate::metrics::sre_of(&residuals, fine.max_correspondence_mm)?;
+    timings.push(("report".to_string(), t.elapsed().as_secs_f64()));
     Ok(HeadRegistration {
         sre_mm,
         ct_from_base: fine.target_from_source,

@@ -12,11 +12,10 @@
 //! belong to the calibration's own report.
 
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector6};
-use rayon::prelude::*;
 use serde::Serialize;
 
-use super::Target;
-use crate::geometry::{Iso3, Point3};
+use crate::geometry::Point3;
+use crate::metrics::PlaneResidual;
 use crate::{Error, Result};
 
 /// The prediction.
@@ -39,32 +38,16 @@ pub struct PredictedError {
     pub condition: f64,
 }
 
-/// Predicts the target error of `target_from_source` at `targets` (target frame, e.g. CT)
-/// from the fit of `source` against `target` within `max_correspondence_mm`. `patch_points`
-/// is how many neighbouring points share one error (1 for independent noise).
+/// Predicts the target error at `targets` (frame of the surface, e.g. CT) of a registration
+/// whose point-to-plane `residuals` against the surface are given (see
+/// [`crate::metrics::plane_residuals`]). `patch_points` is how many neighbouring points share
+/// one error (1 for independent noise).
 pub fn predict_error(
-    source: &[Point3],
-    target: &dyn Target,
-    target_from_source: &Iso3,
-    max_correspondence_mm: f64,
+    residuals: &[PlaneResidual],
     targets: &[Point3],
     patch_points: f64,
 ) -> Result<PredictedError> {
-    if !target.has_normals() {
-        return Err(Error::invalid(
-            "target",
-            "the predicted error needs target normals",
-        ));
-    }
-    let moved: Vec<Point3> = source.iter().map(|p| target_from_source * p).collect();
-    let pairs: Vec<(Point3, nalgebra::Vector3<f64>, f64)> = moved
-        .par_iter()
-        .filter_map(|p| {
-            let c = target.closest(p, max_correspondence_mm, None)?;
-            let n = c.normal?;
-            Some((*p, n, n.dot(&(p - c.point))))
-        })
-        .collect();
+    let pairs = residuals;
     if pairs.len() < 6 {
         return Err(Error::invalid(
             "registration",
@@ -77,7 +60,7 @@ pub fn predict_error(
         / pairs.len() as f64;
     let mut h = Matrix6::<f64>::zeros();
     let mut ss = 0.0;
-    for (p, n, r) in &pairs {
+    for (p, n, r) in pairs {
         let j = Vector6::from_iterator((p.coords - c).cross(n).iter().chain(n.iter()).cloned());
         h += j * j.transpose();
         ss += r * r;

@@ -115,6 +115,7 @@ mod tests {
             &SkinParams {
                 threshold: -500.0,
                 smoothing_iterations: 5,
+                ..Default::default()
             },
         )
         .unwrap();

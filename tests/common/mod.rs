@@ -94,3 +94,21 @@ pub fn expect_error(args: &[&str], out: &std::path::Path, must_contain: &str) {
     assert!(!e.contains("panicked"), "{e}");
     assert!(!out.exists(), "{} was written", out.display());
 }
+
+/// A Python (`CAMREG_PYTHON`, else `python3`) that imports `modules` (comma-separated). `None`
+/// only outside CI; under CI a missing peer fails the test (`.ci/run` installs them).
+pub fn python_with(modules: &str) -> Option<String> {
+    let py = std::env::var("CAMREG_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = std::process::Command::new(&py)
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ok {
+        Some(py)
+    } else if std::env::var_os("CI").is_some() {
+        panic!("{modules} not importable by {py} under CI (.ci/run installs it)");
+    } else {
+        eprintln!("skipping: no python with {modules} ({py})");
+        None
+    }
+}
