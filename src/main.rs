@@ -6,6 +6,13 @@ mod cli;
 use clap::Parser;
 
 fn main() {
+    // a closed pipe (`camreg ct info x | head`) ends the program quietly, as it does other
+    // command-line tools, instead of panicking on the next print
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of one signal before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let args = cli::Cli::parse();
     cli::init_logging(&args.global);
     let code = match cli::run(args) {

@@ -658,3 +658,62 @@ fn capture_imports_the_kuka_set_and_presets_are_planned() {
     ]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn simulate_places_the_patient_and_voxelises_the_ct_as_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("prone");
+    let o = camreg(&[
+        "simulate",
+        "--views",
+        "2",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--position",
+        "prone",
+        "--roll-deg",
+        "-20",
+        "--ct-spacing",
+        "2,2,2.5",
+        "--out",
+        s(&cap),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let truth = read_json(&cap.join("truth.json"));
+    assert_eq!(truth["scene"]["placement"]["position"], "prone");
+    assert_eq!(truth["scene"]["placement"]["roll_deg"], -20.0);
+    assert_eq!(truth["ct_spacing_mm"], serde_json::json!([2.0, 2.0, 2.5]));
+    let v = camreg::ct::read_volume(&cap.join("ct.nii.gz")).unwrap();
+    assert_eq!(
+        v.spacing_mm.map(|x| (x * 1000.0).round() / 1000.0),
+        [2.0, 2.0, 2.5]
+    );
+    // the CT's axes are oblique, as a scanner's are, but still read as R, A, S
+    assert!(
+        (v.direction - nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(-1.0, -1.0, 1.0)))
+            .abs()
+            .max()
+            > 0.01
+    );
+    assert_eq!(v.axis_codes(), ["R", "A", "S"]);
+    // the posterior of a prone head faces up: the truth maps CT +y (posterior) to base +z
+    let rows: [[f64; 4]; 4] = serde_json::from_value(truth["T_base_ct"].clone()).unwrap();
+    assert!(rows[2][1] > 0.9, "{rows:?}");
+    let bad = dir.path().join("bad");
+    let o = camreg(&[
+        "simulate",
+        "--views",
+        "2",
+        "--ct-spacing",
+        "0,1,1",
+        "--out",
+        s(&bad),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("spacing"), "{}", stderr(&o));
+    assert!(!bad.join("manifest.json").exists());
+}

@@ -56,18 +56,28 @@ pub struct SimulateArgs {
     /// No head frame around the head.
     #[arg(long)]
     no_frame: bool,
+    /// Voxel size of the synthesised CT, mm (seed 002's scans: 0.5,0.5,0.8).
+    #[arg(long, value_delimiter = ',', default_values_t = [1.0, 1.0, 1.5])]
+    ct_spacing: Vec<f64>,
     /// Replace an earlier simulation in the folder.
     #[arg(long)]
     force: bool,
 }
 
 pub fn simulate(a: SimulateArgs, g: &Global) -> Result<i32> {
+    if a.ct_spacing.len() != 3 || a.ct_spacing.iter().any(|s| !(s.is_finite() && *s >= 0.05)) {
+        anyhow::bail!(
+            "--ct-spacing takes three voxel sizes of at least 0.05 mm, e.g. 0.5,0.5,0.8; got {:?}",
+            a.ct_spacing
+        );
+    }
     let p = RgbdParams {
         views: a.views,
         width: a.width,
         height: a.height,
         depth: a.rgbd,
         seed: a.seed,
+        ct_spacing_mm: [a.ct_spacing[0], a.ct_spacing[1], a.ct_spacing[2]],
         scene: SceneParams {
             placement: Placement {
                 position: a.position,

@@ -361,6 +361,20 @@ fn mark_hypotheses(
     Ok((mark, out))
 }
 
+/// The four sign choices of a frame-alignment method as hypotheses.
+fn sign_choices(method: CoarseMethod, poses: Vec<Iso3>) -> Vec<Hypothesis> {
+    poses
+        .into_iter()
+        .enumerate()
+        .map(|(k, h)| Hypothesis {
+            method,
+            label: format!("axis signs {k}"),
+            template: None,
+            ct_from_base: h,
+        })
+        .collect()
+}
+
 fn global_hypotheses(
     head: &Head,
     ct_cloud: &PointCloud,
@@ -498,26 +512,14 @@ pub fn register_prepared(
                 global_hypotheses(&head, ct_cloud, p)?
             }
         },
-        CoarseMethod::Pca => pca_hypotheses(&head.coarse.points, &ct_cloud.points)?
-            .into_iter()
-            .enumerate()
-            .map(|(k, h)| Hypothesis {
-                method: CoarseMethod::Pca,
-                label: format!("axis signs {k}"),
-                template: None,
-                ct_from_base: h,
-            })
-            .collect(),
-        CoarseMethod::Bbox => bbox_hypotheses(&head.coarse.points, &ct_cloud.points)?
-            .into_iter()
-            .enumerate()
-            .map(|(k, h)| Hypothesis {
-                method: CoarseMethod::Bbox,
-                label: format!("axis signs {k}"),
-                template: None,
-                ct_from_base: h,
-            })
-            .collect(),
+        CoarseMethod::Pca => sign_choices(
+            CoarseMethod::Pca,
+            pca_hypotheses(&head.coarse.points, &ct_cloud.points)?,
+        ),
+        CoarseMethod::Bbox => sign_choices(
+            CoarseMethod::Bbox,
+            bbox_hypotheses(&head.coarse.points, &ct_cloud.points)?,
+        ),
         CoarseMethod::Global => global_hypotheses(&head, ct_cloud, p)?,
     };
     timings.push(("coarse".to_string(), t.elapsed().as_secs_f64()));

@@ -14,13 +14,43 @@ use crate::Result;
 /// Voxelises a closed head mesh (CT frame, LPS mm) at `spacing_mm`, with NIfTI's usual RAS
 /// axis order (index axes toward patient right, anterior, superior) and a 10 mm margin.
 pub fn synthesize_ct(head: &TriangleMesh, spacing_mm: [f64; 3]) -> Result<Volume> {
+    synthesize_ct_tilted(head, spacing_mm, [0.0; 3])
+}
+
+/// [`synthesize_ct`] with the scanner's axes turned by `tilt_deg` (rotation vector, degrees) off
+/// the patient's: a head never lies exactly square in a scanner, so the affine is oblique as in
+/// real headers.
+pub fn synthesize_ct_tilted(
+    head: &TriangleMesh,
+    spacing_mm: [f64; 3],
+    tilt_deg: [f64; 3],
+) -> Result<Volume> {
     head.validate("head mesh")?;
+    if spacing_mm.iter().any(|s| !(s.is_finite() && *s >= 0.05)) {
+        return Err(crate::Error::param(
+            "ct spacing",
+            format!("{spacing_mm:?}"),
+            "voxel sizes must be at least 0.05 mm",
+        ));
+    }
     let bvh = Bvh::new(head)?;
-    let (lo, hi) = crate::cloud::bounds(&head.vertices).expect("validated");
     let margin = 10.0;
-    // index axes: i → patient right (LPS −x), j → anterior (LPS −y), k → superior (+z)
-    let direction = Matrix3::from_diagonal(&Vector3::new(-1.0, -1.0, 1.0));
-    let origin = Point3::new(hi.x + margin, hi.y + margin, lo.z - margin);
+    // index axes: i → patient right (LPS −x), j → anterior (LPS −y), k → superior (+z), turned
+    let tilt = nalgebra::Rotation3::from_scaled_axis(Vector3::from(tilt_deg).map(f64::to_radians));
+    let direction = tilt.matrix() * Matrix3::from_diagonal(&Vector3::new(-1.0, -1.0, 1.0));
+    // the head's extent along the index axes
+    let along: Vec<Vector3<f64>> = head
+        .vertices
+        .iter()
+        .map(|p| direction.transpose() * p.coords)
+        .collect();
+    let lo = along
+        .iter()
+        .fold(Vector3::repeat(f64::INFINITY), |a, v| a.inf(v));
+    let hi = along
+        .iter()
+        .fold(Vector3::repeat(f64::NEG_INFINITY), |a, v| a.sup(v));
+    let origin = Point3::from(direction * (lo - Vector3::repeat(margin)));
     let dims =
         [0, 1, 2].map(|k| (((hi[k] - lo[k]) + 2.0 * margin) / spacing_mm[k]).ceil() as usize + 1);
     let mut v = Volume {
@@ -30,6 +60,7 @@ pub fn synthesize_ct(head: &TriangleMesh, spacing_mm: [f64; 3]) -> Result<Volume
         direction,
         data: vec![-1000.0; dims.iter().product()],
     };
+    let dk: Vector3<f64> = direction.column(2).into();
     let [nx, ny, nz] = dims;
     let h = spacing_mm.iter().cloned().fold(f64::MAX, f64::min);
     // pass 1: inside/outside by ray parity along each k column
@@ -38,18 +69,19 @@ pub fn synthesize_ct(head: &TriangleMesh, spacing_mm: [f64; 3]) -> Result<Volume
         .map(|c| {
             let (i, j) = (c % nx, c / nx);
             let base = v.index_to_lps(&Vector3::new(i as f64, j as f64, 0.0));
-            // the ray is nudged off the grid so it cannot run exactly through mesh edges or
-            // vertices, where a crossing would count twice
-            let mut from = base + Vector3::new(1.37e-4, 2.11e-4, -1.0);
+            // the ray runs along the k axis; it is nudged off the grid so it cannot run exactly
+            // through mesh edges or vertices, where a crossing would count twice
+            let start = base + Vector3::new(1.37e-4, 2.11e-4, 0.0) - dk;
+            let mut from = start;
             let mut hits = Vec::new();
-            while let Some(hit) = bvh.ray_cast(&from, &Vector3::z(), 1e4) {
-                hits.push(hit.point.z);
-                from = hit.point + Vector3::z() * 1e-6;
+            while let Some(hit) = bvh.ray_cast(&from, &dk, 1e4) {
+                hits.push((hit.point - start).dot(&dk) - 1.0);
+                from = hit.point + dk * 1e-6;
             }
             (0..nz)
                 .map(|k| {
                     hits.iter()
-                        .filter(|&&z| z < base.z + k as f64 * spacing_mm[2])
+                        .filter(|&&t| t < k as f64 * spacing_mm[2])
                         .count()
                         % 2
                         == 1
@@ -108,10 +140,18 @@ mod tests {
     #[test]
     fn skin_of_the_synthesised_ct_is_the_surface() {
         let m = uv_sphere(Point3::new(5.0, -10.0, 20.0), 60.0, 40, 80);
-        let v = synthesize_ct(&m, [1.0, 1.0, 1.5]).unwrap();
+        for tilt in [[0.0; 3], [2.0, -1.5, 3.0]] {
+            check_skin(
+                &m,
+                &synthesize_ct_tilted(&m, [1.0, 1.0, 1.5], tilt).unwrap(),
+            );
+        }
+    }
+
+    fn check_skin(m: &crate::mesh::TriangleMesh, v: &Volume) {
         assert_eq!(v.axis_codes(), ["R", "A", "S"]);
         let skin = skin_surface(
-            &v,
+            v,
             &SkinParams {
                 threshold: -500.0,
                 smoothing_iterations: 5,
@@ -119,7 +159,7 @@ mod tests {
             },
         )
         .unwrap();
-        let bvh = Bvh::new(&m).unwrap();
+        let bvh = Bvh::new(m).unwrap();
         let d: Vec<f64> = skin
             .vertices
             .iter()

@@ -42,8 +42,10 @@ pub struct RgbdParams {
     /// Error of the hand-eye transform written to the manifest: a fixed offset of this size.
     pub hand_eye_error_mm: f64,
     pub hand_eye_error_deg: f64,
-    /// Voxel size of the synthesised CT volume (mm).
+    /// Voxel size of the synthesised CT volume (mm), and how far the scanner's axes are turned
+    /// off the patient's (rotation vector, degrees; an oblique affine, as real headers have).
     pub ct_spacing_mm: [f64; 3],
+    pub ct_tilt_deg: [f64; 3],
     /// Write depth images (an RGB-D capture); without, an RGB-only capture.
     pub depth: bool,
     /// The scene: patient position, mark, table, head frame.
@@ -66,6 +68,7 @@ impl Default for RgbdParams {
             hand_eye_error_mm: 0.3,
             hand_eye_error_deg: 0.05,
             ct_spacing_mm: [1.0, 1.0, 1.5],
+            ct_tilt_deg: [1.5, -1.0, 2.0],
             depth: true,
             scene: SceneParams::default(),
             seed: 1,
@@ -348,6 +351,7 @@ impl RgbdTruth {
                 "hand_eye_error_deg": p.hand_eye_error_deg,
             },
             "ct_spacing_mm": p.ct_spacing_mm,
+            "ct_tilt_deg": p.ct_tilt_deg,
             "scene": p.scene,
             "seed": p.seed,
             "units": "mm",
@@ -366,7 +370,7 @@ impl RgbdTruth {
                 force,
             },
         )?;
-        let ct = super::ct::synthesize_ct(&self.head_ct, p.ct_spacing_mm)?;
+        let ct = super::ct::synthesize_ct_tilted(&self.head_ct, p.ct_spacing_mm, p.ct_tilt_deg)?;
         crate::ct::nifti_write::write(&dir.join("ct.nii.gz"), &ct, force)
     }
 }
