@@ -251,13 +251,11 @@ pub fn extract_mark(cloud: &PointCloud, inside: &Point3, p: &MarkParams) -> Resu
         a0 = -a0; // keep the frame right-handed with a1 unchanged
     }
     let a1 = a2.cross(&a0);
+    // extents along the axes, relative to the centroid
     let extent = |a: &Vector3| {
-        piece
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
-                let s = (q - frame.centroid).dot(a);
-                (lo.min(s), hi.max(s))
-            })
+        let (lo, hi) = super::coarse::extent(&piece, a);
+        let c = frame.centroid.coords.dot(a);
+        (lo - c, hi - c)
     };
     let ((lo0, hi0), (lo1, hi1)) = (extent(&a0), extent(&a1));
     let length_mm = hi0 - lo0;
