@@ -11,7 +11,9 @@ use camreg::ct::Volume;
 use camreg::geometry::Point3;
 use camreg::register::pipeline::{register_prepared, PipelineParams, PreparedCt};
 use camreg::register::template::PatientPosition;
-use camreg::sim::scene::{capture_points, Placement, PointCaptureParams, Scene, SceneParams};
+use camreg::sim::scene::{
+    capture_points, Placement, PointCaptureParams, Scene, SceneParams, LABEL_HEAD,
+};
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -71,7 +73,6 @@ fn benches(c: &mut Criterion) {
         ..Default::default()
     })
     .unwrap();
-    let cloud = capture_points(&scene, &PointCaptureParams::default()).unwrap();
     let skin = camreg::sim::ct::synthesize_ct(&scene.head_ct, [1.0, 1.0, 1.0])
         .and_then(|v| skin_surface(&v, &SkinParams::default()))
         .unwrap();
@@ -80,21 +81,40 @@ fn benches(c: &mut Criterion) {
         ..Default::default()
     };
     let prepared = PreparedCt::new(&skin, &p).unwrap();
-    let once = register_prepared(&cloud, &prepared, &p).unwrap();
-    eprintln!(
-        "{} points, {} on the head; stages (s): {:?}",
-        cloud.len(),
-        once.points_head,
-        once.timings_s
-    );
     let mut g = c.benchmark_group("register");
     g.sample_size(10).measurement_time(Duration::from_secs(15));
     g.bench_function("prepare CT skin", |b| {
         b.iter(|| PreparedCt::new(&skin, &p).unwrap())
     });
-    g.bench_function("register head (mark, prepared CT)", |b| {
-        b.iter(|| register_prepared(&cloud, &prepared, &p).unwrap())
-    });
+    // the size (56 k head points) and a denser capture (67 k)
+    for density in [0.5, 0.6] {
+        let cloud = capture_points(
+            &scene,
+            &PointCaptureParams {
+                density_per_mm2: density,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let head = cloud
+            .labels
+            .as_ref()
+            .map_or(0, |l| l.iter().filter(|&&x| x == LABEL_HEAD).count());
+        let once = register_prepared(&cloud, &prepared, &p).unwrap();
+        eprintln!(
+            "{} points, {head} of them on the head ({} at the fine leaves); stages (s): {:?}",
+            cloud.len(),
+            once.points_head,
+            once.timings_s
+        );
+        g.bench_function(
+            format!(
+                "register head (mark, prepared CT, {}k head points)",
+                head / 1000
+            ),
+            |b| b.iter(|| register_prepared(&cloud, &prepared, &p).unwrap()),
+        );
+    }
     g.finish();
 }
 

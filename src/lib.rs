@@ -13,6 +13,7 @@
 //! | [`mesh`] | triangle meshes, closest points on triangles through a BVH |
 //! | [`register`] | the registration engine: point-to-point / point-to-plane ICP with a quality report |
 //! | [`metrics`] | TRE, SRE, cloud-to-mesh distances, pose errors |
+//! | [`eval`] | the experiments of seed `002` on simulated heads, and reports |
 //!
 //! Units are millimetres and radians everywhere inside. `T_a_b` (in code `a_from_b`) maps points
 //! in frame `b` into frame `a`: `p_a = T_a_b · p_b`.
@@ -23,6 +24,7 @@ pub mod capture;
 pub mod cloud;
 pub mod ct;
 pub mod error;
+pub mod eval;
 pub mod geometry;
 pub mod igtl;
 pub mod io;

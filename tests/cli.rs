@@ -717,3 +717,88 @@ fn simulate_places_the_patient_and_voxelises_the_ct_as_asked() {
     assert!(stderr(&o).contains("spacing"), "{}", stderr(&o));
     assert!(!bad.join("manifest.json").exists());
 }
+
+#[test]
+fn capture_sim_plans_presets_and_plays_a_presets_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let sim = [
+        "--rgbd", "--views", "9", "--width", "96", "--height", "72", "-q",
+    ];
+    // planned by the backend itself, with the hand-eye the robot side believes
+    let a = d.join("planned");
+    let mut args = vec!["capture", "--backend", "sim", "--out", s(&a)];
+    args.extend(sim);
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let plan = camreg::capture::plan::read(&a.join("presets.json")).unwrap();
+    let cap = camreg::capture::Capture::open(&a).unwrap();
+    assert_eq!(cap.manifest.frames.len(), plan.base_from_flange.len());
+    assert!(cap.manifest.is_rgbd());
+    // the reported flange poses are the commanded ones up to the simulated robot noise
+    // (0.1 mm, 0.02° sd per axis)
+    for (got, want) in cap.base_from_flange.iter().zip(&plan.base_from_flange) {
+        let dt = (got.iso().translation.vector - want.iso().translation.vector).norm();
+        let dr = got
+            .iso()
+            .rotation
+            .angle_to(&want.iso().rotation)
+            .to_degrees();
+        assert!(dt < 1.0 && dr < 0.2, "{dt} mm, {dr}°");
+    }
+    // the camera rode on the simulator's true hand-eye, not the believed one
+    let truth = read_json(&a.join("truth.json"));
+    let x = camreg::io::json::iso_from_value(&truth["T_flange_cam"], "x").unwrap();
+    let cams = truth["T_base_cam"].as_array().unwrap();
+    for (c, f) in cams.iter().zip(&plan.base_from_flange) {
+        let c = camreg::io::json::iso_from_value(c, "cam").unwrap();
+        assert!(camreg::metrics::pose_error(&(f.iso() * x), &c).translation_mm < 1e-6);
+    }
+    // the same presets played from the file into a second capture: the same camera poses
+    let b = d.join("played");
+    let presets = a.join("presets.json");
+    let mut args = vec![
+        "capture",
+        "--backend",
+        "sim",
+        "--presets",
+        s(&presets),
+        "--out",
+        s(&b),
+    ];
+    args.extend(sim);
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(!b.join("presets.json").exists());
+    let played = read_json(&b.join("truth.json"));
+    let played = played["T_base_cam"].as_array().unwrap();
+    assert_eq!(played.len(), cams.len());
+    for (p, c) in played.iter().zip(cams) {
+        let p = camreg::io::json::iso_from_value(p, "played").unwrap();
+        let c = camreg::io::json::iso_from_value(c, "planned").unwrap();
+        assert!(camreg::metrics::pose_error(&p, &c).translation_mm < 1e-6);
+    }
+    // a second run into the same folder is refused without --force, a broken presets file
+    // is named
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let bad = d.join("bad.json");
+    std::fs::write(
+        &bad,
+        r#"{"format": "camreg-presets", "version": 1, "presets": []}"#,
+    )
+    .unwrap();
+    let o = camreg(&[
+        "capture",
+        "--backend",
+        "sim",
+        "--presets",
+        s(&bad),
+        "--out",
+        s(&d.join("c")),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("bad.json"), "{}", stderr(&o));
+    assert!(!d.join("c").exists());
+}

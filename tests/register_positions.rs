@@ -4,97 +4,58 @@
 
 mod common;
 
-use camreg::ct::skin::{skin_surface, SkinParams};
-use camreg::metrics::tre;
+use camreg::eval::HeadCase;
 use camreg::register::coarse::CoarseMethod;
 use camreg::register::pipeline::{register_head, PipelineParams};
-use camreg::sim::ct::synthesize_ct;
-use camreg::sim::scene::{capture_points, Placement, PointCaptureParams, Scene, SceneParams};
+use camreg::sim::scene::Placement;
 
-struct Case {
-    scene: Scene,
-    cloud: camreg::cloud::PointCloud,
-    skin: camreg::mesh::TriangleMesh,
+fn case(placement: Placement, seed: u64) -> HeadCase {
+    HeadCase::new(placement, seed).unwrap()
 }
 
-fn case(placement: Placement, seed: u64) -> Case {
-    let scene = Scene::build(&SceneParams {
-        placement,
-        ..Default::default()
-    })
-    .unwrap();
-    let cloud = capture_points(
-        &scene,
-        &PointCaptureParams {
-            seed,
-            ..Default::default()
+fn tre_of(c: &HeadCase, ct_from_base: &camreg::geometry::Iso3) -> f64 {
+    c.tre(ct_from_base).unwrap().stats.mean_mm
+}
+
+/// `002` Table 2 through `camreg eval positions`' function: the mark and the mark-free global
+/// search on all eight placements.
+#[test]
+fn every_position_and_turn_registers_within_a_millimetre() {
+    let rows = camreg::eval::positions(
+        &Placement::table1(),
+        &[CoarseMethod::Mark, CoarseMethod::Global],
+        0,
+        |r| {
+            println!(
+                "{:?} {:?}: coarse TRE {:.2} mm, fine {:.3} mm (predicted {:?}), verdict {}, template {:?}, {:.2} s",
+                r.placement, r.method, r.coarse_tre_mm, r.fine_tre_mm, r.predicted_tre_mm, r.verdict, r.template, r.time_s
+            )
         },
     )
     .unwrap();
-    let ct = synthesize_ct(&scene.head_ct, [1.0, 1.0, 1.0]).unwrap();
-    let skin = skin_surface(&ct, &SkinParams::default()).unwrap();
-    Case { scene, cloud, skin }
-}
-
-fn tre_of(c: &Case, ct_from_base: &camreg::geometry::Iso3) -> f64 {
-    let truth: Vec<_> = c
-        .scene
-        .targets_ct
-        .iter()
-        .map(|t| c.scene.base_from_ct.transform_point(t))
-        .collect();
-    tre(&c.scene.targets_ct, &truth, &ct_from_base.inverse())
-        .unwrap()
-        .stats
-        .mean_mm
-}
-
-#[test]
-fn every_position_and_turn_registers_within_a_millimetre() {
-    for (k, pl) in Placement::table1().into_iter().enumerate() {
-        let c = case(pl, k as u64 + 1);
-        for method in [CoarseMethod::Mark, CoarseMethod::Global] {
-            let t = std::time::Instant::now();
-            let r = register_head(
-                &c.cloud,
-                &c.skin,
-                &PipelineParams {
-                    coarse: method,
-                    position: Some(pl.position),
-                    ..Default::default()
-                },
-            )
-            .unwrap();
-            let (coarse, fine) = (tre_of(&c, &r.coarse), tre_of(&c, &r.ct_from_base));
-            let predicted = r.predicted.as_ref().unwrap().tre_mm;
-            println!(
-                "{pl:?} {method:?}: coarse TRE {coarse:.2} mm, fine {fine:.3} mm (predicted {predicted:.3}), verdict {}, template {:?}, {:.2} s",
-                r.verdict,
-                r.template,
-                t.elapsed().as_secs_f64(),
-            );
-            assert_eq!(r.verdict, "ok", "{pl:?} {method:?}: {:?}", r.warnings);
-            // the scenes' errors are independent noise, which the prediction models
+    assert_eq!(rows.len(), 16);
+    for r in &rows {
+        let what = format!("{:?} {:?}", r.placement, r.method);
+        assert_eq!(r.verdict, "ok", "{what}: {:?}", r.error);
+        assert!(r.fine_tre_mm < 1.0, "{what}: fine TRE {}", r.fine_tre_mm);
+        // the scenes' errors are independent noise, which the prediction models
+        let predicted = r.predicted_tre_mm.unwrap();
+        assert!(
+            (0.4..2.5).contains(&(predicted / r.fine_tre_mm)),
+            "{what}: predicted {predicted} for {}",
+            r.fine_tre_mm
+        );
+        if r.method == CoarseMethod::Mark {
             assert!(
-                (0.4..2.5).contains(&(predicted / fine)),
-                "{pl:?} {method:?}: predicted {predicted} for {fine}"
+                r.coarse_tre_mm < 4.0,
+                "{what}: coarse TRE {}",
+                r.coarse_tre_mm
             );
-            assert!(fine < 1.0, "{pl:?} {method:?}: fine TRE {fine}");
-            if method == CoarseMethod::Mark {
-                assert!(
-                    coarse < 4.0,
-                    "{pl:?}: coarse TRE {coarse}; candidates {:#?}",
-                    r.candidates
-                        .iter()
-                        .map(|h| (
-                            h.label.clone(),
-                            tre_of(&c, &h.coarse),
-                            tre_of(&c, &h.wide.target_from_source)
-                        ))
-                        .collect::<Vec<_>>()
-                );
-                assert_eq!(r.template, Some(pl.position.template().number));
-            }
+            assert_eq!(
+                r.template,
+                Some(r.placement.position.template().number),
+                "{what}"
+            );
         }
     }
 }
@@ -242,60 +203,58 @@ fn camreg_register_writes_the_result_and_the_targets() {
 /// ±10° about the normal); every registration must converge with a fine TRE under 2 mm.
 #[test]
 fn registration_is_stable_under_100_mark_variations_per_position() {
-    use camreg::register::mark::Strip;
-    use camreg::register::pipeline::{register_prepared, PreparedCt};
     use camreg::register::template::PatientPosition;
-    use rand::{Rng, SeedableRng};
-    let p0 = PipelineParams::default();
-    for (k, pos) in PatientPosition::ALL.into_iter().enumerate() {
-        let c = case(Placement::new(pos), 20 + k as u64);
-        let ct = PreparedCt::new(&c.skin, &p0).unwrap();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(k as u64);
-        let (mut coarse, mut fine) = (Vec::new(), Vec::new());
-        for _ in 0..100 {
-            let strip = Strip {
-                along_mm: [rng.random_range(25.0..70.0), rng.random_range(25.0..70.0)],
-                across_mm: [rng.random_range(5.0..30.0), rng.random_range(5.0..30.0)],
-                deflection_rad: rng.random_range(-10f64..10.0).to_radians(),
-            };
-            let r = register_prepared(
-                &c.cloud,
-                &ct,
-                &PipelineParams {
-                    coarse: CoarseMethod::Mark,
-                    position: Some(pos),
-                    strip: Some(strip),
-                    ..p0
-                },
-            )
-            .unwrap();
-            assert!(
-                r.fine.converged && r.verdict == "ok",
-                "{pos:?} {strip:?}: {}, TRE {:.3}, candidates {:?}",
-                r.verdict,
-                tre_of(&c, &r.ct_from_base),
-                r.candidates
-                    .iter()
-                    .map(|c| (
-                        c.label.clone(),
-                        c.wide.fitness,
-                        c.wide.inlier_rmse_mm,
-                        c.wide.iterations
-                    ))
-                    .collect::<Vec<_>>()
-            );
-            coarse.push(tre_of(&c, &r.coarse));
-            fine.push(tre_of(&c, &r.ct_from_base));
-        }
-        let q = |v: &mut Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            [v[0], v[25], v[50], v[75], v[99]]
-        };
-        let (qc, qf) = (q(&mut coarse), q(&mut fine));
+    let rows = camreg::eval::stability(&PatientPosition::ALL, 100, 0, || {}).unwrap();
+    for r in &rows {
+        let (qc, qf) = (r.coarse_tre_mm.unwrap(), r.fine_tre_mm.unwrap());
         println!(
-            "{pos:?}: coarse TRE min/q1/median/q3/max {:.2?} mm; fine {:.3?} mm",
-            qc, qf
+            "{:?}: coarse TRE min/q1/median/q3/max {:.2} {:.2} {:.2} {:.2} {:.2} mm; fine {:.3} {:.3} {:.3} {:.3} {:.3} mm",
+            r.position, qc.min, qc.q1, qc.median, qc.q3, qc.max, qf.min, qf.q1, qf.median, qf.q3, qf.max
         );
-        assert!(qf[4] < 2.0, "{pos:?}: fine TRE max {}", qf[4]);
+        // every variation converges to an ok verdict, and none is more than 2 mm off
+        assert_eq!(
+            (r.failed, r.converged, r.ok),
+            (0, 100, 100),
+            "{:?}: {:?}",
+            r.position,
+            r.first_error
+        );
+        assert_eq!(qf.n, 100);
+        assert!(qf.max < 2.0, "{:?}: fine TRE max {}", r.position, qf.max);
+        // the strips really vary as 002's experiment asks
+        let along: Vec<f64> = r.samples.iter().map(|s| s.strip.along_mm[0]).collect();
+        let spread = along.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+            - along.iter().cloned().fold(f64::INFINITY, f64::min);
+        assert!(spread > 30.0, "strips barely vary: {spread}");
+    }
+}
+
+/// `000`'s curvature matching (eq. 21–30) is mark-free like the global search; on these scenes it
+/// must find every pose as well.
+#[test]
+fn curvature_matching_registers_every_position() {
+    for (k, pl) in Placement::table1().into_iter().enumerate() {
+        let c = case(pl, k as u64 + 1);
+        let t = std::time::Instant::now();
+        let r = register_head(
+            &c.cloud,
+            &c.skin,
+            &PipelineParams {
+                coarse: CoarseMethod::Curvature,
+                position: Some(pl.position),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let (coarse, fine) = (tre_of(&c, &r.coarse), tre_of(&c, &r.ct_from_base));
+        println!(
+            "{pl:?}: coarse TRE {coarse:.2} mm, fine {fine:.3} mm, verdict {}, {:.2} s; {}",
+            r.verdict,
+            t.elapsed().as_secs_f64(),
+            r.candidates[0].label
+        );
+        assert_eq!(r.method, CoarseMethod::Curvature);
+        assert_eq!(r.verdict, "ok", "{pl:?}: {:?}", r.warnings);
+        assert!(coarse < 4.0 && fine < 1.0, "{pl:?}: {coarse} / {fine}");
     }
 }

@@ -69,38 +69,8 @@ fn fused_head_is_accurate_and_complete() {
     assert!(na.mean_mm < 10.0 && na.p95_mm < 25.0);
 
     // completeness: share of the visible true surface with a reconstructed point within 2 mm
-    let scene_rays = Bvh::new(&head_base).unwrap();
-    let samples = head_base.sample_surface(20_000, 3).unwrap();
-    let recon = camreg::cloud::KdTree::new(&cloud.points).unwrap();
-    let intr = capture.manifest.intrinsics;
-    let (mut visible, mut covered) = (0usize, 0usize);
-    for (p, n) in samples.points.iter().zip(samples.normals.as_ref().unwrap()) {
-        let seen = truth.base_from_cam.iter().any(|bc| {
-            let eye = Point3::from(bc.iso().translation.vector);
-            let pc = bc.inverse().transform_point(p);
-            let Some((u, v)) = intr.project(&pc) else {
-                return false;
-            };
-            let inside = u >= 0.0
-                && v >= 0.0
-                && u <= intr.width as f64 - 1.0
-                && v <= intr.height as f64 - 1.0;
-            let dir = (p - eye).normalize();
-            inside
-                && n.dot(&dir) < -0.2
-                && scene_rays
-                    .ray_cast(&eye, &dir, 1e4)
-                    .is_some_and(|h| (h.point - p).norm() < 0.5)
-        });
-        if seen && p.z > 5.0 {
-            visible += 1;
-            if recon.nearest_within(p, 2.0).is_some() {
-                covered += 1;
-            }
-        }
-    }
-    let completeness = covered as f64 / visible as f64;
-    eprintln!("completeness {completeness:.4} of {visible} visible samples");
+    let completeness = camreg::eval::experiments::completeness(&cloud, &truth, 2.0).unwrap();
+    eprintln!("completeness {completeness:.4} of the visible head");
     assert!(completeness >= 0.95, "completeness {completeness}");
 }
 

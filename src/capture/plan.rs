@@ -77,3 +77,95 @@ pub fn write(
     });
     crate::io::json::write_json(path, &doc, force)
 }
+
+/// A presets file read back: the flange poses to play, in order, and the hand-eye they were
+/// planned with.
+#[derive(Debug, Clone)]
+pub struct Presets {
+    pub base_from_flange: Vec<Pose<Base, Flange>>,
+    pub flange_from_cam: Pose<Flange, Cam>,
+}
+
+/// Reads a presets file written by [`write`], checking its format, version and every pose (the
+/// preset at fault is named).
+pub fn read(path: &Path) -> Result<Presets> {
+    let what = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let doc: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::invalid(&what, format!("not JSON: {e}")))?;
+    if doc["format"] != "camreg-presets" {
+        return Err(Error::invalid(
+            &what,
+            "not a camreg presets file (\"format\")",
+        ));
+    }
+    if doc["version"] != 1 {
+        return Err(Error::invalid(
+            &what,
+            format!("presets version {} (this build reads 1)", doc["version"]),
+        ));
+    }
+    let rows = |v: &serde_json::Value, field: &str| -> Result<[[f64; 4]; 4]> {
+        serde_json::from_value(v.clone())
+            .map_err(|e| Error::invalid(&what, format!("{field}: not a 4x4 matrix ({e})")))
+    };
+    let flange_from_cam = Pose::from_rows(&rows(&doc["T_flange_cam"], "T_flange_cam")?, &what)?;
+    let list = doc["presets"]
+        .as_array()
+        .filter(|a| !a.is_empty())
+        .ok_or_else(|| Error::invalid(&what, "no presets"))?;
+    let base_from_flange = list
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let at = format!("{what}: preset {i}");
+            Pose::from_rows(&rows(&p["T_base_flange"], &at)?, &at)
+        })
+        .collect::<Result<_>>()?;
+    Ok(Presets {
+        base_from_flange,
+        flange_from_cam,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Iso3;
+    use crate::geometry::Vector3;
+
+    #[test]
+    fn presets_round_trip_and_bad_files_are_named() {
+        let x = Pose::<Flange, Cam>::from_iso(Iso3::new(
+            Vector3::new(30.0, -40.0, 90.0),
+            Vector3::new(0.0, 0.1, 1.2),
+        ));
+        let ps = plan(&Point3::new(600.0, 0.0, 150.0), 350.0, 12, &x, 1000.0).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("presets.json");
+        write(&path, &ps, &x, false).unwrap();
+        let back = read(&path).unwrap();
+        assert_eq!(back.base_from_flange.len(), ps.len());
+        for (a, b) in back.base_from_flange.iter().zip(&ps) {
+            let m = a.to_rows();
+            for (x, y) in m.iter().flatten().zip(b.base_from_flange.iter().flatten()) {
+                assert!((x - y).abs() < 1e-9);
+            }
+        }
+        // a preset whose rotation is not one
+        let mut doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        doc["presets"][3]["T_base_flange"][0][0] = serde_json::json!(2.0);
+        std::fs::write(&path, doc.to_string()).unwrap();
+        let e = read(&path).unwrap_err().to_string();
+        assert!(e.contains("preset 3") && e.contains("orthonormal"), "{e}");
+        doc["version"] = serde_json::json!(7);
+        std::fs::write(&path, doc.to_string()).unwrap();
+        assert!(read(&path).unwrap_err().to_string().contains("version 7"));
+        std::fs::write(&path, "{}").unwrap();
+        assert!(read(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("not a camreg presets"));
+    }
+}

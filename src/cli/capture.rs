@@ -11,51 +11,85 @@ use camreg::geometry::pose::{Cam, Flange};
 use camreg::geometry::{Point3, Pose};
 use camreg::io::{json, Unit};
 
-pub const CAPTURE_EXAMPLE: &str = "Example:
+pub const CAPTURE_EXAMPLE: &str = "Examples:
   camreg capture --backend files --images kuka_2/images --poses kuka_2/RobotPosesVec.txt \\
       --pose-unit m --camera camera.json --out cap
+  camreg capture --backend sim --rgbd --position prone --out cap
+  camreg capture --backend sim --rgbd --presets presets.json --out cap
 
 camera.json: {\"width\", \"height\", \"fx\", \"fy\", \"cx\", \"cy\", \"distortion\": [k1, k2, p1, p2, k3]}.
 Line i of the pose file (16 numbers, row-major T_base_flange) goes with the i-th image by name.
-The simulator is driven with `camreg simulate`; live robots and cameras come as features.";
+
+--backend sim drives the simulated robot as a real run would: through the presets of --presets
+(a `camreg presets` file; the camera rides on the simulator's true hand-eye), or without it
+through presets it plans around the simulated head with the hand-eye the robot side believes
+(kept as presets.json in the capture). It writes what `camreg simulate` writes, truth included.
+Live robots and cameras come as features.";
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Backend {
     /// A folder of images plus a pose file.
     Files,
+    /// The simulator, driven through presets.
+    Sim,
 }
 
 #[derive(Debug, Args)]
 pub struct CaptureArgs {
     #[arg(long, value_enum)]
     backend: Backend,
-    /// Folder of images (.png, .jpg, .bmp), taken in name order.
-    #[arg(long)]
-    images: PathBuf,
-    /// Pose file: one row-major 4x4 T_base_flange per line.
-    #[arg(long)]
-    poses: PathBuf,
+    /// Folder of images (.png, .jpg, .bmp), taken in name order (files).
+    #[arg(long, required_if_eq("backend", "files"))]
+    images: Option<PathBuf>,
+    /// Pose file: one row-major 4x4 T_base_flange per line (files).
+    #[arg(long, required_if_eq("backend", "files"))]
+    poses: Option<PathBuf>,
     /// Unit of the pose translations.
     #[arg(long, value_enum, default_value = "mm")]
     pose_unit: Unit,
-    /// Camera intrinsics (JSON).
-    #[arg(long)]
-    camera: PathBuf,
+    /// Camera intrinsics (JSON; files).
+    #[arg(long, required_if_eq("backend", "files"))]
+    camera: Option<PathBuf>,
     /// Hand-eye calibration: a JSON file with "T_flange_cam" (mm).
     #[arg(long)]
     hand_eye: Option<PathBuf>,
+    /// Presets to play (sim; a `camreg presets` file). Without, the sim plans its own.
+    #[arg(long, conflicts_with_all = ["images", "poses", "camera"])]
+    presets: Option<PathBuf>,
+    /// Flange poses farther than this from the base origin are not planned (sim, mm).
+    #[arg(long, default_value_t = 850.0)]
+    reach_mm: f64,
+    #[command(flatten, next_help_heading = "Simulator (--backend sim)")]
+    sim: super::sim::SimSceneArgs,
     #[arg(long, short)]
     out: PathBuf,
     #[arg(long)]
     force: bool,
 }
 
-pub fn capture(a: CaptureArgs) -> Result<i32> {
-    let Backend::Files = a.backend;
-    let text = std::fs::read_to_string(&a.camera)
-        .with_context(|| format!("reading {}", a.camera.display()))?;
+pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
+    use camreg::sim::rgbd::Poses;
+    let (images, poses, camera) = match a.backend {
+        Backend::Sim => {
+            let p = a.sim.params()?;
+            let poses = match &a.presets {
+                Some(path) => Poses::Play(plan::read(path)?.base_from_flange),
+                None => Poses::Plan {
+                    reach_mm: a.reach_mm,
+                },
+            };
+            return super::sim::run_simulation(&a.out, &p, &poses, a.force, g);
+        }
+        Backend::Files => (
+            a.images.expect("clap requires it"),
+            a.poses.expect("clap requires it"),
+            a.camera.expect("clap requires it"),
+        ),
+    };
+    let text = std::fs::read_to_string(&camera)
+        .with_context(|| format!("reading {}", camera.display()))?;
     let intr: Intrinsics = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a camera file", a.camera.display()))?;
+        .with_context(|| format!("{}: not a camera file", camera.display()))?;
     let x = a
         .hand_eye
         .as_ref()
@@ -64,7 +98,7 @@ pub fn capture(a: CaptureArgs) -> Result<i32> {
                 .map(|iso| Pose::<Flange, Cam>::from_iso(iso).to_rows())
         })
         .transpose()?;
-    let m = import::import(&a.images, &a.poses, a.pose_unit, intr, x, &a.out, a.force)?;
+    let m = import::import(&images, &poses, a.pose_unit, intr, x, &a.out, a.force)?;
     println!(
         "capture {}: {} frames, poses taken as {}{}",
         a.out.display(),

@@ -13,12 +13,78 @@ use camreg::io::json::{read_transform, write_json};
 use camreg::io::Unit;
 use camreg::metrics::{placement_error, DistanceStats};
 use camreg::position::{tool_pose, Plan};
+use camreg::register::coarse::CoarseMethod;
+use camreg::register::template::PatientPosition;
+use camreg::sim::scene::Placement;
 
 #[derive(Debug, Subcommand)]
 pub enum EvalCommand {
     /// Needle / trajectory placement errors e_p, e_v (seed 000) and e_t, e_r (seed 001) of
     /// measured tool poses against a plan in CT.
     Placement(PlacementArgs),
+    /// Seed 002 Table 2: each patient position (and its turned variant) registered, coarse
+    /// and fine TRE per method. Writes positions.json and positions.csv.
+    Positions(PositionsArgs),
+    /// Seed 002's stability experiment: the mark's strip redrawn N times per position (length
+    /// 25–70 mm, width 5–30 mm either side, ±10° deflection). Writes stability.json (box-plot
+    /// data and every run) and stability.csv.
+    Stability(StabilityArgs),
+    /// Seed 002 Figs. 8–9: repeatability and completeness against the number of images, from
+    /// simulated RGB-D captures. Writes images.json and images.csv.
+    Images(ImagesArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ExperimentOut {
+    /// Output folder.
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Replace earlier results in the folder.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct PositionsArgs {
+    #[command(flatten)]
+    out: ExperimentOut,
+    /// Coarse methods to compare.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [CoarseMethod::Mark, CoarseMethod::Global])]
+    methods: Vec<CoarseMethod>,
+    /// Only the four positions, not their turned variants (002 Table 1 has eight).
+    #[arg(long)]
+    untilted: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct StabilityArgs {
+    #[command(flatten)]
+    out: ExperimentOut,
+    /// Mark variations per position.
+    #[arg(long, default_value_t = 100)]
+    runs: usize,
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = PatientPosition::ALL)]
+    positions: Vec<PatientPosition>,
+}
+
+#[derive(Debug, Args)]
+pub struct ImagesArgs {
+    #[command(flatten)]
+    out: ExperimentOut,
+    /// Numbers of views to capture with.
+    #[arg(long, value_delimiter = ',', default_values_t = [8, 12, 16, 20, 24, 28])]
+    views: Vec<usize>,
+    /// Captures per number of views.
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
+    #[arg(long, value_enum, default_value = "supine")]
+    position: PatientPosition,
 }
 
 #[derive(Debug, Args)]
@@ -40,10 +106,241 @@ pub struct PlacementArgs {
     force: bool,
 }
 
-pub fn run(c: EvalCommand) -> Result<i32> {
+pub fn run(c: EvalCommand, g: &super::Global) -> Result<i32> {
     match c {
         EvalCommand::Placement(a) => placement(a),
+        EvalCommand::Positions(a) => positions(a, g),
+        EvalCommand::Stability(a) => stability(a, g),
+        EvalCommand::Images(a) => images(a, g),
     }
+}
+
+/// Refuses (before any work) to replace results unless --force; creates the folder.
+fn prepare(o: &ExperimentOut, names: &[&str]) -> Result<()> {
+    for n in names {
+        camreg::io::check_output(&o.out.join(n), o.force)?;
+    }
+    std::fs::create_dir_all(&o.out).with_context(|| format!("creating {}", o.out.display()))?;
+    Ok(())
+}
+
+fn write_csv(path: &std::path::Path, header: &str, lines: &[String], force: bool) -> Result<()> {
+    camreg::io::atomic_write(path, force, |w| {
+        let io = |e| camreg::Error::io("<output>", e);
+        writeln!(w, "{header}").map_err(io)?;
+        for l in lines {
+            writeln!(w, "{l}").map_err(io)?;
+        }
+        Ok(())
+    })?;
+    Ok(())
+}
+
+fn f(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.4}")
+    } else {
+        String::new()
+    }
+}
+
+fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
+    prepare(&a.out, &["positions.json", "positions.csv"])?;
+    let placements: Vec<Placement> = if a.untilted {
+        PatientPosition::ALL
+            .into_iter()
+            .map(Placement::new)
+            .collect()
+    } else {
+        Placement::table1()
+    };
+    let pb = camreg::progress::bar(
+        (placements.len() * a.methods.len()) as u64,
+        "registering",
+        g.quiet,
+    );
+    let rows = camreg::eval::positions(&placements, &a.methods, a.out.seed, |_| pb.inc(1))?;
+    pb.finish_and_clear();
+    write_json(
+        &a.out.out.join("positions.json"),
+        &json!({ "rows": rows, "seed": a.out.seed }),
+        a.out.force,
+    )?;
+    let lines: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            format!(
+                "{},{},{},{},{},{},{},{},{},{},{},{:.3}",
+                r.placement.position.name(),
+                r.placement.roll_deg,
+                r.placement.yaw_deg,
+                r.method.name(),
+                r.verdict,
+                r.template.map(|t| t.to_string()).unwrap_or_default(),
+                f(r.coarse_tre_mm),
+                f(r.fine_tre_mm),
+                f(r.fine_tre_max_mm),
+                r.predicted_tre_mm.map(f).unwrap_or_default(),
+                f(r.sre_mm),
+                r.time_s
+            )
+        })
+        .collect();
+    write_csv(
+        &a.out.out.join("positions.csv"),
+        "position,roll_deg,yaw_deg,method,verdict,template,coarse_tre_mm,fine_tre_mm,fine_tre_max_mm,predicted_tre_mm,sre_mm,time_s",
+        &lines,
+        a.out.force,
+    )?;
+    println!(
+        "{:<14} {:>5} {:>5} {:<10} {:>9} {:>9} {:>9}  verdict",
+        "position", "roll", "yaw", "method", "coarse mm", "fine mm", "pred mm"
+    );
+    for r in &rows {
+        println!(
+            "{:<14} {:>5} {:>5} {:<10} {:>9.3} {:>9.3} {:>9.3}  {}",
+            r.placement.position.name(),
+            r.placement.roll_deg,
+            r.placement.yaw_deg,
+            r.method.name(),
+            r.coarse_tre_mm,
+            r.fine_tre_mm,
+            r.predicted_tre_mm.unwrap_or(f64::NAN),
+            r.error.as_deref().unwrap_or(&r.verdict)
+        );
+    }
+    println!("-> {}", a.out.out.display());
+    Ok(if rows.iter().all(|r| r.verdict == "ok") {
+        0
+    } else {
+        1
+    })
+}
+
+fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
+    prepare(&a.out, &["stability.json", "stability.csv"])?;
+    if a.runs == 0 {
+        anyhow::bail!("--runs must be at least 1");
+    }
+    let pb = camreg::progress::bar(
+        (a.runs * a.positions.len()) as u64,
+        "mark variations",
+        g.quiet,
+    );
+    let rows = camreg::eval::stability(&a.positions, a.runs, a.out.seed, || pb.inc(1))?;
+    pb.finish_and_clear();
+    write_json(
+        &a.out.out.join("stability.json"),
+        &json!({ "rows": rows, "seed": a.out.seed }),
+        a.out.force,
+    )?;
+    let mut lines = Vec::new();
+    for r in &rows {
+        for s in &r.samples {
+            lines.push(format!(
+                "{},{:.2},{:.2},{:.2},{:.2},{:.3},{},{},{}",
+                r.position.name(),
+                s.strip.along_mm[0],
+                s.strip.along_mm[1],
+                s.strip.across_mm[0],
+                s.strip.across_mm[1],
+                s.strip.deflection_rad.to_degrees(),
+                f(s.coarse_tre_mm),
+                f(s.fine_tre_mm),
+                s.verdict_ok
+            ));
+        }
+    }
+    write_csv(
+        &a.out.out.join("stability.csv"),
+        "position,along_minus_mm,along_plus_mm,across_minus_mm,across_plus_mm,deflection_deg,coarse_tre_mm,fine_tre_mm,verdict_ok",
+        &lines,
+        a.out.force,
+    )?;
+    println!(
+        "{:<14} {:>4} {:>4} {:>6}  fine TRE min / q1 / median / q3 / max (mm)",
+        "position", "runs", "ok", "failed"
+    );
+    for r in &rows {
+        let q = r.fine_tre_mm;
+        println!(
+            "{:<14} {:>4} {:>4} {:>6}  {}",
+            r.position.name(),
+            r.runs,
+            r.ok,
+            r.failed,
+            q.map(|q| format!(
+                "{:.3} / {:.3} / {:.3} / {:.3} / {:.3}",
+                q.min, q.q1, q.median, q.q3, q.max
+            ))
+            .unwrap_or_else(|| "-".into())
+        );
+    }
+    println!("-> {}", a.out.out.display());
+    Ok(if rows.iter().all(|r| r.ok == r.runs) {
+        0
+    } else {
+        1
+    })
+}
+
+fn images(a: ImagesArgs, g: &super::Global) -> Result<i32> {
+    prepare(&a.out, &["images.json", "images.csv"])?;
+    let p = camreg::eval::ImagesParams {
+        capture: camreg::sim::rgbd::RgbdParams {
+            width: a.width,
+            height: a.height,
+            scene: camreg::sim::scene::SceneParams {
+                placement: Placement::new(a.position),
+                ..Default::default()
+            },
+            ..Default::default()
+        },
+        repeats: a.repeats,
+        seed: a.out.seed,
+    };
+    let pb = camreg::progress::bar((a.views.len() * a.repeats) as u64, "captures", g.quiet);
+    let rows = camreg::eval::images(&a.views, &p, || pb.inc(1))?;
+    pb.finish_and_clear();
+    write_json(
+        &a.out.out.join("images.json"),
+        &json!({ "rows": rows, "seed": a.out.seed }),
+        a.out.force,
+    )?;
+    let lines: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+            format!(
+                "{},{},{},{},{},{}",
+                r.views,
+                r.repeats,
+                r.tre.map(|q| f(q.mean)).unwrap_or_default(),
+                r.tre.map(|q| f(q.max)).unwrap_or_default(),
+                f(r.repeatability_mm),
+                f(mean(&r.completeness))
+            )
+        })
+        .collect();
+    write_csv(
+        &a.out.out.join("images.csv"),
+        "views,repeats,tre_mean_mm,tre_max_mm,repeatability_mm,completeness",
+        &lines,
+        a.out.force,
+    )?;
+    println!(
+        "{:>5} {:>12} {:>12} {:>16} {:>12}",
+        "views", "TRE mean mm", "TRE max mm", "repeatability mm", "completeness"
+    );
+    for l in &lines {
+        let c: Vec<&str> = l.split(',').collect();
+        println!(
+            "{:>5} {:>12} {:>12} {:>16} {:>12}",
+            c[0], c[2], c[3], c[4], c[5]
+        );
+    }
+    println!("-> {}", a.out.out.display());
+    Ok(0)
 }
 
 fn placement(a: PlacementArgs) -> Result<i32> {

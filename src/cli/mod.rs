@@ -55,7 +55,7 @@ pub enum Command {
     /// Register the CT skin to the intra-operative head surface (T_base_ct with a quality report).
     #[command(after_help = register::EXAMPLE)]
     Register(register::RegisterArgs),
-    /// Import a folder of images and robot poses into a capture folder.
+    /// Make a capture folder: import images with robot poses, or drive the simulator through presets.
     #[command(after_help = capture::CAPTURE_EXAMPLE)]
     Capture(capture::CaptureArgs),
     /// Plan capture poses on two arcs around the head (a presets file the robot side can play).
@@ -68,7 +68,8 @@ pub enum Command {
     /// Camera intrinsics, hand-eye, calibration poses, pivot and bracket calibration.
     #[command(subcommand, after_help = calibrate::EXAMPLE)]
     Calibrate(calibrate::CalibrateCommand),
-    /// Evaluation: placement errors of measured tool poses against a plan.
+    /// Evaluation: seed 002's experiments on simulated heads (positions, stability, images), and
+    /// placement errors of measured tool poses against a plan.
     #[command(subcommand)]
     Eval(eval::EvalCommand),
     /// OpenIGTLink: send a TRANSFORM or STRING, or listen and log messages.
@@ -146,12 +147,12 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Calibrate(c) => calibrate::run(c, &cli.global),
         Command::Ct(c) => ct::run(c),
         Command::Igtl(c) => igtl::run(c),
-        Command::Eval(c) => eval::run(c),
+        Command::Eval(c) => eval::run(c, &cli.global),
         Command::Position(a) => position::run(a),
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),
         Command::Register(a) => register::run(a, &cli.global),
-        Command::Capture(a) => capture::capture(a),
+        Command::Capture(a) => capture::capture(a, &cli.global),
         Command::Presets(a) => capture::presets(a),
         Command::Simulate(a) => sim::simulate(a, &cli.global),
         Command::Reconstruct(a) => sim::reconstruct(a, &cli.global),

@@ -33,8 +33,8 @@ Coarse registration (--coarse): `mark` finds the hand-drawn cross by colour (vio
 (seed 002: supine → template 1 anterior, prone → 2 posterior, left-lateral (lying on the left
 side, right ear up) → 4 right, right-lateral → 3 left); without --position all four templates
 are tried. `auto` (default) uses the mark when one is found and the mark-free `global` search
-(FPFH + RANSAC) otherwise; `pca` (whole clouds) and `bbox` (bounding-box landmarks) are there
-to compare. A mark that does not land on its template after registration makes the verdict
+(FPFH + RANSAC) otherwise; `pca` (whole clouds, seed 000), `bbox` (bounding-box landmarks,
+seed 001) and `curvature` (Gauss and mean curvature matching, seed 000) are there to compare. A mark that does not land on its template after registration makes the verdict
 `inconsistent` (wrong --position).";
 
 #[derive(Debug, Args)]

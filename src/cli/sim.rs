@@ -10,7 +10,7 @@ use camreg::capture::Capture;
 use camreg::io;
 use camreg::reconstruct::{fuse_rgbd, FusionParams};
 use camreg::register::template::PatientPosition;
-use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
+use camreg::sim::rgbd::{simulate_rgbd_with, Poses, RgbdParams};
 use camreg::sim::scene::{MarkDrawing, Placement, SceneParams};
 
 use super::Global;
@@ -30,6 +30,16 @@ pub struct SimulateArgs {
     /// Output folder for the capture.
     #[arg(long, short)]
     out: PathBuf,
+    #[command(flatten)]
+    sim: SimSceneArgs,
+    /// Replace an earlier simulation in the folder.
+    #[arg(long)]
+    force: bool,
+}
+
+/// The simulated scene and camera, shared by `camreg simulate` and `camreg capture --backend sim`.
+#[derive(Debug, Args)]
+pub struct SimSceneArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     #[arg(long, default_value_t = 20)]
@@ -59,59 +69,82 @@ pub struct SimulateArgs {
     /// Voxel size of the synthesised CT, mm (seed 002's scans: 0.5,0.5,0.8).
     #[arg(long, value_delimiter = ',', default_values_t = [1.0, 1.0, 1.5])]
     ct_spacing: Vec<f64>,
-    /// Replace an earlier simulation in the folder.
-    #[arg(long)]
-    force: bool,
+}
+
+impl SimSceneArgs {
+    pub fn params(&self) -> Result<RgbdParams> {
+        if self.ct_spacing.len() != 3
+            || self
+                .ct_spacing
+                .iter()
+                .any(|s| !(s.is_finite() && *s >= 0.05))
+        {
+            anyhow::bail!(
+                "--ct-spacing takes three voxel sizes of at least 0.05 mm, e.g. 0.5,0.5,0.8; got {:?}",
+                self.ct_spacing
+            );
+        }
+        Ok(RgbdParams {
+            views: self.views,
+            width: self.width,
+            height: self.height,
+            depth: self.rgbd,
+            seed: self.seed,
+            ct_spacing_mm: [self.ct_spacing[0], self.ct_spacing[1], self.ct_spacing[2]],
+            scene: SceneParams {
+                placement: Placement {
+                    position: self.position,
+                    roll_deg: self.roll_deg,
+                    yaw_deg: self.yaw_deg,
+                },
+                mark: (!self.no_mark).then(MarkDrawing::default),
+                head_frame: !self.no_frame,
+                ..Default::default()
+            },
+            ..Default::default()
+        })
+    }
 }
 
 pub fn simulate(a: SimulateArgs, g: &Global) -> Result<i32> {
-    if a.ct_spacing.len() != 3 || a.ct_spacing.iter().any(|s| !(s.is_finite() && *s >= 0.05)) {
-        anyhow::bail!(
-            "--ct-spacing takes three voxel sizes of at least 0.05 mm, e.g. 0.5,0.5,0.8; got {:?}",
-            a.ct_spacing
-        );
-    }
-    let p = RgbdParams {
-        views: a.views,
-        width: a.width,
-        height: a.height,
-        depth: a.rgbd,
-        seed: a.seed,
-        ct_spacing_mm: [a.ct_spacing[0], a.ct_spacing[1], a.ct_spacing[2]],
-        scene: SceneParams {
-            placement: Placement {
-                position: a.position,
-                roll_deg: a.roll_deg,
-                yaw_deg: a.yaw_deg,
-            },
-            mark: (!a.no_mark).then(MarkDrawing::default),
-            head_frame: !a.no_frame,
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    for f in [
+    let p = a.sim.params()?;
+    run_simulation(&a.out, &p, &Poses::Arcs, a.force, g)
+}
+
+/// Simulates into `out` (refusing to overwrite without `force`), writes the truth, reports.
+pub fn run_simulation(
+    out: &std::path::Path,
+    p: &RgbdParams,
+    poses: &Poses,
+    force: bool,
+    g: &Global,
+) -> Result<i32> {
+    let mut outputs = vec![
         "manifest.json",
         "ct.nii.gz",
         "truth.json",
         "targets_ct.csv",
         "ct_skin.ply",
-    ] {
-        io::check_output(&a.out.join(f), a.force)?;
+    ];
+    if matches!(poses, Poses::Plan { .. }) {
+        outputs.push("presets.json");
+    }
+    for f in outputs {
+        io::check_output(&out.join(f), force)?;
     }
     let t = Instant::now();
     let pb = camreg::progress::spinner("rendering", g.quiet);
-    let truth = simulate_rgbd(&a.out, &p, a.force)?;
-    truth.write(&a.out, &p, a.force)?;
+    let truth = simulate_rgbd_with(out, p, poses, force)?;
+    truth.write(out, p, force)?;
     pb.finish_and_clear();
     println!(
         "simulated {} {} views of {}×{} in {:.2} s into {}",
-        a.views,
-        if a.rgbd { "RGB-D" } else { "RGB" },
-        a.width,
-        a.height,
+        truth.base_from_cam.len(),
+        if p.depth { "RGB-D" } else { "RGB" },
+        p.width,
+        p.height,
         t.elapsed().as_secs_f64(),
-        a.out.display()
+        out.display()
     );
     Ok(0)
 }

@@ -21,6 +21,8 @@ pub enum CoarseMethod {
     Pca,
     /// Bounding-box landmarks (`001`).
     Bbox,
+    /// Gauss and mean curvature matching with a shrinking radius (`000`), no mark.
+    Curvature,
     /// FPFH features + RANSAC, no mark.
     Global,
 }
@@ -32,6 +34,7 @@ impl CoarseMethod {
             CoarseMethod::Mark => "mark",
             CoarseMethod::Pca => "pca",
             CoarseMethod::Bbox => "bbox",
+            CoarseMethod::Curvature => "curvature",
             CoarseMethod::Global => "global",
         }
     }

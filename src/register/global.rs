@@ -99,7 +99,12 @@ impl FeatureMatches {
     }
 }
 
-fn ransac_matches(src: &[Point3], tgt: &[Point3], p: &GlobalParams) -> Result<GlobalResult> {
+/// Seeded triplet RANSAC over point matches `src[i] ↔ tgt[i]`, refit on the inliers.
+pub(crate) fn ransac_matches(
+    src: &[Point3],
+    tgt: &[Point3],
+    p: &GlobalParams,
+) -> Result<GlobalResult> {
     let matches = src.len();
     if matches < 3 {
         return Err(Error::Numerical {

@@ -13,7 +13,9 @@ use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Translation3, UnitQuaternion, V
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::result::evaluate_with_hints;
+use super::result::Fit;
+use super::target::closest_all;
+use super::target::Correspondence;
 use super::{ConvergenceCriteria, Registration, RobustKernel, Target, VerdictThresholds};
 use crate::cloud::check_points;
 use crate::geometry::point_pair::rotation_from_cross_covariance;
@@ -124,6 +126,18 @@ pub fn icp(
     init: &Iso3,
     params: &IcpParams,
 ) -> Result<Registration> {
+    icp_with_partners(source, target, init, params).map(|(r, _)| r)
+}
+
+/// [`icp`], also returning the final partners: each source point that has one, moved by the
+/// result (`T · s`), with its closest target point (the pass that scores the result, so
+/// residuals need no second search).
+pub fn icp_with_partners(
+    source: &[Point3],
+    target: &dyn Target,
+    init: &Iso3,
+    params: &IcpParams,
+) -> Result<(Registration, Vec<(Point3, Correspondence)>)> {
     params.validate()?;
     check_points(source, "source cloud", 1)?;
     if params.method == Method::PointToPlane && !target.has_normals() {
@@ -147,24 +161,27 @@ pub fn icp(
     let mut iterations = 0;
     for it in 1..=params.criteria.max_iterations {
         iterations = it;
-        let found: Vec<Option<(Pair, u32)>> = source
-            .par_iter()
-            .zip(hints.par_iter())
-            .map(|(s, &h)| {
-                let p = t * s;
-                target
-                    .closest(&p, params.max_correspondence_mm, hint(h))
-                    .map(|c| {
-                        let pair = Pair {
-                            p,
-                            q: c.point,
-                            n: c.normal.unwrap_or_else(Vector3::zeros),
-                            d: c.distance,
-                        };
-                        (pair, c.index as u32)
-                    })
+        let found: Vec<Option<(Pair, u32)>> = closest_all(
+            target,
+            &source,
+            &t,
+            params.max_correspondence_mm,
+            Some(&hints),
+        )
+        .into_iter()
+        .zip(&source)
+        .map(|(c, s)| {
+            c.map(|c| {
+                let pair = Pair {
+                    p: t * s,
+                    q: c.point,
+                    n: c.normal.unwrap_or_else(Vector3::zeros),
+                    d: c.distance,
+                };
+                (pair, c.index as u32)
             })
-            .collect();
+        })
+        .collect();
         let mut pairs = Vec::with_capacity(found.len());
         for (h, f) in hints.iter_mut().zip(found) {
             match f {
@@ -206,14 +223,20 @@ pub fn icp(
             break;
         }
     }
-    let fit = evaluate_with_hints(
-        &source,
+    let partners: Vec<(Point3, Correspondence)> = closest_all(
         target,
+        &source,
         &t,
         params.max_correspondence_mm,
         Some(&hints),
-    );
-    Ok(Registration {
+    )
+    .into_iter()
+    .zip(&source)
+    .filter_map(|(c, s)| c.map(|c| (t * s, c)))
+    .collect();
+    let distances: Vec<f64> = partners.iter().map(|(_, c)| c.distance).collect();
+    let fit = Fit::of_distances(&distances, source.len());
+    let registration = Registration {
         target_from_source: t,
         fitness: fit.fitness,
         inlier_rmse_mm: fit.inlier_rmse_mm,
@@ -230,7 +253,8 @@ pub fn icp(
         ),
         max_correspondence_mm: params.max_correspondence_mm,
         rmse_history_mm: history,
-    })
+    };
+    Ok((registration, partners))
 }
 
 /// RMS distance of the source from its centroid: the lever arm that makes rotation and

@@ -3,6 +3,7 @@
 
 pub mod coarse;
 pub mod criteria;
+pub mod curvature;
 pub mod fpfh;
 pub mod global;
 pub mod icp;

@@ -1,18 +1,21 @@
 //! The surface part of `camreg register`: clean the intra-operative cloud (table plane, largest
 //! cluster, head sphere), find coarse pose hypotheses without a guess (the drawn mark against
-//! its template, whole-cloud PCA, bounding boxes, or FPFH + RANSAC), refine each on the whole
+//! its template, whole-cloud PCA, bounding boxes, curvature matching, or FPFH + RANSAC), refine each on the whole
 //! head, then fine point-to-plane ICP against the CT skin mesh. Every candidate is scored; two
 //! that differ by more than a few degrees yet fit alike make the result ambiguous, and a mark
 //! that does not land on its template after registration makes it inconsistent.
 
 use std::time::Instant;
 
+use rayon::prelude::*;
 use serde::Serialize;
 
 use super::coarse::{
     bbox_hypotheses, extent, mean_direction, pca_hypotheses, strip_hypothesis, CoarseMethod,
 };
+use super::curvature::{curvature_registration, CurvatureCloud, CurvatureParams};
 use super::global::{FeatureMatches, GlobalParams};
+use super::icp::icp_with_partners;
 use super::mark::{extract_mark, Mark, MarkParams, Strip};
 use super::predict::{predict_error, PredictedError};
 use super::template::{PatientPosition, Template};
@@ -139,6 +142,7 @@ pub struct HeadRegistration {
     pub sre_mm: f64,
     pub points_in: usize,
     pub points_head: usize,
+    /// Input points within the table threshold of the table plane (0 when none was found).
     pub table_removed: usize,
     pub timings_s: Vec<(String, f64)>,
 }
@@ -157,29 +161,42 @@ struct Head {
 /// Table plane off, largest cluster, then the `002` sphere: points within a multiple of the
 /// radius of a RANSAC sphere fitted to the cluster.
 fn clean(cloud: &PointCloud, p: &PipelineParams) -> Result<Head> {
-    // the plane is found on the coarse leaves (fast), then every point is judged by it
-    let leaves = leaf_centroids(cloud, p.global.voxel_mm)?;
-    let mut head = cloud.clone();
-    let mut table_removed = 0;
+    // one pass over the input per leaf size: the plane is found on the coarse leaves, and the
+    // leaves of both sizes are judged by it (a leaf whose centroid lies on the table goes)
+    let mut coarse_all = leaf_centroids(cloud, p.global.voxel_mm)?;
+    let mut table = None;
     if let Ok(plane) = ransac::<Plane>(
-        &leaves.points,
+        &coarse_all.points,
         &RansacParams {
             threshold_mm: p.table_threshold_mm,
             iterations: 500,
             seed: p.seed,
         },
     ) {
-        if plane.inliers.len() as f64 >= p.table_min_share * leaves.len() as f64 {
-            let keep: Vec<bool> = head
-                .points
-                .iter()
-                .map(|q| plane.model.signed_distance(q).abs() > p.table_threshold_mm)
-                .collect();
-            table_removed = keep.iter().filter(|k| !**k).count();
-            head = head.filter(&keep);
+        if plane.inliers.len() as f64 >= p.table_min_share * coarse_all.len() as f64 {
+            table = Some(plane.model);
         }
     }
-    let coarse_all = leaf_centroids(&head, p.global.voxel_mm)?;
+    let off_table = |c: &PointCloud| -> Vec<bool> {
+        c.points
+            .par_iter()
+            .map(|q| {
+                table
+                    .as_ref()
+                    .is_none_or(|t| t.signed_distance(q).abs() > p.table_threshold_mm)
+            })
+            .collect()
+    };
+    let mut table_removed = 0;
+    if let Some(t) = &table {
+        // reported in input points, as the user counts them
+        table_removed = cloud
+            .points
+            .par_iter()
+            .filter(|q| t.signed_distance(q).abs() <= p.table_threshold_mm)
+            .count();
+        coarse_all = coarse_all.filter(&off_table(&coarse_all));
+    }
     let clusters = euclidean_clusters(
         &coarse_all.points,
         p.cluster_tolerance_mm.max(1.5 * p.global.voxel_mm),
@@ -214,13 +231,15 @@ fn clean(cloud: &PointCloud, p: &PipelineParams) -> Result<Head> {
     };
     coarse.require_points("head (after table and clutter removal)", 50)?;
     let coarse = with_normals(coarse)?;
-    // the fine cloud: points of the head's neighbourhood at the fine leaf size
-    let fine_all = leaf_centroids(&head, p.fine_voxel_mm)?;
+    // the fine cloud: leaves of the head's neighbourhood at the fine leaf size, off the table
+    let fine_all = leaf_centroids(cloud, p.fine_voxel_mm)?;
     let tree = crate::cloud::KdTree::new(&coarse.points)?;
+    let near = 2.0 * p.global.voxel_mm;
     let keep: Vec<bool> = fine_all
         .points
-        .iter()
-        .map(|q| tree.nearest_within(q, 2.0 * p.global.voxel_mm).is_some())
+        .par_iter()
+        .zip(off_table(&fine_all))
+        .map(|(q, off)| off && tree.nearest_within(q, near).is_some())
         .collect();
     Ok(Head {
         coarse,
@@ -398,6 +417,54 @@ fn global_hypotheses(
         .collect())
 }
 
+/// `000`'s curvature registration from `global_starts` seeds, each start a hypothesis; starts
+/// that get stuck are dropped (all stuck is an error naming the last reason).
+fn curvature_hypotheses(
+    head: &Head,
+    ct_cloud: &PointCloud,
+    p: &PipelineParams,
+) -> Result<Vec<Hypothesis>> {
+    let v = p.global.voxel_mm;
+    let source = CurvatureCloud::new(&head.coarse, v)?;
+    let target = CurvatureCloud::new(ct_cloud, v)?;
+    let mut last_error = None;
+    let hyps: Vec<Hypothesis> = (0..p.global_starts.max(1))
+        .filter_map(|k| {
+            let seed = p.seed + k as u64;
+            let cp = CurvatureParams {
+                voxel_mm: v,
+                seed,
+                ..CurvatureParams::default()
+            };
+            match curvature_registration(&source, &target, &cp) {
+                Ok(c) => Some(Hypothesis {
+                    method: CoarseMethod::Curvature,
+                    label: format!(
+                        "seed {seed}: {} of {} first matches agree, {} points matched at \
+                         {:.2} mm after {} iterations",
+                        c.first_inliers,
+                        c.first_matches,
+                        c.matched,
+                        c.mean_distance_mm,
+                        c.iterations
+                    ),
+                    template: None,
+                    ct_from_base: c.target_from_source,
+                }),
+                Err(e) => {
+                    tracing::debug!("curvature start {seed}: {e}");
+                    last_error = Some(e);
+                    None
+                }
+            }
+        })
+        .collect();
+    match (hyps.is_empty(), last_error) {
+        (true, Some(e)) => Err(e),
+        _ => Ok(hyps),
+    }
+}
+
 /// The CT side, prepared once for any number of registrations: the skin mesh's BVH and a
 /// cloud of it at the coarse leaf size with normals.
 pub struct PreparedCt {
@@ -520,6 +587,7 @@ pub fn register_prepared(
             CoarseMethod::Bbox,
             bbox_hypotheses(&head.coarse.points, &ct_cloud.points)?,
         ),
+        CoarseMethod::Curvature => curvature_hypotheses(&head, ct_cloud, p)?,
         CoarseMethod::Global => global_hypotheses(&head, ct_cloud, p)?,
     };
     timings.push(("coarse".to_string(), t.elapsed().as_secs_f64()));
@@ -599,15 +667,19 @@ pub fn register_prepared(
     };
     let wides: Vec<Option<&Registration>> = candidates.iter().map(|c| Some(&c.wide)).collect();
     let best_wide = candidates[rank(&wides).expect("non-empty")].wide.clone();
-    for c in candidates.iter_mut() {
+    // the final partners of each fine ICP give the chosen one's residuals without a new search
+    let mut partners = vec![Vec::new(); candidates.len()];
+    for (c, part) in candidates.iter_mut().zip(partners.iter_mut()) {
         if cost(&c.wide) <= 4.0 * cost(&best_wide) {
-            c.fine = icp(
+            if let Ok((r, found)) = icp_with_partners(
                 &head.fine.points,
                 target_mesh,
                 &c.wide.target_from_source,
                 &p.fine,
-            )
-            .ok();
+            ) {
+                c.fine = Some(r);
+                *part = found;
+            }
         }
     }
     let fines: Vec<Option<&Registration>> = candidates.iter().map(|c| c.fine.as_ref()).collect();
@@ -656,12 +728,13 @@ pub fn register_prepared(
         fine.verdict.to_string()
     };
     let t = Instant::now();
-    let residuals = crate::metrics::plane_residuals(
-        &head.fine.points,
-        target_mesh.bvh(),
-        &fine.target_from_source,
-        fine.max_correspondence_mm,
-    );
+    let residuals: Vec<crate::metrics::PlaneResidual> = partners[chosen]
+        .iter()
+        .map(|(tp, c)| {
+            let n = c.normal.expect("mesh targets carry normals");
+            (*tp, n, n.dot(&(tp - c.point)))
+        })
+        .collect();
     let predicted = match predict_error(&residuals, &ct.targets_ct, 1.0) {
         Ok(e) => Some(e),
         Err(e) => {

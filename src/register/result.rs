@@ -1,6 +1,5 @@
 //! A registration result: the transform and how good it is.
 
-use rayon::prelude::*;
 use serde::Serialize;
 
 use super::Target;
@@ -70,47 +69,37 @@ pub fn evaluate(
     target_from_source: &Iso3,
     max_correspondence_mm: f64,
 ) -> Fit {
-    evaluate_with_hints(
-        source,
+    let d: Vec<f64> = super::target::closest_all(
         target,
+        source,
         target_from_source,
         max_correspondence_mm,
         None,
     )
+    .into_iter()
+    .flatten()
+    .map(|c| c.distance)
+    .collect();
+    Fit::of_distances(&d, source.len())
 }
 
-/// [`evaluate`] with a per-point hint of the likely partner (see [`Target::closest`]); hints
-/// only make it faster.
-pub(crate) fn evaluate_with_hints(
-    source: &[Point3],
-    target: &dyn Target,
-    target_from_source: &Iso3,
-    max_correspondence_mm: f64,
-    hints: Option<&[u32]>,
-) -> Fit {
-    let d: Vec<f64> = source
-        .par_iter()
-        .enumerate()
-        .filter_map(|(i, p)| {
-            let hint = hints.and_then(|h| super::icp::hint(h[i]));
-            target
-                .closest(&(target_from_source * p), max_correspondence_mm, hint)
-                .map(|c| c.distance)
-        })
-        .collect();
-    let n = d.len();
-    Fit {
-        fitness: if source.is_empty() {
-            0.0
-        } else {
-            n as f64 / source.len() as f64
-        },
-        inlier_rmse_mm: if n == 0 {
-            0.0
-        } else {
-            (d.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt()
-        },
-        inliers: n,
+impl Fit {
+    /// The fit of `sources` points of which those with a partner are at `distances`.
+    pub fn of_distances(distances: &[f64], sources: usize) -> Fit {
+        let n = distances.len();
+        Fit {
+            fitness: if sources == 0 {
+                0.0
+            } else {
+                n as f64 / sources as f64
+            },
+            inlier_rmse_mm: if n == 0 {
+                0.0
+            } else {
+                (distances.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt()
+            },
+            inliers: n,
+        }
     }
 }
 

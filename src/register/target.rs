@@ -29,6 +29,40 @@ pub trait Target: Sync {
     fn describe(&self) -> String;
 }
 
+/// Points per chunk of [`closest_all`]: long enough for the carried hint to pay, short enough
+/// to keep both threads busy.
+const CHAIN: usize = 256;
+
+/// Closest partners of `T · sᵢ` for every source point, in parallel chunks of consecutive
+/// points. A point without a hint of its own (`hints`, see [`Target::closest`]) takes its
+/// predecessor's partner in the chunk: in a spatially coherent order (see
+/// [`crate::cloud::spatial_order`]) that bounds the search tightly from the first query on.
+/// The answers are those of one query at a time; only the work differs.
+pub fn closest_all(
+    target: &dyn Target,
+    source: &[Point3],
+    target_from_source: &crate::geometry::Iso3,
+    max_dist: f64,
+    hints: Option<&[u32]>,
+) -> Vec<Option<Correspondence>> {
+    use rayon::prelude::*;
+    source
+        .par_chunks(CHAIN)
+        .enumerate()
+        .flat_map_iter(|(k, chunk)| {
+            let mut last = None;
+            chunk.iter().enumerate().map(move |(j, s)| {
+                let own = hints.and_then(|h| super::icp::hint(h[k * CHAIN + j]));
+                let c = target.closest(&(target_from_source * s), max_dist, own.or(last));
+                if let Some(c) = &c {
+                    last = Some(c.index);
+                }
+                c
+            })
+        })
+        .collect()
+}
+
 /// A point-cloud target (optionally with normals), indexed by a KD-tree.
 pub struct CloudTarget {
     points: Vec<Point3>,

@@ -85,6 +85,10 @@ pub struct RgbdTruth {
     /// The head surface in CT.
     pub head_ct: TriangleMesh,
     pub targets_ct: Vec<Point3>,
+    /// The true camera (the manifest holds the same).
+    pub intrinsics: Intrinsics,
+    /// Everything the cameras saw (head, table, frame), base frame: what occludes what.
+    pub scene_mesh: TriangleMesh,
 }
 
 /// Camera poses on two arcs over a head centred at `c` (base frame, z up): one of `~180°` across
@@ -179,6 +183,29 @@ fn value_noise(p: &Vector3) -> f64 {
 /// Simulates the scene (by default a supine head with a drawn mark, on a table, in a head frame)
 /// and writes an RGB-D (or RGB) capture folder into `dir`.
 pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTruth> {
+    simulate_rgbd_with(dir, p, &Poses::Arcs, force)
+}
+
+/// Where the simulated robot takes the camera.
+#[derive(Debug, Clone)]
+pub enum Poses {
+    /// `p.views` camera poses on the two arcs of [`arc_views`] (no reach limit).
+    Arcs,
+    /// Presets planned as a real run plans them ([`crate::capture::plan::plan`]): with the
+    /// hand-eye the robot side believes, around the scene's head, within this reach (mm); the
+    /// plan is also written to `presets.json` in the capture folder.
+    Plan { reach_mm: f64 },
+    /// These commanded flange poses, played in order (a presets file).
+    Play(Vec<Pose<Base, Flange>>),
+}
+
+/// [`simulate_rgbd`] with the robot driven through `poses`.
+pub fn simulate_rgbd_with(
+    dir: &Path,
+    p: &RgbdParams,
+    poses: &Poses,
+    force: bool,
+) -> Result<RgbdTruth> {
     if p.views == 0 || p.width < 16 || p.height < 16 {
         return Err(Error::param(
             "views/size",
@@ -196,7 +223,41 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
         Vector3::new(32.0, -48.0, 95.0),
         Vector3::new(0.02, -0.03, 1.2),
     ));
-    let views = arc_views(&c, p.distance_mm, p.views);
+    // the calibration the robot side believes in: off by a fixed hand-eye error
+    let he_dir = Vector3::new(0.6, -0.3, 0.74).normalize();
+    let he_axis = Vector3::new(-0.2, 0.9, 0.4).normalize();
+    let he_err = Iso3::new(
+        he_dir * p.hand_eye_error_mm,
+        he_axis * p.hand_eye_error_deg.to_radians(),
+    );
+    let believed: Pose<Flange, Cam> = Pose::from_iso(flange_from_cam.iso() * he_err);
+    let views: Vec<Pose<Base, Cam>> = match poses {
+        Poses::Arcs => arc_views(&c, p.distance_mm, p.views),
+        Poses::Plan { reach_mm } => {
+            let plan =
+                crate::capture::plan::plan(&c, p.distance_mm, p.views, &believed, *reach_mm)?;
+            if plan.len() < p.views {
+                tracing::warn!(
+                    "{} of {} planned poses are beyond the {reach_mm} mm reach and are skipped",
+                    p.views - plan.len(),
+                    p.views
+                );
+            }
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+            let path = dir.join("presets.json");
+            crate::capture::plan::write(&path, &plan, &believed, force)?;
+            plan.iter()
+                .map(|q| Pose::<Base, Flange>::from_rows(&q.base_from_flange, "preset"))
+                .map(|f| f.map(|f| f * flange_from_cam))
+                .collect::<Result<_>>()?
+        }
+        Poses::Play(list) => {
+            if list.is_empty() {
+                return Err(Error::invalid("presets", "no poses to play"));
+            }
+            list.iter().map(|f| *f * flange_from_cam).collect()
+        }
+    };
     let rays = intr.undistortion_table();
     std::fs::create_dir_all(dir.join("rgb")).map_err(|e| Error::io(dir.join("rgb"), e))?;
     if p.depth {
@@ -226,15 +287,7 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
             ),
         },
     );
-    // the calibration the robot side believes in: off by a fixed hand-eye error
-    let he_dir = Vector3::new(0.6, -0.3, 0.74).normalize();
-    let he_axis = Vector3::new(-0.2, 0.9, 0.4).normalize();
-    let he_err = Iso3::new(
-        he_dir * p.hand_eye_error_mm,
-        he_axis * p.hand_eye_error_deg.to_radians(),
-    );
-    manifest.flange_from_cam =
-        Some(Pose::<Flange, Cam>::from_iso(flange_from_cam.iso() * he_err).to_rows());
+    manifest.flange_from_cam = Some(believed.to_rows());
     for (k, base_from_cam) in views.iter().enumerate() {
         let mut rng =
             ChaCha8Rng::seed_from_u64(p.seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
@@ -320,6 +373,8 @@ pub fn simulate_rgbd(dir: &Path, p: &RgbdParams, force: bool) -> Result<RgbdTrut
         base_from_cam: views,
         head_ct: scene.head_ct,
         targets_ct: scene.targets_ct,
+        intrinsics: intr,
+        scene_mesh: scene.mesh,
     })
 }
 

@@ -1,0 +1,417 @@
+//! `002`'s experiments on simulated heads. Failures are data here: a registration that errs is
+//! a row with its message, so a table shows every run that was attempted.
+
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::Quartiles;
+use crate::capture::Capture;
+use crate::cloud::{KdTree, PointCloud};
+use crate::ct::skin::{skin_surface, SkinParams};
+use crate::geometry::{Iso3, Point3};
+use crate::mesh::{Bvh, TriangleMesh};
+use crate::metrics::{tre, Tre};
+use crate::reconstruct::{fuse_rgbd, FusionParams};
+use crate::register::coarse::CoarseMethod;
+use crate::register::mark::Strip;
+use crate::register::pipeline::{register_prepared, HeadRegistration, PipelineParams, PreparedCt};
+use crate::register::template::PatientPosition;
+use crate::sim::ct::{synthesize_ct, synthesize_ct_tilted};
+use crate::sim::rgbd::{simulate_rgbd, RgbdParams, RgbdTruth};
+use crate::sim::scene::{capture_points, Placement, PointCaptureParams, Scene, SceneParams};
+use crate::{Error, Result};
+
+/// A point-level head scene (the real scalp placed on a table, in a head frame, with the drawn
+/// mark, 0.3 mm noise and 1 % outliers) and the skin of a CT synthesised from the same head.
+pub struct HeadCase {
+    pub scene: Scene,
+    pub cloud: PointCloud,
+    pub skin: TriangleMesh,
+}
+
+impl HeadCase {
+    pub fn new(placement: Placement, seed: u64) -> Result<HeadCase> {
+        let scene = Scene::build(&SceneParams {
+            placement,
+            ..Default::default()
+        })?;
+        let cloud = capture_points(
+            &scene,
+            &PointCaptureParams {
+                seed,
+                ..Default::default()
+            },
+        )?;
+        let ct = synthesize_ct(&scene.head_ct, [1.0, 1.0, 1.0])?;
+        let skin = skin_surface(&ct, &SkinParams::default())?;
+        Ok(HeadCase { scene, cloud, skin })
+    }
+
+    /// TRE at the scene's targets of a registration (`ct_from_base`).
+    pub fn tre(&self, ct_from_base: &Iso3) -> Result<Tre> {
+        let truth: Vec<Point3> = self
+            .scene
+            .targets_ct
+            .iter()
+            .map(|t| self.scene.base_from_ct.transform_point(t))
+            .collect();
+        tre(&self.scene.targets_ct, &truth, &ct_from_base.inverse())
+    }
+}
+
+/// One registration of the positions experiment (`002` Table 2).
+#[derive(Debug, Clone, Serialize)]
+pub struct PositionRow {
+    pub placement: Placement,
+    pub method: CoarseMethod,
+    pub verdict: String,
+    /// The registration's error message when it failed outright.
+    pub error: Option<String>,
+    pub template: Option<u8>,
+    /// Mean TRE of the coarse and the fine pose at the 13 targets (mm), and the fine maximum.
+    pub coarse_tre_mm: f64,
+    pub fine_tre_mm: f64,
+    pub fine_tre_max_mm: f64,
+    /// What the registration itself predicted, and its SRE (mm).
+    pub predicted_tre_mm: Option<f64>,
+    pub sre_mm: f64,
+    pub time_s: f64,
+}
+
+impl PositionRow {
+    fn failed(placement: Placement, method: CoarseMethod, e: &Error, time_s: f64) -> Self {
+        PositionRow {
+            placement,
+            method,
+            verdict: "error".into(),
+            error: Some(e.to_string()),
+            template: None,
+            coarse_tre_mm: f64::NAN,
+            fine_tre_mm: f64::NAN,
+            fine_tre_max_mm: f64::NAN,
+            predicted_tre_mm: None,
+            sre_mm: f64::NAN,
+            time_s,
+        }
+    }
+}
+
+/// Every placement registered with every method (the patient position given, as in the
+/// theatre). `progress` is called after each registration.
+pub fn positions(
+    placements: &[Placement],
+    methods: &[CoarseMethod],
+    seed: u64,
+    mut progress: impl FnMut(&PositionRow),
+) -> Result<Vec<PositionRow>> {
+    let p0 = PipelineParams {
+        seed,
+        ..Default::default()
+    };
+    let mut rows = Vec::new();
+    for (k, &pl) in placements.iter().enumerate() {
+        let case = HeadCase::new(pl, seed + 1 + k as u64)?;
+        let ct = PreparedCt::new(&case.skin, &p0)?;
+        for &method in methods {
+            let t = Instant::now();
+            let p = PipelineParams {
+                coarse: method,
+                position: Some(pl.position),
+                ..p0
+            };
+            let row = match register_prepared(&case.cloud, &ct, &p) {
+                Ok(r) => {
+                    let (coarse, fine) = (case.tre(&r.coarse)?, case.tre(&r.ct_from_base)?);
+                    PositionRow {
+                        placement: pl,
+                        method: r.method,
+                        verdict: r.verdict.clone(),
+                        error: None,
+                        template: r.template,
+                        coarse_tre_mm: coarse.stats.mean_mm,
+                        fine_tre_mm: fine.stats.mean_mm,
+                        fine_tre_max_mm: fine.stats.max_mm,
+                        predicted_tre_mm: r.predicted.as_ref().map(|e| e.tre_mm),
+                        sre_mm: r.sre_mm,
+                        time_s: t.elapsed().as_secs_f64(),
+                    }
+                }
+                Err(e) => PositionRow::failed(pl, method, &e, t.elapsed().as_secs_f64()),
+            };
+            progress(&row);
+            rows.push(row);
+        }
+    }
+    Ok(rows)
+}
+
+/// The stability experiment of `002` for one position: the mark's strip drawn anew `runs`
+/// times (length 25–70 mm either side of the centre, width 5–30 mm either side, ±10°
+/// deflection), each registered with the mark method.
+#[derive(Debug, Clone, Serialize)]
+pub struct StabilityRow {
+    pub position: PatientPosition,
+    pub runs: usize,
+    /// Runs whose fine ICP converged, and runs with an ok verdict.
+    pub converged: usize,
+    pub ok: usize,
+    /// Runs that failed outright, with the first message.
+    pub failed: usize,
+    pub first_error: Option<String>,
+    pub coarse_tre_mm: Option<Quartiles>,
+    pub fine_tre_mm: Option<Quartiles>,
+    /// Every run: its strip and the mean TRE of its coarse and fine pose (box-plot data).
+    pub samples: Vec<StabilitySample>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct StabilitySample {
+    pub strip: Strip,
+    pub coarse_tre_mm: f64,
+    pub fine_tre_mm: f64,
+    pub verdict_ok: bool,
+}
+
+/// A random strip of `002`'s stability experiment.
+pub fn random_strip(rng: &mut impl Rng) -> Strip {
+    Strip {
+        along_mm: [rng.random_range(25.0..70.0), rng.random_range(25.0..70.0)],
+        across_mm: [rng.random_range(5.0..30.0), rng.random_range(5.0..30.0)],
+        deflection_rad: rng.random_range(-10f64..10.0).to_radians(),
+    }
+}
+
+pub fn stability(
+    positions: &[PatientPosition],
+    runs: usize,
+    seed: u64,
+    mut progress: impl FnMut(),
+) -> Result<Vec<StabilityRow>> {
+    let p0 = PipelineParams {
+        seed,
+        ..Default::default()
+    };
+    let mut rows = Vec::new();
+    for (k, &pos) in positions.iter().enumerate() {
+        let case = HeadCase::new(Placement::new(pos), seed + 20 + k as u64)?;
+        let ct = PreparedCt::new(&case.skin, &p0)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(31).wrapping_add(k as u64));
+        let mut row = StabilityRow {
+            position: pos,
+            runs,
+            converged: 0,
+            ok: 0,
+            failed: 0,
+            first_error: None,
+            coarse_tre_mm: None,
+            fine_tre_mm: None,
+            samples: Vec::new(),
+        };
+        for _ in 0..runs {
+            let strip = random_strip(&mut rng);
+            let p = PipelineParams {
+                coarse: CoarseMethod::Mark,
+                position: Some(pos),
+                strip: Some(strip),
+                ..p0
+            };
+            match register_prepared(&case.cloud, &ct, &p) {
+                Ok(r) => {
+                    row.converged += r.fine.converged as usize;
+                    row.ok += (r.verdict == "ok") as usize;
+                    row.samples.push(StabilitySample {
+                        strip,
+                        coarse_tre_mm: case.tre(&r.coarse)?.stats.mean_mm,
+                        fine_tre_mm: case.tre(&r.ct_from_base)?.stats.mean_mm,
+                        verdict_ok: r.verdict == "ok",
+                    });
+                }
+                Err(e) => {
+                    row.failed += 1;
+                    row.first_error.get_or_insert(e.to_string());
+                }
+            }
+            progress();
+        }
+        let c: Vec<f64> = row.samples.iter().map(|s| s.coarse_tre_mm).collect();
+        let f: Vec<f64> = row.samples.iter().map(|s| s.fine_tre_mm).collect();
+        row.coarse_tre_mm = Quartiles::of(&c);
+        row.fine_tre_mm = Quartiles::of(&f);
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// The images experiment of `002` (Figs. 8–9): RGB-D captures with fewer or more views.
+#[derive(Debug, Clone, Copy)]
+pub struct ImagesParams {
+    /// The capture of every run but its number of views and seed.
+    pub capture: RgbdParams,
+    /// Captures per view count; each with its own seed (noise, robot and image errors).
+    pub repeats: usize,
+    pub seed: u64,
+}
+
+impl Default for ImagesParams {
+    fn default() -> Self {
+        ImagesParams {
+            capture: RgbdParams::default(),
+            repeats: 3,
+            seed: 1,
+        }
+    }
+}
+
+/// One view count: how repeatable the registration is across captures and how much of the
+/// visible head the reconstruction covers.
+#[derive(Debug, Clone, Serialize)]
+pub struct ImagesRow {
+    pub views: usize,
+    pub repeats: usize,
+    /// Mean TRE of each capture's registration (mm) and their summary.
+    pub tre_mm: Vec<f64>,
+    pub tre: Option<Quartiles>,
+    /// Repeatability: RMS over the targets of the spread of each target's registered position
+    /// about its mean across the captures (mm).
+    pub repeatability_mm: f64,
+    /// Share of the visible head surface with a reconstructed point within 2 mm, per capture.
+    pub completeness: Vec<f64>,
+    pub points_head: Vec<usize>,
+    pub verdicts: Vec<String>,
+}
+
+pub fn images(
+    view_counts: &[usize],
+    p: &ImagesParams,
+    mut progress: impl FnMut(),
+) -> Result<Vec<ImagesRow>> {
+    if view_counts.is_empty() || p.repeats == 0 {
+        return Err(Error::param(
+            "views/repeats",
+            p.repeats,
+            "need at least one view count and one repeat",
+        ));
+    }
+    let work = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
+    let pp = PipelineParams {
+        seed: p.seed,
+        position: Some(p.capture.scene.placement.position),
+        ..Default::default()
+    };
+    // the CT and its prepared skin do not change with the views
+    let mut prepared: Option<(PreparedCt, Vec<Point3>)> = None;
+    let mut rows = Vec::new();
+    for &views in view_counts {
+        let mut row = ImagesRow {
+            views,
+            repeats: p.repeats,
+            tre_mm: Vec::new(),
+            tre: None,
+            repeatability_mm: f64::NAN,
+            completeness: Vec::new(),
+            points_head: Vec::new(),
+            verdicts: Vec::new(),
+        };
+        let mut mapped: Vec<Vec<Point3>> = Vec::new();
+        for rep in 0..p.repeats {
+            let dir = work.path().join(format!("v{views}-r{rep}"));
+            let cp = RgbdParams {
+                views,
+                seed: p.seed + 1000 * rep as u64 + views as u64,
+                ..p.capture
+            };
+            let truth = simulate_rgbd(&dir, &cp, false)?;
+            let cloud = fuse_rgbd(&Capture::open(&dir)?, &FusionParams::default())?;
+            if prepared.is_none() {
+                let ct = synthesize_ct_tilted(
+                    &truth.head_ct,
+                    p.capture.ct_spacing_mm,
+                    p.capture.ct_tilt_deg,
+                )?;
+                let skin = skin_surface(&ct, &SkinParams::default())?;
+                prepared = Some((PreparedCt::new(&skin, &pp)?, truth.targets_ct.clone()));
+            }
+            let (ct, targets_ct) = prepared.as_ref().expect("prepared above");
+            row.completeness.push(completeness(&cloud, &truth, 2.0)?);
+            let r: HeadRegistration = register_prepared(&cloud, ct, &pp)?;
+            let base_from_ct = r.ct_from_base.inverse();
+            let truth_base: Vec<Point3> = targets_ct
+                .iter()
+                .map(|t| truth.base_from_ct.transform_point(t))
+                .collect();
+            row.tre_mm
+                .push(tre(targets_ct, &truth_base, &base_from_ct)?.stats.mean_mm);
+            mapped.push(targets_ct.iter().map(|t| base_from_ct * t).collect());
+            row.points_head.push(r.points_head);
+            row.verdicts.push(r.verdict);
+            std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+            progress();
+        }
+        row.tre = Quartiles::of(&row.tre_mm);
+        row.repeatability_mm = spread(&mapped);
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// RMS over targets of each target's distance from its mean position across runs.
+fn spread(runs: &[Vec<Point3>]) -> f64 {
+    let (n, m) = (runs.len(), runs.first().map_or(0, |r| r.len()));
+    if n < 2 || m == 0 {
+        return f64::NAN;
+    }
+    let mut sum = 0.0;
+    for i in 0..m {
+        let mean = runs
+            .iter()
+            .fold(nalgebra::Vector3::zeros(), |a, r| a + r[i].coords)
+            / n as f64;
+        sum += runs
+            .iter()
+            .map(|r| (r[i].coords - mean).norm_squared())
+            .sum::<f64>()
+            / n as f64;
+    }
+    (sum / m as f64).sqrt()
+}
+
+/// Share of the head surface seen by at least one camera of the capture (unoccluded, facing
+/// it, inside the image) that has a reconstructed point within `within_mm`.
+pub fn completeness(cloud: &PointCloud, truth: &RgbdTruth, within_mm: f64) -> Result<f64> {
+    let head_base = truth.head_ct.transformed(truth.base_from_ct.iso());
+    let rays = Bvh::new(&truth.scene_mesh)?;
+    let samples = head_base.sample_surface(20_000, 3)?;
+    let recon = KdTree::new(&cloud.points)?;
+    let intr = &truth.intrinsics;
+    let normals = samples.normals.as_ref().expect("sampled with normals");
+    let (mut visible, mut covered) = (0usize, 0usize);
+    for (p, n) in samples.points.iter().zip(normals) {
+        let seen = truth.base_from_cam.iter().any(|bc| {
+            let eye = Point3::from(bc.iso().translation.vector);
+            let Some((u, v)) = intr.project(&bc.inverse().transform_point(p)) else {
+                return false;
+            };
+            let inside = u >= 0.0
+                && v >= 0.0
+                && u <= intr.width as f64 - 1.0
+                && v <= intr.height as f64 - 1.0;
+            let dir = (p - eye).normalize();
+            inside
+                && n.dot(&dir) < -0.2
+                && rays
+                    .ray_cast(&eye, &dir, 1e4)
+                    .is_some_and(|h| (h.point - p).norm() < 0.5)
+        });
+        if seen {
+            visible += 1;
+            covered += recon.nearest_within(p, within_mm).is_some() as usize;
+        }
+    }
+    if visible == 0 {
+        return Err(Error::invalid("capture", "no camera sees the head"));
+    }
+    Ok(covered as f64 / visible as f64)
+}

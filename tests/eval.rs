@@ -1,0 +1,93 @@
+//! `camreg eval`: the experiments of seed `002` run small, their files and their numbers.
+
+mod common;
+
+use camreg::eval::{images, ImagesParams};
+use camreg::sim::rgbd::RgbdParams;
+use common::{camreg, read_json, s, stderr};
+
+#[test]
+fn more_images_cover_more_of_the_head_and_register_repeatably() {
+    let p = ImagesParams {
+        capture: RgbdParams {
+            width: 320,
+            height: 240,
+            ..Default::default()
+        },
+        repeats: 2,
+        seed: 5,
+    };
+    let mut done = 0;
+    let rows = images(&[6, 14], &p, || done += 1).unwrap();
+    assert_eq!((rows.len(), done), (2, 4));
+    for r in &rows {
+        println!(
+            "{} views: TRE {:?} mm, repeatability {:.3} mm, completeness {:?}, verdicts {:?}",
+            r.views, r.tre_mm, r.repeatability_mm, r.completeness, r.verdicts
+        );
+        assert_eq!(r.tre_mm.len(), 2);
+        // scored against the simulation's truth (default noise: robot, hand-eye, depth)
+        assert!(r.tre_mm.iter().all(|&t| t < 1.5), "{:?}", r.tre_mm);
+        assert!(r.repeatability_mm.is_finite() && r.repeatability_mm < 1.0);
+        assert!(r.completeness.iter().all(|&c| c > 0.3 && c <= 1.0));
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!(
+        mean(&rows[1].completeness) > mean(&rows[0].completeness),
+        "14 views should see more of the head than 6"
+    );
+    assert!(images(&[], &p, || {}).is_err());
+}
+
+#[test]
+fn eval_commands_write_json_and_csv_and_refuse_to_overwrite() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("pos");
+    let args = [
+        "eval",
+        "positions",
+        "--untilted",
+        "--methods",
+        "mark",
+        "--out",
+        s(&out),
+        "-q",
+    ];
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v = read_json(&out.join("positions.json"));
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        assert_eq!(r["verdict"], "ok");
+        assert!(r["fine_tre_mm"].as_f64().unwrap() < 1.0);
+    }
+    let csv = std::fs::read_to_string(out.join("positions.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5);
+    assert!(csv.starts_with("position,roll_deg,yaw_deg,method,verdict"));
+    // a second run does not replace the results
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("exists"), "{}", stderr(&o));
+
+    let out = dir.path().join("stab");
+    let o = camreg(&[
+        "eval",
+        "stability",
+        "--runs",
+        "3",
+        "--positions",
+        "prone",
+        "--out",
+        s(&out),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v = read_json(&out.join("stability.json"));
+    let row = &v["rows"][0];
+    assert_eq!(row["position"], "prone");
+    assert_eq!(row["samples"].as_array().unwrap().len(), 3);
+    assert!(row["fine_tre_mm"]["max"].as_f64().unwrap() < 2.0);
+    let csv = std::fs::read_to_string(out.join("stability.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4);
+}
