@@ -414,6 +414,37 @@ fn demo_scores_against_the_truth() {
             .abs()
             < 1e-3
     );
+    // the report: the pictures are PNGs camreg rendered, the plots inline SVG, and the page
+    // loads in a browser with the registered surface drawn
+    let page = out.join("report/index.html");
+    let html = std::fs::read_to_string(&page).unwrap();
+    let pngs = common::embedded_pngs(&html);
+    // three views of the surface, the mark on its template, two of the cameras
+    assert_eq!(pngs.len(), 6);
+    assert!(pngs.iter().all(|p| (p.width(), p.height()) == (420, 420)));
+    assert!(html.matches("<svg").count() >= 2, "histogram and TRE plot");
+    assert!(html.contains("TRE against the truth"));
+    if let Some(shot) = common::screenshot(&page, 4000) {
+        // the distance colours (white to red or blue) and the grey skin are on screen
+        let coloured = shot
+            .pixels()
+            .filter(|p| {
+                let [r, g, b] = p.0;
+                (r as i32 - b as i32).abs() > 60 && g < 235
+            })
+            .count();
+        let grey = shot
+            .pixels()
+            .filter(|p| {
+                let [r, g, b] = p.0;
+                r == g && g == b && (60..220).contains(&r)
+            })
+            .count();
+        assert!(
+            coloured > 2000 && grey > 20_000,
+            "{coloured} coloured, {grey} grey pixels"
+        );
+    }
 }
 
 #[test]

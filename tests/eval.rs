@@ -91,3 +91,40 @@ fn eval_commands_write_json_and_csv_and_refuse_to_overwrite() {
     let csv = std::fs::read_to_string(out.join("stability.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4);
 }
+
+/// Seed 003's two criteria: with no calibration error the reconstruction is where its shape
+/// is (localisation = representation, both at the depth noise); calibration errors move it
+/// more than they deform it.
+#[test]
+fn calibration_errors_move_the_reconstruction_more_than_they_deform_it() {
+    use camreg::eval::{representation, ErrorLevel};
+    let capture = RgbdParams {
+        width: 320,
+        height: 240,
+        ..Default::default()
+    };
+    let rows = representation(
+        &[ErrorLevel::scaled(0.0), ErrorLevel::scaled(5.0)],
+        &capture,
+        3,
+        || {},
+    )
+    .unwrap();
+    for r in &rows {
+        println!(
+            "hand-eye {:.2} mm / {:.3}°: {} points, representation RMSE {:.3} mm, localisation {:.3} mm",
+            r.hand_eye_error_mm, r.hand_eye_error_deg, r.points, r.representation.rms_mm, r.localisation.rms_mm
+        );
+        assert!(r.points > 1000);
+        // aligning can only bring the points closer to the true surface (up to the difference
+        // between the point-to-plane cost ICP minimises and the distances measured)
+        assert!(r.representation.rms_mm <= r.localisation.rms_mm + 0.005);
+    }
+    let (exact, off) = (&rows[0], &rows[1]);
+    // per-pixel depth noise at 350 mm is about 0.3 mm sd; fusion averages it down
+    assert!(exact.localisation.rms_mm < 0.3, "{:?}", exact.localisation);
+    assert!(exact.localisation.rms_mm - exact.representation.rms_mm < 0.02);
+    assert!(off.localisation.rms_mm > exact.localisation.rms_mm + 0.5);
+    assert!(off.localisation.rms_mm - off.representation.rms_mm > 0.1);
+    assert!(representation(&[], &capture, 3, || {}).is_err());
+}

@@ -169,6 +169,12 @@ fn camreg_register_writes_the_result_and_the_targets() {
         false,
     )
     .unwrap();
+    let truth = dir.path().join("truth.json");
+    std::fs::write(
+        &truth,
+        serde_json::json!({ "T_base_ct": c.scene.base_from_ct.to_rows() }).to_string(),
+    )
+    .unwrap();
     let out = common::camreg(&[
         "-q",
         "register",
@@ -180,10 +186,18 @@ fn camreg_register_writes_the_result_and_the_targets() {
         "left-lateral",
         "--targets",
         common::s(&dir.path().join("targets_ct.csv")),
+        "--truth",
+        common::s(&truth),
+        "--report",
+        common::s(&dir.path().join("report")),
         "--out",
         common::s(&dir.path().join("result.json")),
     ]);
     assert!(out.status.success(), "{}", common::stderr(&out));
+    // the report: three views of the surface and the mark on template 4, scored against the truth
+    let html = std::fs::read_to_string(dir.path().join("report/index.html")).unwrap();
+    assert_eq!(common::embedded_pngs(&html).len(), 4);
+    assert!(html.contains("template 4") && html.contains("TRE against the truth"));
     let v = common::read_json(&dir.path().join("result.json"));
     assert_eq!(v["coarse_method"], "mark");
     assert_eq!(v["template"], 4);

@@ -51,6 +51,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         "ct_skin.ply",
         "head.ply",
         "result.json",
+        "report/index.html",
     ] {
         io::check_output(&a.out.join(f), a.force)?;
     }
@@ -124,6 +125,20 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         &super::register::result_json(&reg, reg.sre_mm, extra),
         a.force,
     )?;
+    let cx = camreg::eval::pages::Context {
+        truth: Some((targets_ct.as_slice(), *truth.base_from_ct.iso())),
+        cameras: truth
+            .base_from_cam
+            .iter()
+            .map(|c| Point3::from(c.iso().translation.vector))
+            .collect(),
+        notes: vec![format!(
+            "camreg demo, seed {}: a simulated RGB-D capture of a supine head, 20 views",
+            a.seed
+        )],
+    };
+    let report = camreg::eval::pages::registration_page(&cloud, &skin, &reg, &cx)?
+        .write(&a.out.join("report"), a.force)?;
     pb.finish_and_clear();
 
     println!(
@@ -168,6 +183,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     println!("  SRE: {:.3} mm", reg.sre_mm);
     println!("  verdict: {}", reg.verdict);
     println!("  files: {} (result.json holds T_base_ct)", a.out.display());
+    println!("  report: {}", report.display());
     Ok(if reg.verdict == "ok" && tre.rms_mm < 1.5 {
         0
     } else {

@@ -32,6 +32,22 @@ pub enum EvalCommand {
     /// Seed 002 Figs. 8–9: repeatability and completeness against the number of images, from
     /// simulated RGB-D captures. Writes images.json and images.csv.
     Images(ImagesArgs),
+    /// Seed 003: geometric representation error against 3D localisation error of RGB-D
+    /// reconstructions, per calibration error level. Writes representation.json and .csv.
+    Representation(RepresentationArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RepresentationArgs {
+    #[command(flatten)]
+    out: ExperimentOut,
+    /// Multiples of the simulator's default hand-eye error and robot noise to try.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 1.0, 2.0, 5.0])]
+    levels: Vec<f64>,
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
 }
 
 #[derive(Debug, Args)]
@@ -112,6 +128,7 @@ pub fn run(c: EvalCommand, g: &super::Global) -> Result<i32> {
         EvalCommand::Positions(a) => positions(a, g),
         EvalCommand::Stability(a) => stability(a, g),
         EvalCommand::Images(a) => images(a, g),
+        EvalCommand::Representation(a) => representation(a, g),
     }
 }
 
@@ -145,7 +162,7 @@ fn f(v: f64) -> String {
 }
 
 fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
-    prepare(&a.out, &["positions.json", "positions.csv"])?;
+    prepare(&a.out, &["positions.json", "positions.csv", "index.html"])?;
     let placements: Vec<Placement> = if a.untilted {
         PatientPosition::ALL
             .into_iter()
@@ -218,7 +235,7 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
 }
 
 fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
-    prepare(&a.out, &["stability.json", "stability.csv"])?;
+    prepare(&a.out, &["stability.json", "stability.csv", "index.html"])?;
     if a.runs == 0 {
         anyhow::bail!("--runs must be at least 1");
     }
@@ -285,7 +302,7 @@ fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
 }
 
 fn images(a: ImagesArgs, g: &super::Global) -> Result<i32> {
-    prepare(&a.out, &["images.json", "images.csv"])?;
+    prepare(&a.out, &["images.json", "images.csv", "index.html"])?;
     let p = camreg::eval::ImagesParams {
         capture: camreg::sim::rgbd::RgbdParams {
             width: a.width,
@@ -339,7 +356,8 @@ fn images(a: ImagesArgs, g: &super::Global) -> Result<i32> {
             c[0], c[2], c[3], c[4], c[5]
         );
     }
-    println!("-> {}", a.out.out.display());
+    camreg::eval::pages::images_page(&rows)?.write(&a.out.out, a.out.force)?;
+    println!("-> {} (index.html: the report)", a.out.out.display());
     Ok(0)
 }
 
@@ -411,5 +429,78 @@ fn placement(a: PlacementArgs) -> Result<i32> {
         mean(|r| r.e_r_deg),
         a.out.display()
     );
+    Ok(0)
+}
+
+fn representation(a: RepresentationArgs, g: &super::Global) -> Result<i32> {
+    prepare(
+        &a.out,
+        &["representation.json", "representation.csv", "index.html"],
+    )?;
+    if a.levels.iter().any(|k| !(k.is_finite() && *k >= 0.0)) {
+        anyhow::bail!(
+            "--levels are non-negative multiples, e.g. 0,1,2,5; got {:?}",
+            a.levels
+        );
+    }
+    let d = camreg::sim::rgbd::RgbdParams::default();
+    let levels: Vec<camreg::eval::ErrorLevel> = a
+        .levels
+        .iter()
+        .map(|&k| camreg::eval::ErrorLevel::scaled(k))
+        .collect();
+    let capture = camreg::sim::rgbd::RgbdParams {
+        width: a.width,
+        height: a.height,
+        ..d
+    };
+    let pb = camreg::progress::bar(levels.len() as u64, "captures", g.quiet);
+    let rows = camreg::eval::representation(&levels, &capture, a.out.seed, || pb.inc(1))?;
+    pb.finish_and_clear();
+    write_json(
+        &a.out.out.join("representation.json"),
+        &json!({ "rows": rows, "seed": a.out.seed }),
+        a.out.force,
+    )?;
+    let lines: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            format!(
+                "{},{},{},{},{},{},{},{},{},{},{}",
+                r.hand_eye_error_mm,
+                r.hand_eye_error_deg,
+                r.robot_noise_mm,
+                r.robot_noise_deg,
+                r.points,
+                f(r.representation.rms_mm),
+                f(r.representation.mean_mm),
+                f(r.representation.sd_mm),
+                f(r.localisation.rms_mm),
+                f(r.localisation.mean_mm),
+                f(r.localisation.sd_mm)
+            )
+        })
+        .collect();
+    write_csv(
+        &a.out.out.join("representation.csv"),
+        "hand_eye_error_mm,hand_eye_error_deg,robot_noise_mm,robot_noise_deg,points,representation_rmse_mm,representation_mean_mm,representation_sd_mm,localisation_rmse_mm,localisation_mean_mm,localisation_sd_mm",
+        &lines,
+        a.out.force,
+    )?;
+    camreg::eval::pages::representation_page(&rows)?.write(&a.out.out, a.out.force)?;
+    println!(
+        "{:>16} {:>16} {:>18} {:>18}",
+        "hand-eye mm/°", "points", "representation mm", "localisation mm"
+    );
+    for r in &rows {
+        println!(
+            "{:>16} {:>16} {:>18.3} {:>18.3}",
+            format!("{:.2}/{:.3}", r.hand_eye_error_mm, r.hand_eye_error_deg),
+            r.points,
+            r.representation.rms_mm,
+            r.localisation.rms_mm
+        );
+    }
+    println!("-> {} (index.html: the report)", a.out.out.display());
     Ok(0)
 }

@@ -74,6 +74,12 @@ pub struct RegisterArgs {
     /// Seed of the random steps (RANSAC, sampling).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Also write an HTML report (pictures, plots, tables) as DIR/index.html.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// A simulation's truth.json ("T_base_ct"): with --targets, the report scores TRE.
+    #[arg(long, requires = "targets")]
+    truth: Option<PathBuf>,
     #[arg(long, short)]
     out: PathBuf,
     #[arg(long)]
@@ -146,6 +152,14 @@ pub fn result_json(
 
 pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
     io::check_output(&a.out, a.force)?;
+    if let Some(d) = &a.report {
+        io::check_output(&d.join("index.html"), a.force)?;
+    }
+    let truth = a
+        .truth
+        .as_ref()
+        .map(|p| io::json::read_transform(p, "T_base_ct"))
+        .transpose()?;
     let targets_out = a.out.with_file_name("targets_base.csv");
     if a.targets.is_some() {
         io::check_output(&targets_out, a.force)?;
@@ -156,11 +170,17 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         .map(|p| io::points::read_csv(p))
         .transpose()?;
     let t = Instant::now();
+    let mut cameras = Vec::new();
     let cloud = match (&a.cloud, &a.capture) {
         (Some(c), _) => super::read_cloud(c, a.unit)?,
         (None, Some(dir)) => {
             let cap =
                 Capture::open(dir).with_context(|| format!("opening capture {}", dir.display()))?;
+            for i in 0..cap.base_from_flange.len() {
+                if let Ok(c) = cap.base_from_cam(i) {
+                    cameras.push(camreg::geometry::Point3::from(c.iso().translation.vector));
+                }
+            }
             if !cap.manifest.is_rgbd() {
                 anyhow::bail!(
                     "{}: an RGB-only capture; multi-view stereo is not in this build yet",
@@ -207,6 +227,25 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
     }
     io::json::write_json(&a.out, &result_json(&r, sre_mm, extra), a.force)?;
     println!("registration  {}", a.out.display());
+    if let Some(dir) = &a.report {
+        let targets_ct: Vec<camreg::geometry::Point3> =
+            targets.iter().flatten().map(|p| p.position).collect();
+        let cx = camreg::eval::pages::Context {
+            truth: truth.map(|t| (targets_ct.as_slice(), t)),
+            cameras,
+            notes: vec![format!(
+                "cloud {}, CT {}",
+                a.cloud
+                    .as_ref()
+                    .or(a.capture.as_ref())
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_default(),
+                a.ct.display()
+            )],
+        };
+        let page = camreg::eval::pages::registration_page(&cloud, &skin, &r, &cx)?;
+        println!("report        {}", page.write(dir, a.force)?.display());
+    }
     println!(
         "  verdict     {}{}",
         r.verdict,

@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use super::Quartiles;
@@ -13,12 +14,13 @@ use crate::cloud::{KdTree, PointCloud};
 use crate::ct::skin::{skin_surface, SkinParams};
 use crate::geometry::{Iso3, Point3};
 use crate::mesh::{Bvh, TriangleMesh};
-use crate::metrics::{tre, Tre};
+use crate::metrics::{tre, DistanceStats, Tre};
 use crate::reconstruct::{fuse_rgbd, FusionParams};
 use crate::register::coarse::CoarseMethod;
 use crate::register::mark::Strip;
 use crate::register::pipeline::{register_prepared, HeadRegistration, PipelineParams, PreparedCt};
 use crate::register::template::PatientPosition;
+use crate::register::{icp, IcpParams, MeshTarget};
 use crate::sim::ct::{synthesize_ct, synthesize_ct_tilted};
 use crate::sim::rgbd::{simulate_rgbd, RgbdParams, RgbdTruth};
 use crate::sim::scene::{capture_points, Placement, PointCaptureParams, Scene, SceneParams};
@@ -414,4 +416,122 @@ pub fn completeness(cloud: &PointCloud, truth: &RgbdTruth, within_mm: f64) -> Re
         return Err(Error::invalid("capture", "no camera sees the head"));
     }
     Ok(covered as f64 / visible as f64)
+}
+
+/// The two criteria of seed `003` for a reconstruction, per calibration error level: the
+/// geometric representation error (shape: distances to the true surface after the
+/// reconstruction is ICP-aligned to it) and the 3D localisation error (placement: distances to
+/// the true surface where it really is, in the base frame).
+#[derive(Debug, Clone, Serialize)]
+pub struct RepresentationRow {
+    /// Hand-eye error put into the capture (mm, degrees) and the robot pose noise (mm, degrees).
+    pub hand_eye_error_mm: f64,
+    pub hand_eye_error_deg: f64,
+    pub robot_noise_mm: f64,
+    pub robot_noise_deg: f64,
+    /// Reconstructed points that belong to the head (nearest true surface is the head's,
+    /// within 5 mm), of a regular subsample of about 40 k of the cloud.
+    pub points: usize,
+    pub representation: DistanceStats,
+    pub localisation: DistanceStats,
+}
+
+/// One calibration error level of [`representation`].
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ErrorLevel {
+    pub hand_eye_error_mm: f64,
+    pub hand_eye_error_deg: f64,
+    pub robot_noise_mm: f64,
+    pub robot_noise_deg: f64,
+}
+
+impl ErrorLevel {
+    /// `k` times the simulator's default hand-eye error and robot noise.
+    pub fn scaled(k: f64) -> ErrorLevel {
+        let d = RgbdParams::default();
+        ErrorLevel {
+            hand_eye_error_mm: k * d.hand_eye_error_mm,
+            hand_eye_error_deg: k * d.hand_eye_error_deg,
+            robot_noise_mm: k * d.robot_noise_mm,
+            robot_noise_deg: k * d.robot_noise_deg,
+        }
+    }
+}
+
+pub fn representation(
+    levels: &[ErrorLevel],
+    capture: &RgbdParams,
+    seed: u64,
+    mut progress: impl FnMut(),
+) -> Result<Vec<RepresentationRow>> {
+    if levels.is_empty() {
+        return Err(Error::invalid(
+            "levels",
+            "no calibration error level to try",
+        ));
+    }
+    let work = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
+    let mut rows = Vec::new();
+    for (k, l) in levels.iter().enumerate() {
+        let dir = work.path().join(format!("level{k}"));
+        let cp = RgbdParams {
+            hand_eye_error_mm: l.hand_eye_error_mm,
+            hand_eye_error_deg: l.hand_eye_error_deg,
+            robot_noise_mm: l.robot_noise_mm,
+            robot_noise_deg: l.robot_noise_deg,
+            seed,
+            ..*capture
+        };
+        let truth = simulate_rgbd(&dir, &cp, false)?;
+        let cloud = fuse_rgbd(&Capture::open(&dir)?, &FusionParams::default())?;
+        let head = truth.head_ct.transformed(truth.base_from_ct.iso());
+        let (head_bvh, scene_bvh) = (Bvh::new(&head)?, Bvh::new(&truth.scene_mesh)?);
+        // the head's points: the head is their nearest true surface, within 5 mm (every k-th
+        // point of the cloud, about 40 k: the statistics do not need more)
+        let stride = (cloud.len() / 40_000).max(1);
+        let points: Vec<Point3> = cloud
+            .points
+            .par_iter()
+            .step_by(stride)
+            .filter(|p| {
+                head_bvh.closest(p, 5.0).is_some_and(|h| {
+                    scene_bvh
+                        .closest(p, 5.0)
+                        .is_none_or(|s| h.distance <= s.distance + 1e-6)
+                })
+            })
+            .copied()
+            .collect();
+        crate::cloud::check_points(&points, "reconstructed head", 100)?;
+        let distances = |t: &Iso3| -> Vec<f64> {
+            points
+                .par_iter()
+                .filter_map(|p| head_bvh.closest(&(t * p), 5.0).map(|h| h.distance))
+                .collect()
+        };
+        let localisation = DistanceStats::of(&distances(&Iso3::identity()))?;
+        let target = MeshTarget::new(&head)?;
+        let fit = icp(
+            &points,
+            &target,
+            &Iso3::identity(),
+            &IcpParams {
+                max_correspondence_mm: 5.0,
+                ..Default::default()
+            },
+        )?;
+        let representation = DistanceStats::of(&distances(&fit.target_from_source))?;
+        rows.push(RepresentationRow {
+            hand_eye_error_mm: l.hand_eye_error_mm,
+            hand_eye_error_deg: l.hand_eye_error_deg,
+            robot_noise_mm: l.robot_noise_mm,
+            robot_noise_deg: l.robot_noise_deg,
+            points: points.len(),
+            representation,
+            localisation,
+        });
+        std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        progress();
+    }
+    Ok(rows)
 }

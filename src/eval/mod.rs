@@ -1,13 +1,17 @@
 //! The experiments of seed `002` as functions over simulated scenes whose truth is known:
 //! registration per patient position (Table 2), stability under mark variations (the box plots),
-//! and repeatability / completeness against the number of images (Figs. 8–9). Each returns rows
-//! that `camreg eval` writes as JSON and CSV; the tests assert on the same rows.
+//! repeatability / completeness against the number of images (Figs. 8–9), and seed `003`'s
+//! geometric representation and 3D localisation errors of a reconstruction. Each returns rows
+//! that `camreg eval` writes as JSON, CSV and an HTML report; the tests assert on the same rows.
 
 pub mod experiments;
+pub mod pages;
+pub mod render;
 pub mod report;
 mod stats;
 
 pub use experiments::{
-    images, positions, stability, HeadCase, ImagesParams, ImagesRow, PositionRow, StabilityRow,
+    images, positions, representation, stability, ErrorLevel, HeadCase, ImagesParams, ImagesRow,
+    PositionRow, RepresentationRow, StabilityRow,
 };
 pub use stats::Quartiles;

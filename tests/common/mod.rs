@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use camreg::geometry::{Iso3, Vector3};
 use camreg::metrics::{pose_error, PoseError};
@@ -111,4 +111,82 @@ pub fn python_with(modules: &str) -> Option<String> {
         eprintln!("skipping: no python with {modules} ({py})");
         None
     }
+}
+
+/// Headless Chromium (Debian's `chromium`, installed by `.ci/run`; `CAMREG_CHROMIUM` overrides).
+/// Missing outside CI: `None`; missing under CI: a failure.
+pub fn chromium() -> Option<PathBuf> {
+    let found = std::env::var_os("CAMREG_CHROMIUM")
+        .map(PathBuf::from)
+        .into_iter()
+        .chain(
+            [
+                "/usr/bin/chromium",
+                "/usr/bin/chromium-browser",
+                "/usr/bin/google-chrome",
+            ]
+            .map(PathBuf::from),
+        )
+        .find(|p| p.is_file());
+    assert!(
+        found.is_some() || std::env::var_os("CI").is_none(),
+        "chromium missing under CI"
+    );
+    found
+}
+
+/// The PNG pictures embedded in an HTML page as data URIs, decoded.
+pub fn embedded_pngs(html: &str) -> Vec<image::DynamicImage> {
+    use base64::Engine;
+    html.split("src=\"data:image/png;base64,")
+        .skip(1)
+        .map(|rest| {
+            let b64 = &rest[..rest.find('"').expect("closing quote")];
+            let bytes = base64::engine::general_purpose::STANDARD
+                .decode(b64)
+                .expect("valid base64");
+            image::load_from_memory(&bytes).expect("a PNG")
+        })
+        .collect()
+}
+
+/// Loads `page` in headless Chromium and returns a screenshot of its first `height` pixels
+/// (1200 wide); `None` when Chromium is not installed (outside CI).
+pub fn screenshot(page: &Path, height: u32) -> Option<image::RgbImage> {
+    let chrome = chromium()?;
+    let dir = tempfile::tempdir().unwrap();
+    let shot = dir.path().join("shot.png");
+    let url = format!("file://{}", page.canonicalize().unwrap().display());
+    let mut child = std::process::Command::new(chrome)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--hide-scrollbars",
+            "--no-first-run",
+            &format!("--user-data-dir={}", dir.path().join("profile").display()),
+            &format!("--window-size=1200,{height}"),
+            &format!("--screenshot={}", shot.display()),
+            &url,
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start chromium");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut err = String::new();
+            use std::io::Read;
+            child.stderr.take().unwrap().read_to_string(&mut err).ok();
+            assert!(status.success(), "chromium failed: {err}");
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "chromium did not finish within 120 s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    Some(image::open(&shot).expect("a screenshot").to_rgb8())
 }

@@ -1,0 +1,515 @@
+//! The report pages of camreg's commands: one registration (with the truth when it is known),
+//! and the three experiments of `002`.
+
+use super::render::{distance_colour, png_bytes, render, Splat, View};
+use super::report::{bars_svg, boxplot_svg, histogram_svg, lines_svg, Report};
+use super::{ImagesRow, PositionRow, StabilityRow};
+use crate::cloud::downsample::leaf_centroids;
+use crate::cloud::PointCloud;
+use crate::geometry::{Iso3, Point3};
+use crate::mesh::{Bvh, TriangleMesh};
+use crate::register::pipeline::HeadRegistration;
+use crate::register::template::Template;
+use crate::Result;
+
+/// Side of the report's pictures (pixels).
+const PICTURE: u32 = 420;
+/// Colour range of the distance pictures (± mm).
+const RANGE_MM: f64 = 1.0;
+
+/// What is known beyond the registration itself.
+#[derive(Debug, Clone, Default)]
+pub struct Context<'a> {
+    /// Targets in CT and the true `T_base_ct` (a simulation): TRE is then reported.
+    pub truth: Option<(&'a [Point3], Iso3)>,
+    /// Camera centres of the capture (base frame).
+    pub cameras: Vec<Point3>,
+    /// Free lines shown under the title (inputs, command).
+    pub notes: Vec<String>,
+}
+
+fn f3(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.3}")
+    } else {
+        "-".into()
+    }
+}
+
+/// The page of one registration of `cloud` (base frame) to `skin` (CT frame).
+pub fn registration_page(
+    cloud: &PointCloud,
+    skin: &TriangleMesh,
+    r: &HeadRegistration,
+    cx: &Context,
+) -> Result<Report> {
+    let mut rep = Report::new("camreg registration");
+    for n in &cx.notes {
+        rep.text(n.clone());
+    }
+    rep.verdict(r.verdict.clone());
+    for w in &r.warnings {
+        rep.text(format!("warning: {w}"));
+    }
+    let fine = &r.fine;
+    let mut rows = vec![
+        vec!["coarse method".into(), r.method.name().into()],
+        vec![
+            "template".into(),
+            r.template.map_or("-".into(), |t| t.to_string()),
+        ],
+        vec!["fitness (fine)".into(), f3(fine.fitness)],
+        vec!["inlier RMSE (mm)".into(), f3(fine.inlier_rmse_mm)],
+        vec!["SRE (mm)".into(), f3(r.sre_mm)],
+        vec!["iterations".into(), fine.iterations.to_string()],
+        vec!["converged".into(), fine.converged.to_string()],
+        vec![
+            "predicted TRE (mm)".into(),
+            r.predicted.as_ref().map_or("-".into(), |p| f3(p.tre_mm)),
+        ],
+        vec![
+            "points in / on the head".into(),
+            format!("{} / {}", r.points_in, r.points_head),
+        ],
+    ];
+    let targets_tre = match &cx.truth {
+        Some((targets, base_from_ct)) => {
+            let truth: Vec<Point3> = targets.iter().map(|t| base_from_ct * t).collect();
+            let t = crate::metrics::tre(targets, &truth, &r.ct_from_base.inverse())?;
+            rows.push(vec!["TRE against the truth, RMS (mm)".into(), f3(t.rms_mm)]);
+            rows.push(vec!["TRE max (mm)".into(), f3(t.stats.max_mm)]);
+            Some(t)
+        }
+        None => None,
+    };
+    rep.heading("Result").table(&["quantity", "value"], rows);
+
+    // pictures: the head points in CT, coloured by their signed distance to the skin
+    let bvh = Bvh::new(skin)?;
+    let shown = leaf_centroids(cloud, 1.5)?;
+    let mut near = Vec::new();
+    let mut residuals = Vec::new();
+    for p in &shown.points {
+        let q = r.ct_from_base * p;
+        if let Some(h) = bvh.closest(&q, 5.0) {
+            let d = h.normal.dot(&(q - h.point));
+            residuals.push(d);
+            near.push(Splat {
+                point: q,
+                colour: distance_colour(d, RANGE_MM),
+                size: 2,
+            });
+        }
+    }
+    rep.heading("Registered surface").text(format!(
+        "Intra-operative points mapped into the CT by T_ct_base, over the CT skin (grey), coloured \
+         by their signed distance to it: blue {RANGE_MM} mm inside, white on it, red {RANGE_MM} mm \
+         outside ({} points within 5 mm of the skin shown).",
+        near.len()
+    ));
+    for v in View::head_lps() {
+        let img = render(skin, &near, &[], &v, PICTURE, 1.0)?;
+        rep.image(format!("{} view", v.name), png_bytes(&img)?);
+    }
+    if let Some(q) = super::Quartiles::of(&residuals) {
+        // the middle 98 %: a few clutter points 5 mm off would flatten the picture
+        let mut sorted = residuals.clone();
+        sorted.sort_by(f64::total_cmp);
+        let at = |f: f64| sorted[((sorted.len() - 1) as f64 * f) as usize];
+        let (lo, hi) = (at(0.01), at(0.99));
+        let middle: Vec<f64> = residuals
+            .iter()
+            .copied()
+            .filter(|d| (lo..=hi).contains(d))
+            .collect();
+        rep.svg(
+            format!(
+                "signed distance of the points to the CT skin (1st–99th percentile; median {:.3} mm)",
+                q.median
+            ),
+            histogram_svg(&middle, 40, "signed distance (mm)")?,
+        );
+    }
+
+    // the mark and its template
+    if let (Some(m), Some(n)) = (&r.mark, r.template) {
+        let t = Template::number(n)?;
+        let region = t.region(&skin.vertices, 30)?;
+        let mut splats: Vec<Splat> = region
+            .iter()
+            .step_by(3)
+            .map(|&i| Splat {
+                point: skin.vertices[i],
+                colour: [90, 190, 90],
+                size: 2,
+            })
+            .collect();
+        splats.extend(m.ink.iter().map(|p| Splat {
+            point: r.ct_from_base * p,
+            colour: [140, 40, 170],
+            size: 3,
+        }));
+        let view = View {
+            name: t.side(),
+            forward: -t.keep,
+            up: nalgebra::Vector3::z(),
+        };
+        let img = render(skin, &splats, &[], &view, PICTURE, 2.0)?;
+        rep.heading("Mark and template")
+            .text(format!(
+                "Template {n} ({}) in green; the drawn mark's ink (violet), {:.0} × {:.0} mm, \
+                 where the registration puts it.",
+                t.side(),
+                m.length_mm,
+                m.width_mm
+            ))
+            .image(format!("template {n} and the mark"), png_bytes(&img)?);
+    }
+
+    // the cameras
+    if !cx.cameras.is_empty() {
+        let cams: Vec<Point3> = cx.cameras.iter().map(|c| r.ct_from_base * c).collect();
+        let mut frame = cams.clone();
+        frame.extend(skin.vertices.iter().step_by(50));
+        let splats: Vec<Splat> = cams
+            .iter()
+            .map(|&point| Splat {
+                point,
+                colour: [20, 20, 20],
+                size: 7,
+            })
+            .collect();
+        let mut rendered = Vec::new();
+        for v in &View::head_lps()[..2] {
+            let img = render(skin, &splats, &frame, v, PICTURE, f64::INFINITY)?;
+            rendered.push((format!("cameras, {} view", v.name), png_bytes(&img)?));
+        }
+        rep.heading("Cameras").text(format!(
+            "The {} camera positions of the capture (black), in the CT frame.",
+            cams.len()
+        ));
+        for (c, png) in rendered {
+            rep.image(c, png);
+        }
+    }
+
+    if let Some(t) = targets_tre {
+        let labels: Vec<String> = (1..=t.per_target_mm.len())
+            .map(|i| format!("T{i:02}"))
+            .collect();
+        rep.heading("Target registration error").svg(
+            "TRE per target (mm), against the simulation's truth",
+            bars_svg(&labels, &[("TRE", t.per_target_mm.clone())], "TRE (mm)")?,
+        );
+        let rows = labels
+            .iter()
+            .zip(&t.per_target_mm)
+            .map(|(l, d)| vec![l.clone(), f3(*d)])
+            .collect();
+        rep.table(&["target", "TRE (mm)"], rows);
+    }
+
+    rep.heading("Candidates");
+    let rows = r
+        .candidates
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            vec![
+                format!("{}{}", i, if i == r.chosen { " (chosen)" } else { "" }),
+                c.method.name().to_string(),
+                c.label.clone(),
+                f3(c.wide.fitness),
+                f3(c.wide.inlier_rmse_mm),
+                c.fine.as_ref().map_or("-".into(), |f| f3(f.inlier_rmse_mm)),
+            ]
+        })
+        .collect();
+    rep.table(
+        &[
+            "#",
+            "method",
+            "hypothesis",
+            "wide fitness",
+            "wide RMSE mm",
+            "fine RMSE mm",
+        ],
+        rows,
+    );
+    let rows = r
+        .timings_s
+        .iter()
+        .map(|(s, t)| vec![s.clone(), format!("{t:.3}")])
+        .collect();
+    rep.heading("Timings").table(&["stage", "s"], rows);
+    Ok(rep)
+}
+
+/// The page of `camreg eval positions`.
+pub fn positions_page(rows: &[PositionRow]) -> Result<Report> {
+    let mut rep = Report::new("camreg eval positions (seed 002, Table 2)");
+    rep.text(
+        "Each placement of Table 1 registered on a simulated head scene (table, head frame, 0.3 mm \
+         noise, 1 % outliers), scored against the truth at 13 internal targets.",
+    );
+    let mut methods: Vec<&str> = rows.iter().map(|r| r.method.name()).collect();
+    methods.dedup();
+    methods.sort();
+    methods.dedup();
+    for m in methods {
+        let sel: Vec<&PositionRow> = rows.iter().filter(|r| r.method.name() == m).collect();
+        let labels: Vec<String> = sel
+            .iter()
+            .map(|r| {
+                format!(
+                    "{} {:.0}/{:.0}",
+                    r.placement.position.name(),
+                    r.placement.roll_deg,
+                    r.placement.yaw_deg
+                )
+            })
+            .collect();
+        rep.heading(format!("method {m}")).svg(
+            format!("coarse and fine TRE per placement, method {m}"),
+            bars_svg(
+                &labels,
+                &[
+                    ("coarse", sel.iter().map(|r| r.coarse_tre_mm).collect()),
+                    ("fine", sel.iter().map(|r| r.fine_tre_mm).collect()),
+                ],
+                "mean TRE (mm)",
+            )?,
+        );
+    }
+    let table = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.placement.position.name().to_string(),
+                format!("{}", r.placement.roll_deg),
+                format!("{}", r.placement.yaw_deg),
+                r.method.name().to_string(),
+                r.error.clone().unwrap_or_else(|| r.verdict.clone()),
+                r.template.map_or("-".into(), |t| t.to_string()),
+                f3(r.coarse_tre_mm),
+                f3(r.fine_tre_mm),
+                f3(r.fine_tre_max_mm),
+                r.predicted_tre_mm.map_or("-".into(), f3),
+                f3(r.sre_mm),
+                format!("{:.2}", r.time_s),
+            ]
+        })
+        .collect();
+    rep.heading("All runs").table(
+        &[
+            "position",
+            "roll °",
+            "yaw °",
+            "method",
+            "verdict",
+            "template",
+            "coarse TRE mm",
+            "fine TRE mm",
+            "fine max mm",
+            "predicted mm",
+            "SRE mm",
+            "time s",
+        ],
+        table,
+    );
+    Ok(rep)
+}
+
+/// The page of `camreg eval stability`.
+pub fn stability_page(rows: &[StabilityRow]) -> Result<Report> {
+    let mut rep = Report::new("camreg eval stability (seed 002)");
+    rep.text(
+        "The mark's strip redrawn at random per run (length 25–70 mm and width 5–30 mm either side, \
+         ±10° deflection), each registered with the mark method.",
+    );
+    let with: Vec<&StabilityRow> = rows.iter().filter(|r| r.fine_tre_mm.is_some()).collect();
+    let labels: Vec<String> = with.iter().map(|r| r.position.name().to_string()).collect();
+    if !with.is_empty() {
+        rep.svg(
+            "fine TRE per position (box: quartiles, whiskers: min and max)",
+            boxplot_svg(
+                &labels,
+                &with
+                    .iter()
+                    .map(|r| r.fine_tre_mm.expect("filtered"))
+                    .collect::<Vec<_>>(),
+                "fine TRE (mm)",
+            )?,
+        );
+        let coarse: Vec<_> = with.iter().filter_map(|r| r.coarse_tre_mm).collect();
+        if coarse.len() == with.len() {
+            rep.svg(
+                "coarse TRE per position",
+                boxplot_svg(&labels, &coarse, "coarse TRE (mm)")?,
+            );
+        }
+    }
+    let table = rows
+        .iter()
+        .map(|r| {
+            let q = |x: Option<super::Quartiles>| {
+                x.map_or("-".into(), |q| {
+                    format!(
+                        "{:.3} / {:.3} / {:.3} / {:.3} / {:.3}",
+                        q.min, q.q1, q.median, q.q3, q.max
+                    )
+                })
+            };
+            vec![
+                r.position.name().to_string(),
+                r.runs.to_string(),
+                r.converged.to_string(),
+                r.ok.to_string(),
+                r.failed.to_string(),
+                q(r.coarse_tre_mm),
+                q(r.fine_tre_mm),
+            ]
+        })
+        .collect();
+    rep.table(
+        &[
+            "position",
+            "runs",
+            "converged",
+            "ok",
+            "failed",
+            "coarse TRE min/q1/median/q3/max mm",
+            "fine TRE min/q1/median/q3/max mm",
+        ],
+        table,
+    );
+    Ok(rep)
+}
+
+/// The page of `camreg eval images`.
+pub fn images_page(rows: &[ImagesRow]) -> Result<Report> {
+    let mut rep = Report::new("camreg eval images (seed 002, Figs. 8–9)");
+    rep.text(
+        "Simulated RGB-D captures with fewer or more views, each fused and registered; \
+         repeatability is the spread of the registered targets across the captures of a count.",
+    );
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let pts = |f: &dyn Fn(&ImagesRow) -> f64| -> Vec<(f64, f64)> {
+        rows.iter().map(|r| (r.views as f64, f(r))).collect()
+    };
+    rep.svg(
+        "TRE and repeatability against the number of views",
+        lines_svg(
+            &[
+                ("mean TRE", pts(&|r| mean(&r.tre_mm))),
+                ("repeatability", pts(&|r| r.repeatability_mm)),
+            ],
+            "views",
+            "mm",
+        )?,
+    );
+    rep.svg(
+        "completeness against the number of views",
+        lines_svg(
+            &[("completeness", pts(&|r| mean(&r.completeness)))],
+            "views",
+            "share of the visible head within 2 mm",
+        )?,
+    );
+    let table = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.views.to_string(),
+                r.repeats.to_string(),
+                f3(mean(&r.tre_mm)),
+                r.tre.map_or("-".into(), |q| f3(q.max)),
+                f3(r.repeatability_mm),
+                f3(mean(&r.completeness)),
+                r.verdicts.join(" "),
+            ]
+        })
+        .collect();
+    rep.table(
+        &[
+            "views",
+            "captures",
+            "TRE mean mm",
+            "TRE max mm",
+            "repeatability mm",
+            "completeness",
+            "verdicts",
+        ],
+        table,
+    );
+    Ok(rep)
+}
+
+/// The page of `camreg eval representation` (seed `003`'s two criteria).
+pub fn representation_page(rows: &[super::RepresentationRow]) -> Result<Report> {
+    let mut rep = Report::new("camreg eval representation (seed 003)");
+    rep.text(
+        "One RGB-D capture per calibration error level, fused in the base frame. Geometric \
+         representation error: distances of the reconstructed head points to the true head after \
+         ICP has aligned them (shape only). 3D localisation error: the same distances where the \
+         reconstruction lies in the base frame (shape and placement). Calibration errors move the \
+         reconstruction; they barely change its shape.",
+    );
+    let labels: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            format!(
+                "{:.2} mm / {:.2}°",
+                r.hand_eye_error_mm, r.hand_eye_error_deg
+            )
+        })
+        .collect();
+    rep.svg(
+        "RMSE per hand-eye error level",
+        bars_svg(
+            &labels,
+            &[
+                (
+                    "representation",
+                    rows.iter().map(|r| r.representation.rms_mm).collect(),
+                ),
+                (
+                    "localisation",
+                    rows.iter().map(|r| r.localisation.rms_mm).collect(),
+                ),
+            ],
+            "RMSE (mm)",
+        )?,
+    );
+    let table = rows
+        .iter()
+        .map(|r| {
+            vec![
+                format!("{:.2} / {:.3}", r.hand_eye_error_mm, r.hand_eye_error_deg),
+                format!("{:.2} / {:.3}", r.robot_noise_mm, r.robot_noise_deg),
+                r.points.to_string(),
+                f3(r.representation.rms_mm),
+                f3(r.representation.mean_mm),
+                f3(r.representation.sd_mm),
+                f3(r.localisation.rms_mm),
+                f3(r.localisation.mean_mm),
+                f3(r.localisation.sd_mm),
+            ]
+        })
+        .collect();
+    rep.table(
+        &[
+            "hand-eye error mm / °",
+            "robot noise mm / °",
+            "points",
+            "repr. RMSE",
+            "repr. mean",
+            "repr. sd",
+            "loc. RMSE",
+            "loc. mean",
+            "loc. sd",
+        ],
+        table,
+    );
+    Ok(rep)
+}
