@@ -833,3 +833,127 @@ fn capture_sim_plans_presets_and_plays_a_presets_file() {
     assert!(stderr(&o).contains("bad.json"), "{}", stderr(&o));
     assert!(!d.join("c").exists());
 }
+
+/// A fake robot on loopback speaking OpenIGTLink: each goal it receives it approaches in six
+/// streamed steps, then holds there for three samples; "DONE" ends it.
+fn fake_robot() -> (u16, std::thread::JoinHandle<usize>) {
+    use camreg::igtl::net::{read_message, send};
+    use camreg::igtl::{Body, Message, Timestamp};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let handle = std::thread::spawn(move || {
+        let (mut s, _) = listener.accept().unwrap();
+        let mut clock_ms: u64 = 1_000_000;
+        let mut current: Option<camreg::geometry::Iso3> = None;
+        let mut goals = 0;
+        while let Ok(Some(m)) = read_message(&mut s, 1 << 20) {
+            if m.body.kind() == "STRING" {
+                break;
+            }
+            let goal = camreg::io::json::iso_from_value(
+                &serde_json::json!(m.body.matrix().unwrap()),
+                "goal",
+            )
+            .unwrap();
+            goals += 1;
+            let from =
+                current.unwrap_or(goal * camreg::geometry::Iso3::translation(80.0, 0.0, 0.0));
+            for k in 1..=9 {
+                let f = (k as f64 / 6.0).min(1.0);
+                let pose = from.lerp_slerp(&goal, f);
+                clock_ms += 10;
+                let mut out = Message::new(
+                    "T_base_flange",
+                    Body::transform(&camreg::io::json::iso_rows(&pose)),
+                );
+                out.timestamp = Timestamp {
+                    seconds: (clock_ms / 1000) as u32,
+                    fraction: (((clock_ms % 1000) << 32) / 1000) as u32,
+                };
+                send(&mut s, &out).unwrap();
+            }
+            current = Some(goal);
+        }
+        goals
+    });
+    (port, handle)
+}
+
+#[test]
+fn capture_driven_by_a_robot_over_openigtlink_matches_the_simulator_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let sim = [
+        "--rgbd", "--views", "6", "--width", "96", "--height", "72", "-q",
+    ];
+    let planned = d.join("planned");
+    let mut args = vec!["capture", "--backend", "sim", "--out", s(&planned)];
+    args.extend(sim);
+    assert_eq!(camreg(&args).status.code(), Some(0));
+    let presets = planned.join("presets.json");
+    // the simulator alone, playing the presets exactly
+    let alone = d.join("alone");
+    let mut args = vec![
+        "capture",
+        "--backend",
+        "sim",
+        "--presets",
+        s(&presets),
+        "--robot-noise-mm",
+        "0",
+        "--robot-noise-deg",
+        "0",
+        "--out",
+        s(&alone),
+    ];
+    args.extend(sim);
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // the same presets, driven through the fake robot
+    let (port, robot) = fake_robot();
+    let addr = format!("127.0.0.1:{port}");
+    let driven = d.join("driven");
+    let mut args = vec![
+        "capture",
+        "--backend",
+        "sim",
+        "--presets",
+        s(&presets),
+        "--robot",
+        &addr,
+        "--out",
+        s(&driven),
+    ];
+    args.extend(sim);
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let a = camreg::capture::Capture::open(&alone).unwrap();
+    let b = camreg::capture::Capture::open(&driven).unwrap();
+    assert_eq!(robot.join().unwrap(), a.manifest.frames.len());
+    assert_eq!(a.manifest.frames.len(), b.manifest.frames.len());
+    for (fa, fb) in a.base_from_flange.iter().zip(&b.base_from_flange) {
+        // OpenIGTLink carries float32: a few 1e-5 mm at a metre
+        let e = camreg::metrics::pose_error(fa.iso(), fb.iso());
+        assert!(e.translation_mm < 1e-3 && e.rotation_deg < 1e-4, "{e:?}");
+    }
+    // the robot's clock stamps the frames, 10 ms a sample
+    let t: Vec<u64> = b.manifest.frames.iter().map(|f| f.t_ns).collect();
+    assert!(t.windows(2).all(|w| w[1] > w[0]) && t[0] > 1_000_000_000_000);
+    // the pictures are the same, up to a pixel at a silhouette here and there
+    for (fa, fb) in a.manifest.frames.iter().zip(&b.manifest.frames) {
+        for (x, y) in [(&fa.rgb, &fb.rgb), (&fa.depth, &fb.depth)] {
+            let ia = image::open(alone.join(x.as_ref().unwrap()))
+                .unwrap()
+                .to_rgb16();
+            let ib = image::open(driven.join(y.as_ref().unwrap()))
+                .unwrap()
+                .to_rgb16();
+            let same = ia.pixels().zip(ib.pixels()).filter(|(p, q)| p == q).count();
+            assert!(
+                same as f64 >= 0.995 * ia.len() as f64 / 3.0,
+                "{same} of {}",
+                ia.len() / 3
+            );
+        }
+    }
+}

@@ -16,43 +16,92 @@ pub fn read_pose_file(path: &Path, unit: Unit) -> Result<Vec<Pose<Base, Flange>>
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut poses = Vec::new();
     for (ln, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
+        let at = format!("{} line {}", path.display(), ln + 1);
+        if let Some(p) = parse_pose_line(line, unit, &at).map_err(|m| Error::format(path, m))? {
+            poses.push(p);
         }
-        let v: Vec<f64> = line
-            .split(|c: char| c.is_whitespace() || c == ',')
-            .filter(|t| !t.is_empty())
-            .map(|t| {
-                t.parse::<f64>().map_err(|_| {
-                    Error::format(path, format!("line {}: `{t}` is not a number", ln + 1))
-                })
-            })
-            .collect::<Result<_>>()?;
-        if v.len() != 16 {
-            return Err(Error::format(
-                path,
-                format!(
-                    "line {}: {} numbers, expected 16 (a row-major 4x4)",
-                    ln + 1,
-                    v.len()
-                ),
-            ));
-        }
-        let mut rows = [[0.0; 4]; 4];
-        for (i, x) in v.into_iter().enumerate() {
-            rows[i / 4][i % 4] = x;
-        }
-        for row in rows.iter_mut().take(3) {
-            row[3] *= unit.to_mm();
-        }
-        poses.push(Pose::from_rows(
-            &rows,
-            &format!("{} line {}", path.display(), ln + 1),
-        )?);
     }
     if poses.is_empty() {
         return Err(Error::format(path, "no poses"));
+    }
+    Ok(poses)
+}
+
+/// One line of a pose file: 16 numbers (row-major `T_base_flange`, translation in `unit`)
+/// separated by spaces or commas; `None` for a blank line or a `#` comment. The error message
+/// names `at`.
+pub fn parse_pose_line(
+    line: &str,
+    unit: Unit,
+    at: &str,
+) -> std::result::Result<Option<Pose<Base, Flange>>, String> {
+    let line = line.trim();
+    if line.is_empty() || line.starts_with('#') {
+        return Ok(None);
+    }
+    let v: Vec<f64> = line
+        .split(|c: char| c.is_whitespace() || c == ',')
+        .filter(|t| !t.is_empty())
+        .map(|t| {
+            t.parse::<f64>()
+                .map_err(|_| format!("{at}: `{t}` is not a number"))
+        })
+        .collect::<std::result::Result<_, _>>()?;
+    if v.len() != 16 {
+        return Err(format!(
+            "{at}: {} numbers, expected 16 (a row-major 4x4)",
+            v.len()
+        ));
+    }
+    let mut rows = [[0.0; 4]; 4];
+    for (i, x) in v.into_iter().enumerate() {
+        rows[i / 4][i % 4] = x;
+    }
+    for row in rows.iter_mut().take(3) {
+        row[3] *= unit.to_mm();
+    }
+    Pose::from_rows(&rows, at)
+        .map(Some)
+        .map_err(|e| e.to_string())
+}
+
+/// Poses typed at a prompt, one per image, for a robot guided by hand: the user reads the
+/// flange pose off the controller and types its 16 numbers. A line that does not parse is
+/// explained and asked for again; the input ending early is an error naming the image.
+pub fn read_poses_prompted(
+    images: &[PathBuf],
+    unit: Unit,
+    input: &mut impl std::io::BufRead,
+    prompt: &mut impl std::io::Write,
+) -> Result<Vec<Pose<Base, Flange>>> {
+    let io = |e| Error::io("<prompt>", e);
+    let mut poses = Vec::with_capacity(images.len());
+    for img in images {
+        let name = img.file_name().unwrap_or_default().to_string_lossy();
+        loop {
+            write!(
+                prompt,
+                "T_base_flange for {name} (16 numbers, row-major, translation in {}): ",
+                unit.name()
+            )
+            .and_then(|_| prompt.flush())
+            .map_err(io)?;
+            let mut line = String::new();
+            if input.read_line(&mut line).map_err(io)? == 0 {
+                return Err(Error::invalid(
+                    "typed poses",
+                    format!("the input ended before the pose of {name}"),
+                ));
+            }
+            match parse_pose_line(&line, unit, &name) {
+                Ok(Some(p)) => {
+                    poses.push(p);
+                    break;
+                }
+                Ok(None) => {}
+                Err(m) => writeln!(prompt, "  {m}; type it again").map_err(io)?,
+            }
+        }
     }
     Ok(poses)
 }
@@ -85,7 +134,13 @@ pub fn import(
 ) -> Result<Manifest> {
     intrinsics.validate("camera")?;
     let files = list_images(images)?;
-    let poses = read_pose_file(poses, pose_unit)?;
+    // `-`: typed at the prompt, one per image
+    let poses = if poses.as_os_str() == "-" {
+        let stdin = std::io::stdin();
+        read_poses_prompted(&files, pose_unit, &mut stdin.lock(), &mut std::io::stderr())?
+    } else {
+        read_pose_file(poses, pose_unit)?
+    };
     if files.len() != poses.len() {
         return Err(Error::invalid(
             "capture import",
@@ -128,4 +183,34 @@ pub fn import(
     }
     manifest::write(out, &m, force)?;
     Ok(m)
+}
+
+#[cfg(test)]
+mod prompt_tests {
+    use super::*;
+
+    #[test]
+    fn typed_poses_are_asked_again_when_wrong_and_refused_when_missing() {
+        let images: Vec<PathBuf> = ["a.png", "b.png"].map(PathBuf::from).to_vec();
+        let typed =
+            "1 0 0 0.1 0 1 0 0.2 0 0 1 0.3 0 0 0 1\n1 2 3\n\n1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1\n";
+        let mut out = Vec::new();
+        let poses = read_poses_prompted(&images, Unit::M, &mut typed.as_bytes(), &mut out).unwrap();
+        assert_eq!(poses.len(), 2);
+        // metres → mm
+        let t = poses[0].iso().translation.vector;
+        assert!((t - crate::geometry::Vector3::new(100.0, 200.0, 300.0)).norm() < 1e-9);
+        let said = String::from_utf8(out).unwrap();
+        assert!(said.contains("b.png: 3 numbers, expected 16"), "{said}");
+        assert_eq!(said.matches("T_base_flange for b.png").count(), 3);
+        let e = read_poses_prompted(
+            &images,
+            Unit::Mm,
+            &mut "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n".as_bytes(),
+            &mut Vec::new(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("ended before the pose of b.png"), "{e}");
+    }
 }

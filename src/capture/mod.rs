@@ -10,6 +10,7 @@
 pub mod import;
 pub mod manifest;
 pub mod plan;
+pub mod robot;
 pub mod timing;
 
 pub use manifest::{Capture, Frame, Manifest, Provenance, FORMAT, FORMAT_VERSION};

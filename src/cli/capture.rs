@@ -6,6 +6,8 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 
 use camreg::camera::Intrinsics;
+use camreg::capture::robot::{drive, IgtlRobot, Settle};
+use camreg::capture::timing::PairingOptions;
 use camreg::capture::{import, plan};
 use camreg::geometry::pose::{Cam, Flange};
 use camreg::geometry::{Point3, Pose};
@@ -16,6 +18,7 @@ pub const CAPTURE_EXAMPLE: &str = "Examples:
       --pose-unit m --camera camera.json --out cap
   camreg capture --backend sim --rgbd --position prone --out cap
   camreg capture --backend sim --rgbd --presets presets.json --out cap
+  camreg capture --backend sim --rgbd --presets presets.json --robot 192.168.1.10:49001 --out cap
 
 camera.json: {\"width\", \"height\", \"fx\", \"fy\", \"cx\", \"cy\", \"distortion\": [k1, k2, p1, p2, k3]}.
 Line i of the pose file (16 numbers, row-major T_base_flange) goes with the i-th image by name.
@@ -41,7 +44,8 @@ pub struct CaptureArgs {
     /// Folder of images (.png, .jpg, .bmp), taken in name order (files).
     #[arg(long, required_if_eq("backend", "files"))]
     images: Option<PathBuf>,
-    /// Pose file: one row-major 4x4 T_base_flange per line (files).
+    /// Pose file: one row-major 4x4 T_base_flange per line (files); `-` to type them at a
+    /// prompt, one per image (a robot guided by hand).
     #[arg(long, required_if_eq("backend", "files"))]
     poses: Option<PathBuf>,
     /// Unit of the pose translations.
@@ -56,6 +60,17 @@ pub struct CaptureArgs {
     /// Presets to play (sim; a `camreg presets` file). Without, the sim plans its own.
     #[arg(long, conflicts_with_all = ["images", "poses", "camera"])]
     presets: Option<PathBuf>,
+    /// Drive a robot through the presets over OpenIGTLink (HOST:PORT of its server): goals go
+    /// out as TRANSFORM "Goal", its flange pose streams back as TRANSFORM (--robot-device, mm);
+    /// each station is taken once the pose has settled near the goal (sim; needs --presets).
+    #[arg(long, requires = "presets")]
+    robot: Option<String>,
+    /// Device name of the robot's pose stream.
+    #[arg(long, default_value = "T_base_flange")]
+    robot_device: String,
+    /// Camera-to-robot clock offset (image time minus robot time, ms).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    latency_ms: f64,
     /// Flange poses farther than this from the base origin are not planned (sim, mm).
     #[arg(long, default_value_t = 850.0)]
     reach_mm: f64,
@@ -72,9 +87,30 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
     let (images, poses, camera) = match a.backend {
         Backend::Sim => {
             let p = a.sim.params()?;
-            let poses = match &a.presets {
-                Some(path) => Poses::Play(plan::read(path)?.base_from_flange),
-                None => Poses::Plan {
+            let poses = match (&a.presets, &a.robot) {
+                (Some(path), Some(addr)) => {
+                    let goals = plan::read(path)?.base_from_flange;
+                    let (host, port) = addr
+                        .rsplit_once(':')
+                        .and_then(|(h, p)| Some((h, p.parse::<u16>().ok()?)))
+                        .with_context(|| format!("--robot {addr}: expected HOST:PORT"))?;
+                    let mut robot = IgtlRobot::connect(host, port, &a.robot_device)?;
+                    let pb = camreg::progress::spinner("driving the robot", g.quiet);
+                    let opts = PairingOptions {
+                        latency_ns: (a.latency_ms * 1e6).round() as i64,
+                        ..Default::default()
+                    };
+                    let (stations, warnings) =
+                        drive(&mut robot, &goals, &Settle::default(), &opts)?;
+                    robot.finish()?;
+                    pb.finish_and_clear();
+                    for w in warnings {
+                        tracing::warn!("{w}");
+                    }
+                    Poses::Reported(stations)
+                }
+                (Some(path), None) => Poses::Play(plan::read(path)?.base_from_flange),
+                (None, _) => Poses::Plan {
                     reach_mm: a.reach_mm,
                 },
             };

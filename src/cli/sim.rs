@@ -69,6 +69,11 @@ pub struct SimSceneArgs {
     /// Voxel size of the synthesised CT, mm (seed 002's scans: 0.5,0.5,0.8).
     #[arg(long, value_delimiter = ',', default_values_t = [1.0, 1.0, 1.5])]
     ct_spacing: Vec<f64>,
+    /// Error of each recorded flange pose: sd of its translation (mm) and rotation (degrees).
+    #[arg(long, default_value_t = 0.1)]
+    robot_noise_mm: f64,
+    #[arg(long, default_value_t = 0.02)]
+    robot_noise_deg: f64,
 }
 
 impl SimSceneArgs {
@@ -84,7 +89,17 @@ impl SimSceneArgs {
                 self.ct_spacing
             );
         }
+        for (name, v) in [
+            ("--robot-noise-mm", self.robot_noise_mm),
+            ("--robot-noise-deg", self.robot_noise_deg),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                anyhow::bail!("{name} must be a non-negative number, got {v}");
+            }
+        }
         Ok(RgbdParams {
+            robot_noise_mm: self.robot_noise_mm,
+            robot_noise_deg: self.robot_noise_deg,
             views: self.views,
             width: self.width,
             height: self.height,

@@ -197,6 +197,10 @@ pub enum Poses {
     Plan { reach_mm: f64 },
     /// These commanded flange poses, played in order (a presets file).
     Play(Vec<Pose<Base, Flange>>),
+    /// Flange poses a robot reported at the stations it was driven to (e.g. over OpenIGTLink),
+    /// with their times (ns): the camera is put there and the poses are recorded as reported,
+    /// with no simulated robot error on top.
+    Reported(Vec<crate::capture::timing::TimedPose>),
 }
 
 /// [`simulate_rgbd`] with the robot driven through `poses`.
@@ -256,6 +260,12 @@ pub fn simulate_rgbd_with(
                 return Err(Error::invalid("presets", "no poses to play"));
             }
             list.iter().map(|f| *f * flange_from_cam).collect()
+        }
+        Poses::Reported(list) => {
+            if list.is_empty() {
+                return Err(Error::invalid("robot", "no reported poses"));
+            }
+            list.iter().map(|s| s.pose * flange_from_cam).collect()
         }
     };
     let rays = intr.undistortion_table();
@@ -356,14 +366,19 @@ pub fn simulate_rgbd_with(
             Vector3::new(e[0], e[1], e[2]),
             Vector3::new(e[3], e[4], e[5]),
         );
-        let base_from_flange: Pose<Base, Flange> =
-            Pose::from_iso(base_from_flange.iso() * pose_err);
+        let (base_from_flange, t_ns) = match poses {
+            Poses::Reported(list) => (list[k].pose, list[k].t_ns.max(0) as u64),
+            _ => (
+                Pose::from_iso(base_from_flange.iso() * pose_err),
+                k as u64 * 500_000_000,
+            ),
+        };
         manifest.frames.push(Frame {
             rgb: Some(rn),
             depth: p.depth.then_some(dn),
             depth_unit_mm: p.depth.then_some(DEPTH_UNIT_MM),
             base_from_flange: base_from_flange.to_rows(),
-            t_ns: k as u64 * 500_000_000,
+            t_ns,
         });
     }
     manifest::write(dir, &manifest, force)?;
