@@ -1,6 +1,7 @@
 //! Command-line definitions: each option once, with its help; validated before work starts.
 
 mod align;
+mod bag;
 mod calibrate;
 mod capture;
 mod case;
@@ -81,6 +82,9 @@ pub enum Command {
     /// CT volumes: info, skin surface.
     #[command(subcommand)]
     Ct(ct::CtCommand),
+    /// ROS bag v2.0 recordings (the RealSense .bag container): connections, topics, counts.
+    #[command(subcommand)]
+    Bag(bag::BagCommand),
     /// Point-cloud operations: info, downsample, outliers, normals, plane, sphere, cluster, crop, convert.
     #[command(subcommand)]
     Cloud(cloud::CloudCommand),
@@ -146,6 +150,7 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Cloud(c) => cloud::run(c, &cli.global),
         Command::Calibrate(c) => calibrate::run(c, &cli.global),
         Command::Ct(c) => ct::run(c),
+        Command::Bag(c) => bag::run(c),
         Command::Igtl(c) => igtl::run(c),
         Command::Eval(c) => eval::run(c, &cli.global),
         Command::Position(a) => position::run(a),

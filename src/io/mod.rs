@@ -10,6 +10,7 @@ pub mod obj;
 pub mod pcd;
 pub mod ply;
 pub mod points;
+pub mod rosbag;
 pub mod stl;
 
 use std::fs::File;
