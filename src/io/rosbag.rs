@@ -312,9 +312,204 @@ impl<'a> Ros1<'a> {
     }
 }
 
+/// A decoded `sensor_msgs/Image`: colour as RGB, depth as 16-bit counts.
+#[derive(Debug, Clone)]
+pub enum RosImage {
+    Rgb(image::RgbImage),
+    Depth(image::ImageBuffer<image::Luma<u16>, Vec<u16>>),
+}
+
+/// Decodes a `sensor_msgs/Image` (rgb8, bgr8, rgba8, bgra8, mono8; 16UC1 and mono16 depth, as
+/// RealSense records them); returns its header stamp (ns) too.
+pub fn decode_image(raw: &[u8]) -> Result<(u64, RosImage)> {
+    let mut r = Ros1::new(raw);
+    let (_, stamp, _) = r.header()?;
+    let (height, width) = (r.u32()?, r.u32()?);
+    let encoding = r.string()?;
+    let bad = |m: String| Error::invalid("sensor_msgs/Image", m);
+    let bpp = match encoding.as_str() {
+        "rgb8" | "bgr8" => 3,
+        "rgba8" | "bgra8" => 4,
+        "mono8" => 1,
+        "16UC1" | "mono16" => 2,
+        other => return Err(bad(format!("encoding `{other}` is not supported"))),
+    };
+    let big_endian = r.u8()? != 0;
+    let step = r.u32()? as usize;
+    let data = r.bytes()?;
+    let (w, h) = (width as usize, height as usize);
+    if w == 0 || h == 0 || step < w * bpp || data.len() < step * (h - 1) + w * bpp {
+        return Err(bad(format!(
+            "{width}×{height} {encoding} with step {step} needs more than the {} bytes given",
+            data.len()
+        )));
+    }
+    let px = |x: usize, y: usize| &data[y * step + x * bpp..y * step + (x + 1) * bpp];
+    let img = if bpp == 2 {
+        RosImage::Depth(image::ImageBuffer::from_fn(width, height, |x, y| {
+            let b = px(x as usize, y as usize);
+            let v = if big_endian {
+                u16::from_be_bytes([b[0], b[1]])
+            } else {
+                u16::from_le_bytes([b[0], b[1]])
+            };
+            image::Luma([v])
+        }))
+    } else {
+        let bgr = encoding.starts_with("bgr");
+        RosImage::Rgb(image::RgbImage::from_fn(width, height, |x, y| {
+            let b = px(x as usize, y as usize);
+            image::Rgb(match (bpp, bgr) {
+                (1, _) => [b[0]; 3],
+                (_, true) => [b[2], b[1], b[0]],
+                _ => [b[0], b[1], b[2]],
+            })
+        }))
+    };
+    Ok((stamp, img))
+}
+
+/// Decodes a `sensor_msgs/CameraInfo` into camreg intrinsics (`K` and the plumb-bob
+/// coefficients `k1 k2 p1 p2 k3`; a model without distortion gives zeros). Other models are
+/// refused rather than read wrongly.
+pub fn decode_camera_info(raw: &[u8]) -> Result<crate::camera::Intrinsics> {
+    let mut r = Ros1::new(raw);
+    r.header()?;
+    let (height, width) = (r.u32()?, r.u32()?);
+    let model = r.string()?;
+    let n = r.u32()? as usize;
+    if n > 64 {
+        return Err(Error::invalid(
+            "sensor_msgs/CameraInfo",
+            format!("{n} distortion coefficients"),
+        ));
+    }
+    let d: Vec<f64> = (0..n).map(|_| r.f64()).collect::<Result<_>>()?;
+    let k: Vec<f64> = (0..9).map(|_| r.f64()).collect::<Result<_>>()?;
+    let mut distortion = [0.0; 5];
+    match model.as_str() {
+        "plumb_bob" | "rational_polynomial" if d.len() >= 5 => {
+            // rational_polynomial's k4–k6 are dropped only when they are zero
+            if d[5..].iter().any(|&c| c != 0.0) {
+                return Err(Error::invalid(
+                    "sensor_msgs/CameraInfo",
+                    "rational-polynomial coefficients k4–k6 are not zero: not a Brown–Conrady camera",
+                ));
+            }
+            distortion.copy_from_slice(&d[..5]);
+        }
+        _ if d.iter().all(|&c| c == 0.0) => {}
+        other => {
+            return Err(Error::invalid(
+                "sensor_msgs/CameraInfo",
+                format!(
+                    "distortion model `{other}` with {} coefficients is not supported",
+                    d.len()
+                ),
+            ))
+        }
+    }
+    let intr = crate::camera::Intrinsics {
+        width,
+        height,
+        fx: k[0],
+        fy: k[4],
+        cx: k[2],
+        cy: k[5],
+        distortion,
+    };
+    intr.validate("sensor_msgs/CameraInfo")?;
+    Ok(intr)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn header(out: &mut Vec<u8>, stamp_s: u32) {
+        out.extend_from_slice(&7u32.to_le_bytes());
+        out.extend_from_slice(&stamp_s.to_le_bytes());
+        out.extend_from_slice(&500u32.to_le_bytes());
+        out.extend_from_slice(&5u32.to_le_bytes());
+        out.extend_from_slice(b"color");
+    }
+
+    fn string(out: &mut Vec<u8>, s: &str) {
+        out.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        out.extend_from_slice(s.as_bytes());
+    }
+
+    #[test]
+    fn images_and_camera_info_decode_as_ros_serialises_them() {
+        // a 2×2 bgr8 image with a padded row
+        let mut m = Vec::new();
+        header(&mut m, 12);
+        m.extend_from_slice(&2u32.to_le_bytes()); // height
+        m.extend_from_slice(&2u32.to_le_bytes()); // width
+        string(&mut m, "bgr8");
+        m.push(0);
+        m.extend_from_slice(&8u32.to_le_bytes()); // step: 6 bytes + 2 padding
+        let data = [1, 2, 3, 4, 5, 6, 0, 0, 7, 8, 9, 10, 11, 12, 0, 0];
+        m.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        m.extend_from_slice(&data);
+        let (stamp, img) = decode_image(&m).unwrap();
+        assert_eq!(stamp, 12_000_000_500);
+        let RosImage::Rgb(img) = img else {
+            panic!("colour")
+        };
+        assert_eq!(img.get_pixel(0, 0).0, [3, 2, 1]);
+        assert_eq!(img.get_pixel(1, 1).0, [12, 11, 10]);
+        // 16UC1 depth, little-endian
+        let mut m = Vec::new();
+        header(&mut m, 1);
+        m.extend_from_slice(&1u32.to_le_bytes());
+        m.extend_from_slice(&2u32.to_le_bytes());
+        string(&mut m, "16UC1");
+        m.push(0);
+        m.extend_from_slice(&4u32.to_le_bytes());
+        m.extend_from_slice(&4u32.to_le_bytes());
+        m.extend_from_slice(&[0x10, 0x27, 0xff, 0x00]);
+        let RosImage::Depth(d) = decode_image(&m).unwrap().1 else {
+            panic!("depth")
+        };
+        assert_eq!(
+            (d.get_pixel(0, 0).0[0], d.get_pixel(1, 0).0[0]),
+            (10_000, 255)
+        );
+        // too little data, an unknown encoding
+        let short = &m[..m.len() - 1];
+        assert!(decode_image(short).is_err());
+        let mut odd = Vec::new();
+        header(&mut odd, 1);
+        odd.extend_from_slice(&[1, 0, 0, 0, 1, 0, 0, 0]);
+        string(&mut odd, "yuv422");
+        assert!(decode_image(&odd)
+            .unwrap_err()
+            .to_string()
+            .contains("yuv422"));
+
+        // camera info: plumb_bob
+        let mut c = Vec::new();
+        header(&mut c, 1);
+        c.extend_from_slice(&480u32.to_le_bytes());
+        c.extend_from_slice(&640u32.to_le_bytes());
+        string(&mut c, "plumb_bob");
+        let d = [0.1, -0.05, 0.001, -0.002, 0.01];
+        c.extend_from_slice(&5u32.to_le_bytes());
+        for v in d {
+            c.extend_from_slice(&f64::to_le_bytes(v));
+        }
+        for v in [615.0, 0.0, 320.5, 0.0, 614.0, 240.5, 0.0, 0.0, 1.0] {
+            c.extend_from_slice(&f64::to_le_bytes(v));
+        }
+        let intr = decode_camera_info(&c).unwrap();
+        assert_eq!((intr.width, intr.height), (640, 480));
+        assert_eq!(
+            (intr.fx, intr.fy, intr.cx, intr.cy),
+            (615.0, 614.0, 320.5, 240.5)
+        );
+        assert_eq!(intr.distortion, d);
+    }
 
     #[test]
     fn damaged_bags_are_errors_that_say_where() {
