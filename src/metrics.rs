@@ -73,18 +73,12 @@ pub fn plane_residuals(
     mesh_from_points: &Iso3,
     max_mm: f64,
 ) -> Vec<PlaneResidual> {
-    // in spatial order, each query bounded by its predecessor's face (answers unchanged)
-    let order = crate::cloud::spatial_order(points);
-    order
-        .par_chunks(256)
-        .flat_map_iter(|chunk| {
-            let mut last = None;
-            chunk.iter().filter_map(move |&i| {
-                let tp = mesh_from_points * points[i];
-                let h = mesh.closest_with_hint(&tp, max_mm, last)?;
-                last = Some(h.face);
-                Some((tp, h.normal, h.normal.dot(&(tp - h.point))))
-            })
+    points
+        .par_iter()
+        .filter_map(|p| {
+            let tp = mesh_from_points * p;
+            mesh.closest(&tp, max_mm)
+                .map(|h| (tp, h.normal, h.normal.dot(&(tp - h.point))))
         })
         .collect()
 }

@@ -19,18 +19,10 @@ import time
 import numpy as np
 import open3d as o3d
 
+from score_head_registration import read_targets  # the same CSV reader as the camreg side
+
 reg = o3d.pipelines.registration
 VOXEL = 3.0  # coarse leaf (mm), as camreg's default
-
-
-def read_targets(path):
-    pts = []
-    for line in open(path):
-        line = line.strip()
-        if not line or line.startswith('#') or line.startswith('name'):
-            continue
-        pts.append([float(v) for v in line.split(',')[1:4]])
-    return np.array(pts)
 
 
 def apply(T, p):

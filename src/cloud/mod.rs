@@ -80,6 +80,13 @@ impl PointCloud {
         check_points(&self.points, what, min)
     }
 
+    /// The normals, or an error saying `purpose` needs them.
+    pub fn require_normals(&self, what: &str, purpose: &str) -> Result<&[Vector3]> {
+        self.normals
+            .as_deref()
+            .ok_or_else(|| Error::invalid(what, format!("{purpose} needs normals")))
+    }
+
     /// The sub-cloud at `indices`, attributes carried along.
     pub fn select(&self, indices: &[usize]) -> PointCloud {
         fn pick<T: Clone>(v: &[T], idx: &[usize]) -> Vec<T> {

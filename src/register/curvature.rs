@@ -65,10 +65,7 @@ const MIN_NEIGHBOURS: usize = 5;
 /// neighbours all to one side, leave Euler's equation undetermined.
 pub fn principal_curvatures(cloud: &PointCloud, radius_mm: f64) -> Result<Vec<Option<Curvature>>> {
     cloud.require_points("cloud", MIN_NEIGHBOURS + 1)?;
-    let normals = cloud
-        .normals
-        .as_ref()
-        .ok_or_else(|| Error::invalid("cloud", "curvatures need normals"))?;
+    let normals = cloud.require_normals("cloud", "curvature")?;
     if !(radius_mm.is_finite() && radius_mm > 0.0) {
         return Err(Error::param(
             "radius_mm",

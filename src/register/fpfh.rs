@@ -18,10 +18,7 @@ pub const DIM: usize = 3 * BINS;
 /// `radius_mm`. Points with no neighbour get a zero feature.
 pub fn fpfh(cloud: &PointCloud, radius_mm: f64) -> Result<Vec<[f32; DIM]>> {
     cloud.require_points("cloud", 2)?;
-    let normals = cloud
-        .normals
-        .as_ref()
-        .ok_or_else(|| Error::invalid("cloud", "FPFH needs normals"))?;
+    let normals = cloud.require_normals("cloud", "FPFH")?;
     if !(radius_mm.is_finite() && radius_mm > 0.0) {
         return Err(Error::param(
             "radius_mm",

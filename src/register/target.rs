@@ -29,15 +29,8 @@ pub trait Target: Sync {
     fn describe(&self) -> String;
 }
 
-/// Points per chunk of [`closest_all`]: long enough for the carried hint to pay, short enough
-/// to keep both threads busy.
-const CHAIN: usize = 256;
-
-/// Closest partners of `T · sᵢ` for every source point, in parallel chunks of consecutive
-/// points. A point without a hint of its own (`hints`, see [`Target::closest`]) takes its
-/// predecessor's partner in the chunk: in a spatially coherent order (see
-/// [`crate::cloud::spatial_order`]) that bounds the search tightly from the first query on.
-/// The answers are those of one query at a time; only the work differs.
+/// Closest partners of `T · sᵢ` for every source point, in parallel, each query bounded by its
+/// own hint when it has one (`hints`, see [`Target::closest`]).
 pub fn closest_all(
     target: &dyn Target,
     source: &[Point3],
@@ -47,18 +40,11 @@ pub fn closest_all(
 ) -> Vec<Option<Correspondence>> {
     use rayon::prelude::*;
     source
-        .par_chunks(CHAIN)
+        .par_iter()
         .enumerate()
-        .flat_map_iter(|(k, chunk)| {
-            let mut last = None;
-            chunk.iter().enumerate().map(move |(j, s)| {
-                let own = hints.and_then(|h| super::icp::hint(h[k * CHAIN + j]));
-                let c = target.closest(&(target_from_source * s), max_dist, own.or(last));
-                if let Some(c) = &c {
-                    last = Some(c.index);
-                }
-                c
-            })
+        .map(|(i, s)| {
+            let hint = hints.and_then(|h| super::icp::hint(h[i]));
+            target.closest(&(target_from_source * s), max_dist, hint)
         })
         .collect()
 }
