@@ -517,7 +517,12 @@ fn simulate_then_reconstruct_rgbd() {
     let out2 = dir.path().join("never.ply");
     let o = camreg(&["reconstruct", s(&rgb), "--out", s(&out2)]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("RGB-only"));
+    // an RGB capture goes to multi-view stereo, which needs three views
+    assert!(
+        stderr(&o).contains("2 views, fewer than the 3"),
+        "{}",
+        stderr(&o)
+    );
     assert!(!out2.exists());
 }
 

@@ -7,9 +7,14 @@
 //! depth/000.png   16-bit depth, `depth_unit_mm` per count, 0 = no measurement (RGB-D only)
 //! ```
 
+pub mod align;
+pub mod bag;
 pub mod import;
 pub mod manifest;
+pub mod middlebury;
 pub mod plan;
+#[cfg(feature = "realsense")]
+pub mod realsense;
 pub mod robot;
 pub mod timing;
 

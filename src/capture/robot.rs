@@ -84,13 +84,34 @@ impl IgtlRobot {
         let deadline = Instant::now() + settle.timeout;
         let mut recent: Vec<TimedPose> = Vec::new();
         loop {
+            let sample = self.next_sample(station, deadline, "settle at the goal")?;
+            recent.push(sample);
+            if recent.len() > settle.samples {
+                recent.remove(0);
+            }
+            let still = recent.len() == settle.samples
+                && recent.windows(2).all(|w| {
+                    let d = w[0].pose.inverse() * w[1].pose;
+                    d.iso().translation.vector.norm() <= settle.still_mm
+                        && d.iso().rotation.angle().to_degrees() <= settle.still_deg
+                });
+            let off = goal.inverse() * sample.pose;
+            let arrived = off.iso().translation.vector.norm() <= settle.arrive_mm
+                && off.iso().rotation.angle().to_degrees() <= settle.arrive_deg;
+            if still && arrived {
+                return Ok(recent);
+            }
+        }
+    }
+
+    /// The next pose sample of the robot's stream (recorded in `samples`), waiting until
+    /// `deadline`; `doing` says what was awaited in the timeout error.
+    fn next_sample(&mut self, station: usize, deadline: Instant, doing: &str) -> Result<TimedPose> {
+        loop {
             if Instant::now() > deadline {
                 return Err(Error::invalid(
                     format!("preset {station}"),
-                    format!(
-                        "the robot did not settle at the goal within {:.0} s",
-                        settle.timeout.as_secs_f64()
-                    ),
+                    format!("the robot did not {doing} in time"),
                 ));
             }
             let m = match read_message(&mut self.stream, 1 << 20) {
@@ -125,23 +146,17 @@ impl IgtlRobot {
             }
             let sample = TimedPose { t_ns, pose };
             self.samples.push(sample);
-            recent.push(sample);
-            if recent.len() > settle.samples {
-                recent.remove(0);
-            }
-            let still = recent.len() == settle.samples
-                && recent.windows(2).all(|w| {
-                    let d = w[0].pose.inverse() * w[1].pose;
-                    d.iso().translation.vector.norm() <= settle.still_mm
-                        && d.iso().rotation.angle().to_degrees() <= settle.still_deg
-                });
-            let off = goal.inverse() * pose;
-            let arrived = off.iso().translation.vector.norm() <= settle.arrive_mm
-                && off.iso().rotation.angle().to_degrees() <= settle.arrive_deg;
-            if still && arrived {
-                return Ok(recent);
-            }
+            return Ok(sample);
         }
+    }
+
+    /// Reads the pose stream until a sample at or after robot time `t_ns`.
+    pub fn read_until(&mut self, station: usize, t_ns: i64, timeout: Duration) -> Result<()> {
+        let deadline = Instant::now() + timeout;
+        while self.samples.last().is_none_or(|s| s.t_ns < t_ns) {
+            self.next_sample(station, deadline, "stream poses past the image time")?;
+        }
+        Ok(())
     }
 
     /// Tells the robot the run is over.
@@ -186,4 +201,113 @@ pub fn drive(
         });
     }
     Ok((stations, warnings))
+}
+
+/// Per station, the paired pose with what the camera took; and the motion warnings.
+pub type Shots<S> = (Vec<(TimedPose, S)>, Vec<String>);
+
+/// Drives the robot through `goals` with a real camera: at each station, once the pose has
+/// settled, `shoot(station)` takes the picture and returns its time (camera clock, ns, start of
+/// exposure) with what it took; the robot's stream is read past the exposure and the picture is
+/// paired with the pose at its mid-exposure (`timing::pair`, latency and motion included).
+pub fn drive_with_camera<S>(
+    robot: &mut IgtlRobot,
+    goals: &[Pose<Base, Flange>],
+    settle: &Settle,
+    opts: &PairingOptions,
+    mut shoot: impl FnMut(usize) -> Result<(i64, S)>,
+) -> Result<Shots<S>> {
+    let mut out = Vec::with_capacity(goals.len());
+    let mut warnings = Vec::new();
+    for (i, g) in goals.iter().enumerate() {
+        robot.move_to(i, g, settle)?;
+        let (t_image, shot) = shoot(i)?;
+        robot.read_until(
+            i,
+            t_image - opts.latency_ns + opts.exposure_ns,
+            settle.timeout,
+        )?;
+        let (p, w) = pair(&[t_image], &robot.samples, opts)
+            .map_err(|e| Error::invalid(format!("preset {i}"), e.to_string()))?;
+        warnings.extend(w.into_iter().map(|w| format!("preset {i}: {w}")));
+        out.push((
+            TimedPose {
+                t_ns: t_image,
+                pose: p[0].pose,
+            },
+            shot,
+        ));
+    }
+    Ok((out, warnings))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::igtl::Timestamp;
+    use std::net::TcpListener;
+
+    /// A robot on loopback that goes to each goal at once and streams its pose every 5 ms.
+    fn fake_robot() -> (u16, std::thread::JoinHandle<()>) {
+        let l = TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = l.local_addr().unwrap().port();
+        let h = std::thread::spawn(move || {
+            let (mut s, _) = l.accept().unwrap();
+            s.set_read_timeout(Some(Duration::from_millis(5))).unwrap();
+            let mut at = [
+                [1.0, 0.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ];
+            loop {
+                match read_message(&mut s, 1 << 20) {
+                    Ok(Some(m)) if m.device == GOAL_DEVICE => match m.body.matrix() {
+                        Some(g) => at = g,
+                        None => return, // DONE
+                    },
+                    Ok(None) => return,
+                    _ => {}
+                }
+                let mut msg = Message::new("T_base_flange", Body::transform(&at));
+                msg.timestamp = Timestamp::now();
+                if send(&mut s, &msg).is_err() {
+                    return;
+                }
+            }
+        });
+        (port, h)
+    }
+
+    #[test]
+    fn a_camera_shot_at_each_station_gets_the_station_pose() {
+        let (port, h) = fake_robot();
+        let mut robot = IgtlRobot::connect("127.0.0.1", port, "T_base_flange").unwrap();
+        let goals: Vec<Pose<Base, Flange>> = (0..3)
+            .map(|k| {
+                Pose::from_iso(crate::geometry::Iso3::translation(
+                    100.0 * k as f64,
+                    20.0,
+                    400.0,
+                ))
+            })
+            .collect();
+        let (shots, warnings) = drive_with_camera(
+            &mut robot,
+            &goals,
+            &Settle::default(),
+            &PairingOptions::default(),
+            |i| Ok(((Timestamp::now().as_secs_f64() * 1e9) as i64, i)),
+        )
+        .unwrap();
+        robot.finish().unwrap();
+        h.join().unwrap();
+        assert!(warnings.is_empty(), "{warnings:?}");
+        for (k, (station, shot)) in shots.iter().enumerate() {
+            assert_eq!(*shot, k);
+            let d = goals[k].inverse() * station.pose;
+            // float32 on the wire
+            assert!(d.iso().translation.vector.norm() < 1e-4, "station {k}");
+        }
+    }
 }

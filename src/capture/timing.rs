@@ -140,6 +140,108 @@ pub fn pair(
     Ok((out, warnings))
 }
 
+/// The largest deviation (mm, degrees) of the flange over robot time `[t0, t1]` from its pose at
+/// `t0`: every sample inside and the interpolated end points. `None` when the window leaves the
+/// span of the samples.
+pub fn motion_within(poses: &[TimedPose], t0: i64, t1: i64) -> Option<(f64, f64)> {
+    let p0 = pose_at(poses, t0)?;
+    let p1 = pose_at(poses, t1)?;
+    let (a, b) = (
+        poses.partition_point(|p| p.t_ns < t0),
+        poses.partition_point(|p| p.t_ns <= t1),
+    );
+    let inv = p0.inverse();
+    let worst = poses[a..b]
+        .iter()
+        .map(|p| p.pose)
+        .chain([p1])
+        .map(|p| {
+            let d = inv * p;
+            (
+                d.iso().translation.vector.norm(),
+                d.iso().rotation.angle().to_degrees(),
+            )
+        })
+        .fold((0.0f64, 0.0f64), |(m, r), (dm, dr)| (m.max(dm), r.max(dr)));
+    Some(worst)
+}
+
+/// Reads a timed pose log of `T_base_flange` samples, sorted by time: either what `camreg igtl
+/// listen` writes (`.jsonl`: TRANSFORM messages of `device`, `timestamp` in seconds, `matrix`
+/// row-major), or text lines of a time in seconds and 16 numbers of a row-major 4×4. Translations
+/// are in `unit`; errors name the line.
+pub fn read_pose_log(
+    path: &std::path::Path,
+    unit: crate::io::Unit,
+    device: &str,
+) -> Result<Vec<TimedPose>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let jsonl = path.extension().is_some_and(|e| e == "jsonl");
+    let mut out = Vec::new();
+    let mut devices = std::collections::BTreeSet::new();
+    for (ln, line) in text.lines().enumerate() {
+        let at = format!("{} line {}", path.display(), ln + 1);
+        let bad = |m: String| Error::format(path, format!("line {}: {m}", ln + 1));
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let (t_s, rows) = if jsonl {
+            let v: serde_json::Value =
+                serde_json::from_str(line).map_err(|e| bad(format!("not JSON: {e}")))?;
+            let dev = v["device"].as_str().unwrap_or_default();
+            devices.insert(dev.to_string());
+            if v["type"] != "TRANSFORM" || dev != device {
+                continue;
+            }
+            let t = v["timestamp"]
+                .as_f64()
+                .ok_or_else(|| bad("no numeric `timestamp`".into()))?;
+            let m: [[f64; 4]; 4] = serde_json::from_value(v["matrix"].clone())
+                .map_err(|e| bad(format!("`matrix` is not a 4x4: {e}")))?;
+            (t, m)
+        } else {
+            let (t, rest) = line
+                .split_once(|c: char| c.is_whitespace() || c == ',')
+                .ok_or_else(|| bad("expected a time and 16 numbers".into()))?;
+            let t: f64 = t
+                .parse()
+                .map_err(|_| bad(format!("time `{t}` is not a number of seconds")))?;
+            let p = super::import::parse_pose_line(rest, crate::io::Unit::Mm, &at)
+                .map_err(bad)?
+                .ok_or_else(|| bad("a time without a pose".into()))?;
+            (t, p.to_rows())
+        };
+        if !t_s.is_finite() || t_s < 0.0 {
+            return Err(bad(format!("time {t_s} s")));
+        }
+        let mut rows = rows;
+        for row in rows.iter_mut().take(3) {
+            row[3] *= unit.to_mm();
+        }
+        out.push(TimedPose {
+            t_ns: (t_s * 1e9).round() as i64,
+            pose: Pose::from_rows(&rows, &at)?,
+        });
+    }
+    if out.is_empty() {
+        let seen = if jsonl && !devices.is_empty() {
+            format!(
+                "; devices in the log: {}",
+                devices.into_iter().collect::<Vec<_>>().join(", ")
+            )
+        } else {
+            String::new()
+        };
+        return Err(Error::format(
+            path,
+            format!("no poses of device `{device}`{seen}"),
+        ));
+    }
+    out.sort_by_key(|p| p.t_ns);
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,6 +252,57 @@ mod tests {
             Vector3::new(x, 0.0, 500.0).into(),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), deg.to_radians()),
         ))
+    }
+
+    #[test]
+    fn pose_logs_read_from_listen_output_and_text() {
+        let dir = tempfile::tempdir().unwrap();
+        let j = dir.path().join("poses.jsonl");
+        std::fs::write(
+            &j,
+            concat!(
+                r#"{"type":"TRANSFORM","device":"T_base_flange","timestamp":2.5,"matrix":[[1,0,0,0.1],[0,1,0,0],[0,0,1,0.5],[0,0,0,1]]}"#,
+                "\n",
+                r#"{"type":"STRING","device":"note","timestamp":2.0,"string":"hi"}"#,
+                "\n",
+                r#"{"type":"TRANSFORM","device":"T_base_flange","timestamp":1.25,"matrix":[[1,0,0,0],[0,1,0,0],[0,0,1,0.5],[0,0,0,1]]}"#,
+                "\n"
+            ),
+        )
+        .unwrap();
+        let p = read_pose_log(&j, crate::io::Unit::M, "T_base_flange").unwrap();
+        assert_eq!(p.len(), 2);
+        assert_eq!((p[0].t_ns, p[1].t_ns), (1_250_000_000, 2_500_000_000));
+        assert!((p[1].pose.iso().translation.vector.x - 100.0).abs() < 1e-9);
+        let e = read_pose_log(&j, crate::io::Unit::M, "Flange")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("devices in the log: T_base_flange, note"), "{e}");
+        let t = dir.path().join("poses.txt");
+        std::fs::write(
+            &t,
+            "# t  T\n0.5 1 0 0 3 0 1 0 0 0 0 1 0 0 0 0 1\n0.5 1 0 0\n",
+        )
+        .unwrap();
+        let e = read_pose_log(&t, crate::io::Unit::Mm, "x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 3"), "{e}");
+    }
+
+    #[test]
+    fn motion_within_a_window() {
+        let ms = 1_000_000i64;
+        let poses: Vec<TimedPose> = (0..10)
+            .map(|k| TimedPose {
+                t_ns: 100 * ms * k,
+                pose: pose(if k < 5 { 0.0 } else { (k - 4) as f64 }, 0.0),
+            })
+            .collect();
+        assert_eq!(motion_within(&poses, 0, 400 * ms), Some((0.0, 0.0)));
+        let (mm, _) = motion_within(&poses, 300 * ms, 700 * ms).unwrap();
+        assert!((mm - 3.0).abs() < 1e-12, "{mm}");
+        assert_eq!(motion_within(&poses, 800 * ms, 1000 * ms), None);
     }
 
     #[test]

@@ -19,6 +19,10 @@ pub const CAPTURE_EXAMPLE: &str = "Examples:
   camreg capture --backend sim --rgbd --position prone --out cap
   camreg capture --backend sim --rgbd --presets presets.json --out cap
   camreg capture --backend sim --rgbd --presets presets.json --robot 192.168.1.10:49001 --out cap
+  camreg capture --backend middlebury --par templeSparseRing/templeSR_par.txt --out temple
+  camreg igtl listen --port 18944 --out poses.jsonl &   # the robot's pose stream, while
+  rs-record -f rec.bag                                  # the RealSense records
+  camreg capture --backend bag --bag rec.bag --poses poses.jsonl --hand-eye he.json --out cap
 
 camera.json: {\"width\", \"height\", \"fx\", \"fy\", \"cx\", \"cy\", \"distortion\": [k1, k2, p1, p2, k3]}.
 Line i of the pose file (16 numbers, row-major T_base_flange) goes with the i-th image by name.
@@ -27,6 +31,11 @@ Line i of the pose file (16 numbers, row-major T_base_flange) goes with the i-th
 (a `camreg presets` file; the camera rides on the simulator's true hand-eye), or without it
 through presets it plans around the simulated head with the hand-eye the robot side believes
 (kept as presets.json in the capture). It writes what `camreg simulate` writes, truth included.
+
+--backend bag reads colour, depth and camera info from a ROS bag (the RealSense recorder's
+topics or realsense-ros's; depth from its own imager is aligned to colour with the recorded
+extrinsics) and keeps one frame per robot station: frames taken while the flange moved (within
+200 ms of mid-exposure, by the pose log, after --latency-ms) are dropped.
 Live robots and cameras come as features.";
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -35,6 +44,13 @@ enum Backend {
     Files,
     /// The simulator, driven through presets.
     Sim,
+    /// A ROS bag recording (RealSense SDK recorder or realsense-ros layout) with a timed pose
+    /// log or a pose topic.
+    Bag,
+    /// A live Intel RealSense (feature `realsense`) on a robot driven through --presets.
+    Realsense,
+    /// A Middlebury multi-view stereo set (`*_par.txt`, metres) as an RGB capture (mm).
+    Middlebury,
 }
 
 #[derive(Debug, Args)]
@@ -45,12 +61,40 @@ pub struct CaptureArgs {
     #[arg(long, required_if_eq("backend", "files"))]
     images: Option<PathBuf>,
     /// Pose file: one row-major 4x4 T_base_flange per line (files); `-` to type them at a
-    /// prompt, one per image (a robot guided by hand).
+    /// prompt, one per image (a robot guided by hand). With --backend bag: a timed pose log,
+    /// what `camreg igtl listen` wrote (.jsonl) or lines of seconds and 16 numbers.
     #[arg(long, required_if_eq("backend", "files"))]
     poses: Option<PathBuf>,
-    /// Unit of the pose translations.
-    #[arg(long, value_enum, default_value = "mm")]
-    pose_unit: Unit,
+    /// Unit of the pose translations [default: mm; m for --pose-topic].
+    #[arg(long, value_enum)]
+    pose_unit: Option<Unit>,
+    /// The Middlebury camera file, `NAME_par.txt` beside its images (middlebury).
+    #[arg(long, required_if_eq("backend", "middlebury"))]
+    par: Option<PathBuf>,
+    /// The ROS bag recording (bag).
+    #[arg(long, required_if_eq("backend", "bag"))]
+    bag: Option<PathBuf>,
+    /// Flange poses from this geometry_msgs/PoseStamped or TransformStamped topic of the bag
+    /// (T_base_flange) instead of --poses.
+    #[arg(long, conflicts_with = "poses")]
+    pose_topic: Option<String>,
+    /// Colour and depth image topics of the bag (found by name when not given).
+    #[arg(long)]
+    color_topic: Option<String>,
+    #[arg(long)]
+    depth_topic: Option<String>,
+    /// Millimetres per depth count (bag; default: the recorded `Depth Units` option, else 1).
+    #[arg(long)]
+    depth_unit_mm: Option<f64>,
+    /// Keep every frame taken while the robot stood still, not one per station (bag).
+    #[arg(long)]
+    all_frames: bool,
+    /// RealSense to use (realsense; the only one connected when not given).
+    #[arg(long)]
+    serial: Option<String>,
+    /// RealSense colour and depth stream, WIDTHxHEIGHT@FPS (realsense).
+    #[arg(long, default_value = "1280x720@30")]
+    stream: String,
     /// Camera intrinsics (JSON; files).
     #[arg(long, required_if_eq("backend", "files"))]
     camera: Option<PathBuf>,
@@ -116,6 +160,21 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
             };
             return super::sim::run_simulation(&a.out, &p, &poses, a.force, g);
         }
+        Backend::Bag => return capture_bag(a, g),
+        Backend::Realsense => return capture_realsense(a, g),
+        Backend::Middlebury => {
+            let par = a.par.as_ref().expect("clap requires it");
+            let m = camreg::capture::middlebury::import_par(par, &a.out, a.force)?;
+            println!(
+                "capture {}: {} calibrated RGB views of {}×{} from {}",
+                a.out.display(),
+                m.frames.len(),
+                m.intrinsics.width,
+                m.intrinsics.height,
+                par.display()
+            );
+            return Ok(0);
+        }
         Backend::Files => (
             a.images.expect("clap requires it"),
             a.poses.expect("clap requires it"),
@@ -126,25 +185,185 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         .with_context(|| format!("reading {}", camera.display()))?;
     let intr: Intrinsics = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a camera file", camera.display()))?;
-    let x = a
-        .hand_eye
-        .as_ref()
-        .map(|p| {
-            json::read_transform(p, "T_flange_cam")
-                .map(|iso| Pose::<Flange, Cam>::from_iso(iso).to_rows())
-        })
-        .transpose()?;
-    let m = import::import(&images, &poses, a.pose_unit, intr, x, &a.out, a.force)?;
+    let x = hand_eye_rows(a.hand_eye.as_ref())?;
+    let unit = a.pose_unit.unwrap_or(Unit::Mm);
+    let m = import::import(&images, &poses, unit, intr, x, &a.out, a.force)?;
     println!(
         "capture {}: {} frames, poses taken as {}{}",
         a.out.display(),
         m.frames.len(),
-        a.pose_unit.name(),
+        unit.name(),
         if x.is_some() {
             ", with T_flange_cam"
         } else {
             ", no hand-eye yet"
         }
+    );
+    Ok(0)
+}
+
+fn hand_eye_rows(path: Option<&PathBuf>) -> Result<Option<[[f64; 4]; 4]>> {
+    Ok(path
+        .map(|p| {
+            json::read_transform(p, "T_flange_cam")
+                .map(|iso| Pose::<Flange, Cam>::from_iso(iso).to_rows())
+        })
+        .transpose()?)
+}
+
+fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
+    use camreg::capture::bag::{import_bag, BagOptions, PoseSource};
+    let bag = a.bag.as_ref().expect("clap requires it");
+    let poses = match (&a.poses, &a.pose_topic) {
+        (Some(log), None) => PoseSource::Log(camreg::capture::timing::read_pose_log(
+            log,
+            a.pose_unit.unwrap_or(Unit::Mm),
+            &a.robot_device,
+        )?),
+        (None, Some(topic)) => PoseSource::Topic {
+            topic: topic.clone(),
+            to_mm: a.pose_unit.unwrap_or(Unit::M).to_mm(),
+        },
+        _ => anyhow::bail!(
+            "--backend bag needs the flange poses: --poses LOG (a timed pose log) or --pose-topic TOPIC"
+        ),
+    };
+    if let Some(u) = a.depth_unit_mm {
+        if !(u.is_finite() && u > 0.0) {
+            anyhow::bail!("--depth-unit-mm must be positive, got {u}");
+        }
+    }
+    let opts = BagOptions {
+        color_topic: a.color_topic.clone(),
+        depth_topic: a.depth_topic.clone(),
+        depth_unit_mm: a.depth_unit_mm,
+        all_frames: a.all_frames,
+        pairing: PairingOptions {
+            latency_ns: (a.latency_ms * 1e6).round() as i64,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let x = hand_eye_rows(a.hand_eye.as_ref())?;
+    let (m, summary) = import_bag(bag, &poses, &opts, x, &a.out, a.force, g.quiet)?;
+    tracing::info!("bag import: {}", serde_json::to_string(&summary)?);
+    println!(
+        "capture {}: {} frames ({} stations) of {} on {}{}; dropped {} while the robot moved, {} \
+         without a robot pose, {} without depth{}",
+        a.out.display(),
+        m.frames.len(),
+        summary.stations,
+        summary.color_frames,
+        summary.color_topic,
+        summary
+            .depth_topic
+            .as_ref()
+            .map(|d| format!(
+                " with depth {d}{}",
+                if summary.depth_aligned_here {
+                    " (aligned to colour here)"
+                } else {
+                    ""
+                }
+            ))
+            .unwrap_or_default(),
+        summary.skipped_moving,
+        summary.skipped_no_pose,
+        summary.skipped_no_depth,
+        if x.is_some() {
+            ", with T_flange_cam"
+        } else {
+            ", no hand-eye yet"
+        }
+    );
+    Ok(0)
+}
+
+#[cfg(not(feature = "realsense"))]
+fn capture_realsense(_: CaptureArgs, _: &super::Global) -> Result<i32> {
+    anyhow::bail!(
+        "this camreg was built without the `realsense` feature: rebuild with `cargo build \
+         --release --features realsense` (needs Intel's librealsense2 >= 2.54; see the README)"
+    )
+}
+
+#[cfg(feature = "realsense")]
+fn capture_realsense(a: CaptureArgs, g: &super::Global) -> Result<i32> {
+    use camreg::capture::realsense::RealSense;
+    use camreg::capture::robot::drive_with_camera;
+    use camreg::capture::{manifest, Frame, Manifest, Provenance};
+    let (Some(presets), Some(addr)) = (&a.presets, &a.robot) else {
+        anyhow::bail!(
+            "--backend realsense drives a robot: give --presets FILE and --robot HOST:PORT"
+        );
+    };
+    let goals = plan::read(presets)?.base_from_flange;
+    let (w, rest) = a.stream.split_once('x').unwrap_or(("", ""));
+    let (h, fps) = rest.split_once('@').unwrap_or(("", ""));
+    let (Ok(w), Ok(h), Ok(fps)) = (w.parse::<usize>(), h.parse::<usize>(), fps.parse::<usize>())
+    else {
+        anyhow::bail!(
+            "--stream {}: expected WIDTHxHEIGHT@FPS, e.g. 1280x720@30",
+            a.stream
+        );
+    };
+    camreg::io::check_output(&a.out.join("manifest.json"), a.force)?;
+    let x = hand_eye_rows(a.hand_eye.as_ref())?;
+    let mut camera = RealSense::open(a.serial.as_deref(), w, h, fps)?;
+    let (host, port) = addr
+        .rsplit_once(':')
+        .and_then(|(h, p)| Some((h, p.parse::<u16>().ok()?)))
+        .with_context(|| format!("--robot {addr}: expected HOST:PORT"))?;
+    let mut robot = IgtlRobot::connect(host, port, &a.robot_device)?;
+    for sub in ["rgb", "depth"] {
+        std::fs::create_dir_all(a.out.join(sub))?;
+    }
+    let opts = PairingOptions {
+        latency_ns: (a.latency_ms * 1e6).round() as i64,
+        ..Default::default()
+    };
+    let pb = camreg::progress::bar(goals.len() as u64, "stations", g.quiet);
+    let (out, force) = (a.out.clone(), a.force);
+    let (shots, warnings) =
+        drive_with_camera(&mut robot, &goals, &Settle::default(), &opts, |i| {
+            // a few frames for auto-exposure after the move
+            let shot = camera.grab(5)?;
+            let (rn, dn) = (format!("rgb/{i:03}.png"), format!("depth/{i:03}.png"));
+            camreg::io::save_png(&out.join(&rn), |p| shot.rgb.save(p), force)?;
+            camreg::io::save_png(&out.join(&dn), |p| shot.depth.save(p), force)?;
+            pb.inc(1);
+            Ok((shot.t_ns, (rn, dn, camera.depth_unit_mm)))
+        })?;
+    robot.finish()?;
+    pb.finish_and_clear();
+    for w in &warnings {
+        tracing::warn!("{w}");
+    }
+    let mut m = Manifest::new(
+        camera.intrinsics,
+        Provenance {
+            source: format!("realsense {} {}", camera.device.name, camera.device.serial),
+            created_by: format!("camreg {}", env!("CARGO_PKG_VERSION")),
+            seed: None,
+            notes: format!("firmware {}, robot {addr}", camera.device.firmware),
+        },
+    );
+    m.flange_from_cam = x;
+    for (station, (rn, dn, unit)) in shots {
+        m.frames.push(Frame {
+            rgb: Some(rn),
+            depth: Some(dn),
+            depth_unit_mm: Some(unit),
+            base_from_flange: station.pose.to_rows(),
+            t_ns: station.t_ns.max(0) as u64,
+        });
+    }
+    manifest::write(&a.out, &m, a.force)?;
+    println!(
+        "capture {}: {} RGB-D frames from {}",
+        a.out.display(),
+        m.frames.len(),
+        camera.device.name
     );
     Ok(0)
 }

@@ -58,7 +58,7 @@ pub enum Command {
     Register(register::RegisterArgs),
     /// Make a capture folder: import images with robot poses, or drive the simulator through presets.
     #[command(after_help = capture::CAPTURE_EXAMPLE)]
-    Capture(capture::CaptureArgs),
+    Capture(Box<capture::CaptureArgs>),
     /// Plan capture poses on two arcs around the head (a presets file the robot side can play).
     Presets(capture::PresetsArgs),
     /// Simulate a capture of a head whose truth is known (RGB or RGB-D).
@@ -157,7 +157,7 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),
         Command::Register(a) => register::run(a, &cli.global),
-        Command::Capture(a) => capture::capture(a, &cli.global),
+        Command::Capture(a) => capture::capture(*a, &cli.global),
         Command::Presets(a) => capture::presets(a),
         Command::Simulate(a) => sim::simulate(a, &cli.global),
         Command::Reconstruct(a) => sim::reconstruct(a, &cli.global),

@@ -164,6 +164,85 @@ pub fn run_simulation(
     Ok(0)
 }
 
+/// Multi-view stereo of an RGB capture.
+fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result<i32> {
+    use camreg::reconstruct::mvs::{reconstruct, MvsParams};
+    if let Some(s) = &a.stats {
+        io::check_output(s, a.force)?;
+    }
+    let p = MvsParams {
+        level: a.level,
+        cell: a.csize,
+        threshold: a.threshold,
+        window: a.wsize,
+        min_images: a.min_images,
+        ..Default::default()
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads)
+        .build()
+        .context("starting the worker threads")?;
+    let t = Instant::now();
+    let pb = camreg::progress::spinner("multi-view stereo", g.quiet);
+    let (cloud, stats) = pool.install(|| reconstruct(capture, &p))?;
+    pb.finish_and_clear();
+    let secs = t.elapsed().as_secs_f64();
+    if cloud.is_empty() {
+        anyhow::bail!(
+            "{}: multi-view stereo found no photo-consistent patch ({} features, {} seeds): \
+             check the poses, the hand-eye calibration and the texture",
+            a.capture.display(),
+            stats.features,
+            stats.seeds
+        );
+    }
+    io::write_cloud(
+        &a.out,
+        &cloud,
+        io::WriteOptions {
+            ascii: false,
+            force: a.force,
+        },
+    )?;
+    if let Some(s) = &a.stats {
+        io::json::write_json(
+            s,
+            &serde_json::json!({"params": p, "stats": stats}),
+            a.force,
+        )?;
+    }
+    for &v in &stats.suspect_views {
+        tracing::warn!(
+            "view {v}: only {:.0} % of the patches it should see are photo-consistent in it \
+             (median {:.0} %): its pose or image is suspect",
+            100.0 * stats.view_consistency[v],
+            100.0 * {
+                let mut c = stats.view_consistency.clone();
+                c.sort_by(f64::total_cmp);
+                c[c.len() / 2]
+            }
+        );
+    }
+    println!(
+        "stereo of {} views at level {}: {} features, {} seeds, patches per round {:?} → {:?}, \
+         {} points in {secs:.2} s: {}{}",
+        stats.views,
+        p.level,
+        stats.features,
+        stats.seeds,
+        stats.expanded,
+        stats.filtered,
+        cloud.len(),
+        a.out.display(),
+        if stats.suspect_views.is_empty() {
+            String::new()
+        } else {
+            format!("; suspect views {:?}", stats.suspect_views)
+        }
+    );
+    Ok(0)
+}
+
 #[derive(Debug, Args)]
 pub struct ReconstructArgs {
     /// Capture folder (with manifest.json).
@@ -171,9 +250,31 @@ pub struct ReconstructArgs {
     /// Output cloud (.ply or .pcd), base frame, mm, with colours and normals.
     #[arg(long, short)]
     out: PathBuf,
-    /// Leaf size of the fused cloud (mm).
+    /// Leaf size of the fused cloud (mm; RGB-D).
     #[arg(long, default_value_t = 1.0)]
     voxel_mm: f64,
+    /// Multi-view stereo (RGB captures), PMVS's knobs: pyramid level (0 full, 1 half, …).
+    #[arg(long, default_value_t = 1)]
+    level: u32,
+    /// Threads (0: all cores). The output is the same for any number.
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Cell size in pixels at the level (PMVS `csize`).
+    #[arg(long, default_value_t = 2)]
+    csize: usize,
+    /// Smallest NCC for a view to see a patch (PMVS `threshold`).
+    #[arg(long, default_value_t = 0.7)]
+    threshold: f64,
+    /// Patch grid samples per side (PMVS `wsize`).
+    #[arg(long, default_value_t = 7)]
+    wsize: usize,
+    /// Views that must see a patch (PMVS `minImageNum`).
+    #[arg(long, default_value_t = 3)]
+    min_images: usize,
+    /// Write the stereo's statistics (patches per round, seconds per stage, per-view
+    /// consistency) as JSON.
+    #[arg(long)]
+    stats: Option<PathBuf>,
     #[arg(long)]
     force: bool,
 }
@@ -184,10 +285,7 @@ pub fn reconstruct(a: ReconstructArgs, g: &Global) -> Result<i32> {
     let capture = Capture::open(&a.capture)
         .with_context(|| format!("opening capture {}", a.capture.display()))?;
     if !capture.manifest.is_rgbd() {
-        anyhow::bail!(
-            "{}: an RGB-only capture; multi-view stereo (PMVS) for RGB captures is not in this build yet — capture with depth (--rgbd) or wait for the MVS stage",
-            a.capture.display()
-        );
+        return reconstruct_rgb(&a, &capture, g);
     }
     let t = Instant::now();
     let pb = camreg::progress::spinner("fusing depth", g.quiet);

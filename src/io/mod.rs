@@ -193,6 +193,18 @@ pub fn write_mesh(path: &Path, mesh: &TriangleMesh, opts: WriteOptions) -> Resul
     }
 }
 
+/// Saves an image atomically (temporary name, then rename), refusing to replace one unless `force`.
+pub fn save_png(
+    path: &Path,
+    save: impl FnOnce(&Path) -> image::ImageResult<()>,
+    force: bool,
+) -> Result<()> {
+    check_output(path, force)?;
+    let tmp = path.with_extension("tmp.png");
+    save(&tmp).map_err(|e| Error::io(&tmp, std::io::Error::other(e.to_string())))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
 /// Refuses to replace an existing `path` unless `force`.
 pub fn check_output(path: &Path, force: bool) -> Result<()> {
     if !force && path.exists() {

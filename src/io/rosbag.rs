@@ -91,6 +91,40 @@ fn field_str(f: &Fields, name: &str) -> String {
         .unwrap_or_default()
 }
 
+/// The next top-level record of the file at `offset`: `None` at the end. Lengths are checked
+/// against what is left of the file before anything is allocated.
+fn next_record(
+    path: &Path,
+    r: &mut impl Read,
+    offset: u64,
+    file_len: u64,
+) -> Result<Option<(Fields, Vec<u8>)>> {
+    let left = file_len.saturating_sub(offset);
+    if left == 0 {
+        return Ok(None);
+    }
+    let mut take = |n: u64, left: &mut u64| -> Result<Vec<u8>> {
+        if n > *left {
+            return Err(bad(path, offset, "a record runs past the end"));
+        }
+        *left -= n;
+        let mut v = vec![0; n as usize];
+        r.read_exact(&mut v)
+            .map_err(|e| bad(path, offset, format!("reading a record: {e}")))?;
+        Ok(v)
+    };
+    let mut left = left;
+    let len = |b: Vec<u8>| u32::from_le_bytes(b.try_into().expect("4 bytes"));
+    let hl = len(take(4, &mut left)?);
+    if hl > MAX_HEADER {
+        return Err(bad(path, offset, format!("a record header of {hl} bytes")));
+    }
+    let h = fields(path, offset, &take(hl as u64, &mut left)?)?;
+    let dl = len(take(4, &mut left)?);
+    let d = take(dl as u64, &mut left)?;
+    Ok(Some((h, d)))
+}
+
 /// Records of a byte buffer: `(header fields, data, offset)` each.
 fn records<'a>(
     path: &'a Path,
@@ -134,11 +168,11 @@ pub fn read_bag(
     path: &Path,
     mut on_message: impl FnMut(&Connection, u64, &[u8]) -> Result<()>,
 ) -> Result<BagInfo> {
-    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut bytes = Vec::new();
-    file.read_to_end(&mut bytes)
-        .map_err(|e| Error::io(path, e))?;
-    if !bytes.starts_with(MAGIC) {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let mut file = std::io::BufReader::with_capacity(1 << 20, file);
+    let mut magic = [0u8; MAGIC.len()];
+    if file.read_exact(&mut magic).is_err() || magic != MAGIC {
         return Err(Error::format(
             path,
             "not a ROS bag v2.0 (no `#ROSBAG V2.0` line)",
@@ -190,11 +224,11 @@ pub fn read_bag(
         }
         Ok(())
     };
-    let body = &bytes[MAGIC.len()..];
-    // offsets of the records of `body`, to name them in errors
+    // Top-level records are read one at a time from the file (a recording may be many GB);
+    // `offset` names them in errors.
     let mut offset = MAGIC.len() as u64;
-    for r in records(path, offset, body) {
-        let (f, d) = r?;
+    while let Some((f, d)) = next_record(path, &mut file, offset, file_len)? {
+        let d = d.as_slice();
         let at = offset;
         match f.get("op").map(|v| v.as_slice()) {
             Some([0x05]) => {
@@ -422,6 +456,60 @@ pub fn decode_camera_info(raw: &[u8]) -> Result<crate::camera::Intrinsics> {
     Ok(intr)
 }
 
+/// A rigid transform read from a ROS geometry message: translation (metres, as ROS keeps them)
+/// and a unit quaternion.
+fn ros_pose(r: &mut Ros1) -> Result<crate::geometry::Iso3> {
+    use nalgebra::{Quaternion, Translation3, UnitQuaternion};
+    let t = [r.f64()?, r.f64()?, r.f64()?];
+    let (x, y, z, w) = (r.f64()?, r.f64()?, r.f64()?, r.f64()?);
+    let q = Quaternion::new(w, x, y, z);
+    let n = q.norm();
+    if !(t.iter().all(|v| v.is_finite()) && n.is_finite() && (n - 1.0).abs() < 1e-3) {
+        return Err(Error::invalid(
+            "ROS pose",
+            format!("translation {t:?}, quaternion (x {x}, y {y}, z {z}, w {w}) is not a rigid transform"),
+        ));
+    }
+    Ok(crate::geometry::Iso3::from_parts(
+        Translation3::new(t[0], t[1], t[2]),
+        UnitQuaternion::from_quaternion(q),
+    ))
+}
+
+/// Decodes `geometry_msgs/Transform` (RealSense's stream extrinsics, `…/tf/N`): metres.
+pub fn decode_transform(raw: &[u8]) -> Result<crate::geometry::Iso3> {
+    ros_pose(&mut Ros1::new(raw))
+}
+
+/// Decodes a stamped pose, `geometry_msgs/PoseStamped` or `geometry_msgs/TransformStamped`
+/// (by `msg_type`), into its header stamp (ns) and the transform (metres).
+pub fn decode_stamped_pose(msg_type: &str, raw: &[u8]) -> Result<(u64, crate::geometry::Iso3)> {
+    let mut r = Ros1::new(raw);
+    let (_, stamp, _) = r.header()?;
+    match msg_type {
+        "geometry_msgs/PoseStamped" => {}
+        "geometry_msgs/TransformStamped" => {
+            r.string()?; // child_frame_id
+        }
+        other => {
+            return Err(Error::invalid(
+                "pose topic",
+                format!("`{other}` is not geometry_msgs/PoseStamped or TransformStamped"),
+            ))
+        }
+    }
+    Ok((stamp, ros_pose(&mut r)?))
+}
+
+/// Decodes `std_msgs/Float32` (RealSense's sensor options, e.g. `Depth Units`).
+pub fn decode_float32(raw: &[u8]) -> Result<f32> {
+    let b: [u8; 4] = raw
+        .get(..4)
+        .and_then(|b| b.try_into().ok())
+        .ok_or_else(|| Error::invalid("std_msgs/Float32", "fewer than 4 bytes"))?;
+    Ok(f32::from_le_bytes(b))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -509,6 +597,47 @@ mod tests {
             (615.0, 614.0, 320.5, 240.5)
         );
         assert_eq!(intr.distortion, d);
+    }
+
+    #[test]
+    fn poses_and_options_decode() {
+        let mut m = Vec::new();
+        for v in [
+            0.1,
+            -0.2,
+            0.3,
+            0.0,
+            0.0,
+            std::f64::consts::FRAC_1_SQRT_2,
+            std::f64::consts::FRAC_1_SQRT_2,
+        ] {
+            m.extend_from_slice(&f64::to_le_bytes(v));
+        }
+        let t = decode_transform(&m).unwrap();
+        assert!((t.translation.vector - nalgebra::Vector3::new(0.1, -0.2, 0.3)).norm() < 1e-15);
+        // 90° about z: x → y
+        let x = t.rotation * nalgebra::Vector3::x();
+        assert!((x - nalgebra::Vector3::y()).norm() < 1e-12);
+        let mut s = Vec::new();
+        header(&mut s, 3);
+        s.extend_from_slice(&m);
+        let (stamp, p) = decode_stamped_pose("geometry_msgs/PoseStamped", &s).unwrap();
+        assert_eq!(stamp, 3_000_000_500);
+        assert_eq!(p, t);
+        let mut ts = Vec::new();
+        header(&mut ts, 3);
+        string(&mut ts, "flange");
+        ts.extend_from_slice(&m);
+        assert_eq!(
+            decode_stamped_pose("geometry_msgs/TransformStamped", &ts).unwrap(),
+            (stamp, t)
+        );
+        // not a rotation
+        let mut bad = m.clone();
+        bad[24..32].copy_from_slice(&f64::to_le_bytes(3.0));
+        assert!(decode_transform(&bad).is_err());
+        assert_eq!(decode_float32(&0.001f32.to_le_bytes()).unwrap(), 0.001);
+        assert!(decode_float32(&[0, 1]).is_err());
     }
 
     #[test]

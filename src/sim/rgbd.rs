@@ -343,9 +343,9 @@ pub fn simulate_rgbd_with(
             }
         }
         let (rn, dn) = (format!("rgb/{k:03}.png"), format!("depth/{k:03}.png"));
-        save_png(&dir.join(&rn), |p| rgb.save(p), force)?;
+        crate::io::save_png(&dir.join(&rn), |p| rgb.save(p), force)?;
         if p.depth {
-            save_png(&dir.join(&dn), |p| depth.save(p), force)?;
+            crate::io::save_png(&dir.join(&dn), |p| depth.save(p), force)?;
         }
         // the pose the robot reports: the true one with a small random error
         let base_from_flange: Pose<Base, Flange> = *base_from_cam * flange_from_cam.inverse();
@@ -443,16 +443,4 @@ impl RgbdTruth {
         let ct = super::ct::synthesize_ct_tilted(&self.head_ct, p.ct_spacing_mm, p.ct_tilt_deg)?;
         crate::ct::nifti_write::write(&dir.join("ct.nii.gz"), &ct, force)
     }
-}
-
-/// Saves an image atomically (temporary name, then rename), refusing to replace one unless `force`.
-fn save_png(
-    path: &Path,
-    save: impl FnOnce(&Path) -> image::ImageResult<()>,
-    force: bool,
-) -> Result<()> {
-    crate::io::check_output(path, force)?;
-    let tmp = path.with_extension("tmp.png");
-    save(&tmp).map_err(|e| Error::io(&tmp, std::io::Error::other(e.to_string())))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }

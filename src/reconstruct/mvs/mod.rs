@@ -1,0 +1,582 @@
+//! Patch-based multi-view stereo for RGB captures (Furukawa & Ponce, "Accurate, dense, and robust
+//! multiview stereopsis", PAMI 2010; DESIGN §5): seed patches from Harris/DoG features matched
+//! along epipolar lines, expand them into empty neighbouring image cells, filter those that break
+//! visibility consistency or stand alone, for a few rounds. Written here because no Rust crate
+//! does MVS; PMVS2 itself is GPL C++.
+//!
+//! Every parallel step computes proposals from a frozen state and commits them in a fixed order,
+//! so the output depends on the inputs and parameters only, not on the thread count.
+
+pub mod features;
+pub mod patch;
+pub mod views;
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::cloud::PointCloud;
+use crate::geometry::{Point3, Vector3};
+use crate::{Error, Result};
+use features::Feature;
+use patch::{make_patch, Patch, PhotoParams};
+use views::View;
+
+/// Parameters, with PMVS2's names and defaults where it has them.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MvsParams {
+    /// Pyramid level (0 full resolution, 1 half, …).
+    pub level: u32,
+    /// `csize`: cell size in pixels at the level.
+    pub cell: usize,
+    /// `threshold`: smallest NCC for a view to count as seeing a patch.
+    pub threshold: f64,
+    /// `wsize`: samples per side of the patch grid.
+    pub window: usize,
+    /// `minImageNum`: views that must see a patch (reference included).
+    pub min_images: usize,
+    /// Expansion and filtering rounds.
+    pub rounds: usize,
+    /// Largest angle between a patch's normal and a view (degrees).
+    pub max_angle_deg: f64,
+    /// Feature cell (pixels) and features kept per cell and detector.
+    pub feature_cell: usize,
+    pub features_per_cell: usize,
+    /// Epipolar distance accepted in matching (pixels).
+    pub epipolar_px: f64,
+}
+
+impl Default for MvsParams {
+    fn default() -> Self {
+        MvsParams {
+            level: 1,
+            cell: 2,
+            threshold: 0.7,
+            window: 7,
+            min_images: 3,
+            rounds: 3,
+            max_angle_deg: 60.0,
+            feature_cell: 32,
+            features_per_cell: 4,
+            epipolar_px: 2.0,
+        }
+    }
+}
+
+/// What each stage did and how long it took.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct MvsStats {
+    pub views: usize,
+    pub features: usize,
+    pub seeds: usize,
+    /// Patches after each round's expansion and after its filtering.
+    pub expanded: Vec<usize>,
+    pub filtered: Vec<usize>,
+    pub patches: usize,
+    pub seconds_load: f64,
+    pub seconds_features: f64,
+    pub seconds_matching: f64,
+    pub seconds_expansion: f64,
+    pub seconds_filtering: f64,
+    /// Per view: of the final patches it could see (in front, inside, facing), the share that
+    /// are photo-consistent in it; a view whose pose is wrong scores far below the others.
+    pub view_consistency: Vec<f64>,
+    /// Views whose consistency is under half the median: suspect poses or images.
+    pub suspect_views: Vec<usize>,
+}
+
+/// Per view, a grid of cells holding the patches projected into them.
+struct Cells {
+    cell: usize,
+    grid: Vec<Vec<Vec<u32>>>,
+}
+
+impl Cells {
+    fn new(views: &[View], cell: usize) -> Self {
+        Cells {
+            cell,
+            grid: views
+                .iter()
+                .map(|v| vec![Vec::new(); v.width.div_ceil(cell) * v.height.div_ceil(cell)])
+                .collect(),
+        }
+    }
+
+    fn index(&self, views: &[View], i: usize, x: &Point3) -> Option<usize> {
+        let (u, v) = views[i].project(x)?;
+        let (cx, cy) = (
+            (u / self.cell as f64).round(),
+            (v / self.cell as f64).round(),
+        );
+        let (gw, gh) = (
+            views[i].width.div_ceil(self.cell),
+            views[i].height.div_ceil(self.cell),
+        );
+        (cx >= 0.0 && cy >= 0.0 && (cx as usize) < gw && (cy as usize) < gh)
+            .then(|| cy as usize * gw + cx as usize)
+    }
+
+    fn add(&mut self, views: &[View], id: u32, p: &Patch) {
+        for &i in &p.views {
+            if let Some(k) = self.index(views, i, &p.centre) {
+                self.grid[i][k].push(id);
+            }
+        }
+    }
+
+    fn rebuild(&mut self, views: &[View], patches: &[Option<Patch>]) {
+        for g in &mut self.grid {
+            for c in g.iter_mut() {
+                c.clear();
+            }
+        }
+        for (id, p) in patches.iter().enumerate() {
+            if let Some(p) = p {
+                self.add(views, id as u32, p);
+            }
+        }
+    }
+}
+
+/// Whether two patches lie on one smooth surface (PMVS's neighbour test, ρ1 = two cells at the
+/// patch's depth in its reference view).
+fn neighbours(views: &[View], cell: usize, a: &Patch, b: &Patch) -> bool {
+    let r = &views[a.views[0]];
+    let rho = 2.0 * cell as f64 * r.depth(&a.centre) / r.fx;
+    let d = b.centre - a.centre;
+    d.dot(&a.normal).abs() + d.dot(&b.normal).abs() < 2.0 * rho
+}
+
+fn photo(p: &MvsParams) -> PhotoParams {
+    PhotoParams {
+        window: p.window,
+        max_discrepancy: 1.0 - p.threshold,
+        max_angle: p.max_angle_deg.to_radians(),
+    }
+}
+
+/// Seeds: for every feature of every view, candidates in other views near its epipolar line,
+/// triangulated and tried nearest first; the first that makes a patch is the seed.
+fn seeds(views: &[View], feats: &[Vec<Feature>], p: &MvsParams) -> Vec<Patch> {
+    let pp = photo(p);
+    let jobs: Vec<(usize, usize)> = feats
+        .iter()
+        .enumerate()
+        .flat_map(|(i, f)| (0..f.len()).map(move |k| (i, k)))
+        .collect();
+    let found: Vec<Option<Patch>> = jobs
+        .par_iter()
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |scratch, &(i, k)| {
+                let vi = &views[i];
+                let f = feats[i][k];
+                let ray_i = vi.ray(f.u, f.v);
+                let mut cands: Vec<(f64, Point3)> = Vec::new();
+                for (j, vj) in views.iter().enumerate() {
+                    if j == i || vi.axis.dot(&vj.axis) < pp.max_angle.cos() {
+                        continue;
+                    }
+                    // epipolar line of the feature in view j: through the projections of two
+                    // points on its ray
+                    let (Some(a), Some(b)) = (
+                        vj.project(&(vi.centre + ray_i * 50.0)),
+                        vj.project(&(vi.centre + ray_i * 5000.0)),
+                    ) else {
+                        continue;
+                    };
+                    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                    let len = (dx * dx + dy * dy).sqrt();
+                    if len < 1e-9 {
+                        continue;
+                    }
+                    for g in feats[j].iter().filter(|g| g.kind == f.kind) {
+                        let dist = ((g.u - a.0) * dy - (g.v - a.1) * dx).abs() / len;
+                        if dist > p.epipolar_px {
+                            continue;
+                        }
+                        // midpoint of the two rays' closest points
+                        let ray_j = vj.ray(g.u, g.v);
+                        let w0 = vi.centre - vj.centre;
+                        let (b1, d1, e1) = (ray_i.dot(&ray_j), ray_i.dot(&w0), ray_j.dot(&w0));
+                        let den = 1.0 - b1 * b1;
+                        if den < 1e-6 {
+                            continue;
+                        }
+                        let s = (b1 * e1 - d1) / den;
+                        let t = (e1 - b1 * d1) / den;
+                        if s <= 0.0 || t <= 0.0 {
+                            continue;
+                        }
+                        let x = Point3::from(
+                            (vi.centre.coords + ray_i * s + vj.centre.coords + ray_j * t) / 2.0,
+                        );
+                        cands.push((s, x));
+                    }
+                }
+                cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+                for (_, x) in cands.into_iter().take(12) {
+                    let n = (vi.centre - x).normalize();
+                    if let Some(patch) = make_patch(views, i, x, n, &[], &pp, p.min_images, scratch)
+                    {
+                        return Some(patch);
+                    }
+                }
+                None
+            },
+        )
+        .collect();
+    found.into_iter().flatten().collect()
+}
+
+/// Expansion: from each patch of the wave, into the 4-neighbouring cells of its projections
+/// that hold no patch; proposals are committed in order while their cell is still empty.
+fn expand(views: &[View], patches: &mut Vec<Option<Patch>>, cells: &mut Cells, p: &MvsParams) {
+    let pp = photo(p);
+    let mut wave: Vec<u32> = (0..patches.len() as u32)
+        .filter(|&i| patches[i as usize].is_some())
+        .collect();
+    let mut tried: Vec<Vec<bool>> = cells.grid.iter().map(|g| vec![false; g.len()]).collect();
+    while !wave.is_empty() {
+        // targets first (cheap, in order, each empty untried cell once), then the patches for
+        // them in parallel
+        let mut seen = std::collections::HashSet::new();
+        let mut targets: Vec<(u32, usize, usize)> = Vec::new();
+        for &id in &wave {
+            let Some(src) = patches[id as usize].as_ref() else {
+                continue;
+            };
+            for &i in &src.views {
+                let Some(k) = cells.index(views, i, &src.centre) else {
+                    continue;
+                };
+                let gw = views[i].width.div_ceil(cells.cell);
+                let gh = cells.grid[i].len() / gw;
+                let (cx, cy) = (k % gw, k / gw);
+                let n4 = [
+                    (cx.wrapping_sub(1), cy),
+                    (cx + 1, cy),
+                    (cx, cy.wrapping_sub(1)),
+                    (cx, cy + 1),
+                ];
+                for (nx, ny) in n4 {
+                    if nx >= gw || ny >= gh {
+                        continue;
+                    }
+                    let nk = ny * gw + nx;
+                    if cells.grid[i][nk].is_empty() && !tried[i][nk] && seen.insert((i, nk)) {
+                        targets.push((id, i, nk));
+                    }
+                }
+            }
+        }
+        let proposals: Vec<(usize, usize, Option<Patch>)> = targets
+            .par_iter()
+            .map_init(
+                || (Vec::new(), Vec::new()),
+                |scratch, &(id, i, nk)| {
+                    let src = patches[id as usize].as_ref().expect("in the wave");
+                    let gw = views[i].width.div_ceil(cells.cell);
+                    let (nx, ny) = (nk % gw, nk / gw);
+                    // the new centre: the ray through the cell centre meets the source's plane
+                    let v = &views[i];
+                    let ray = v.ray((nx * cells.cell) as f64, (ny * cells.cell) as f64);
+                    let den = ray.dot(&src.normal);
+                    if den.abs() < 1e-6 {
+                        return (i, nk, None);
+                    }
+                    let t = (src.centre - v.centre).dot(&src.normal) / den;
+                    if t <= 0.0 {
+                        return (i, nk, None);
+                    }
+                    let c = v.centre + ray * t;
+                    // a surface point already covered in the reference view: nothing to add
+                    let r = src.views[0];
+                    if let Some(rk) = cells.index(views, r, &c) {
+                        let probe = Patch {
+                            centre: c,
+                            ..src.clone()
+                        };
+                        if cells.grid[r][rk].iter().any(|&o| {
+                            patches[o as usize]
+                                .as_ref()
+                                .is_some_and(|q| neighbours(views, cells.cell, &probe, q))
+                        }) {
+                            return (i, nk, None);
+                        }
+                    }
+                    let made = make_patch(
+                        views,
+                        src.views[0],
+                        c,
+                        src.normal,
+                        &src.views,
+                        &pp,
+                        p.min_images,
+                        scratch,
+                    )
+                    // seen in the view it was made for, in the cell it was made for
+                    .filter(|np| {
+                        np.views.contains(&i) && cells.index(views, i, &np.centre) == Some(nk)
+                    });
+                    (i, nk, made)
+                },
+            )
+            .collect();
+        let mut next = Vec::new();
+        for (i, nk, np) in proposals {
+            // a cell is tried once per round, whether or not a patch came of it
+            tried[i][nk] = true;
+            let Some(np) = np else {
+                continue;
+            };
+            if !cells.grid[i][nk].is_empty() {
+                continue;
+            }
+            let id = patches.len() as u32;
+            cells.add(views, id, &np);
+            patches.push(Some(np));
+            next.push(id);
+        }
+        tracing::debug!(
+            "mvs: expansion wave of {} → {} new patches",
+            wave.len(),
+            next.len()
+        );
+        wave = next;
+    }
+}
+
+/// The three PMVS filters: weaker than the patches it conflicts with in its cells; seen
+/// unoccluded by too few views; too few neighbours around it in its reference view.
+fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &MvsParams) {
+    let cell = cells.cell;
+    // 1 and 2: visibility consistency
+    let drop: Vec<bool> = (0..patches.len())
+        .into_par_iter()
+        .map(|id| {
+            let Some(a) = patches[id].as_ref() else {
+                return false;
+            };
+            let mut conflict = 0.0;
+            let mut unoccluded = 0;
+            for &i in &a.views {
+                let Some(k) = cells.index(views, i, &a.centre) else {
+                    continue;
+                };
+                let da = views[i].depth(&a.centre);
+                let tol = 2.0 * cell as f64 * da / views[i].fx;
+                let mut occluded = false;
+                for &o in &cells.grid[i][k] {
+                    if o as usize == id {
+                        continue;
+                    }
+                    let Some(b) = patches[o as usize].as_ref() else {
+                        continue;
+                    };
+                    if neighbours(views, cell, a, b) {
+                        continue;
+                    }
+                    conflict += 1.0 - b.score;
+                    if views[i].depth(&b.centre) < da - tol {
+                        occluded = true;
+                    }
+                }
+                if !occluded {
+                    unoccluded += 1;
+                }
+            }
+            (a.views.len() as f64) * (1.0 - a.score) < conflict || unoccluded < p.min_images
+        })
+        .collect();
+    for (id, d) in drop.into_iter().enumerate() {
+        if d {
+            patches[id] = None;
+        }
+    }
+    cells.rebuild(views, patches);
+    // 3: neighbours in the 3×3 cells around it in its reference view
+    let drop: Vec<bool> = (0..patches.len())
+        .into_par_iter()
+        .map(|id| {
+            let Some(a) = patches[id].as_ref() else {
+                return false;
+            };
+            let r = a.views[0];
+            let Some(k) = cells.index(views, r, &a.centre) else {
+                return true;
+            };
+            let gw = views[r].width.div_ceil(cell);
+            let gh = cells.grid[r].len() / gw;
+            let (cx, cy) = ((k % gw) as i64, (k / gw) as i64);
+            let (mut near, mut all) = (0usize, 0usize);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (x, y) = (cx + dx, cy + dy);
+                    if x < 0 || y < 0 || x >= gw as i64 || y >= gh as i64 {
+                        continue;
+                    }
+                    for &o in &cells.grid[r][(y as usize) * gw + x as usize] {
+                        if o as usize == id {
+                            continue;
+                        }
+                        if let Some(b) = patches[o as usize].as_ref() {
+                            all += 1;
+                            near += neighbours(views, cell, a, b) as usize;
+                        }
+                    }
+                }
+            }
+            all == 0 || (near as f64) < 0.25 * all as f64
+        })
+        .collect();
+    for (id, d) in drop.into_iter().enumerate() {
+        if d {
+            patches[id] = None;
+        }
+    }
+    cells.rebuild(views, patches);
+}
+
+/// Runs the whole stereo on loaded views. Deterministic for any thread count.
+pub fn reconstruct_views(views: &[View], p: &MvsParams) -> Result<(PointCloud, MvsStats)> {
+    if views.len() < p.min_images {
+        return Err(Error::invalid(
+            "reconstruct",
+            format!(
+                "{} views, fewer than the {} a patch needs",
+                views.len(),
+                p.min_images
+            ),
+        ));
+    }
+    if p.window < 3 || p.cell == 0 || !(0.0..1.0).contains(&p.threshold) {
+        return Err(Error::invalid(
+            "reconstruct",
+            "window must be ≥ 3, cell ≥ 1 and threshold in [0, 1)",
+        ));
+    }
+    let mut st = MvsStats {
+        views: views.len(),
+        ..Default::default()
+    };
+    let t = Instant::now();
+    let feats: Vec<Vec<Feature>> = views
+        .par_iter()
+        .map(|v| features::detect(v, p.feature_cell, p.features_per_cell))
+        .collect();
+    st.features = feats.iter().map(Vec::len).sum();
+    st.seconds_features = t.elapsed().as_secs_f64();
+    tracing::info!(
+        "mvs: {} features in {:.2} s",
+        st.features,
+        st.seconds_features
+    );
+
+    let t = Instant::now();
+    let mut cells = Cells::new(views, p.cell);
+    let mut patches: Vec<Option<Patch>> = Vec::new();
+    for s in seeds(views, &feats, p) {
+        // one seed per reference cell
+        let r = s.views[0];
+        if let Some(k) = cells.index(views, r, &s.centre) {
+            if cells.grid[r][k].is_empty() {
+                let id = patches.len() as u32;
+                cells.add(views, id, &s);
+                patches.push(Some(s));
+            }
+        }
+    }
+    st.seeds = patches.len();
+    st.seconds_matching = t.elapsed().as_secs_f64();
+    tracing::info!(
+        "mvs: {} seed patches in {:.2} s",
+        st.seeds,
+        st.seconds_matching
+    );
+
+    for _ in 0..p.rounds {
+        let t = Instant::now();
+        expand(views, &mut patches, &mut cells, p);
+        st.expanded.push(patches.iter().flatten().count());
+        st.seconds_expansion += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        filter(views, &mut patches, &mut cells, p);
+        // compact ids so the next round starts from the survivors only
+        patches.retain(Option::is_some);
+        cells.rebuild(views, &patches);
+        st.filtered.push(patches.len());
+        st.seconds_filtering += t.elapsed().as_secs_f64();
+        tracing::info!(
+            "mvs: round {}: expanded to {}, {} after filtering ({:.2} s expanding, {:.2} s filtering so far)",
+            st.filtered.len(),
+            st.expanded[st.expanded.len() - 1],
+            patches.len(),
+            st.seconds_expansion,
+            st.seconds_filtering
+        );
+    }
+    let kept: Vec<&Patch> = patches.iter().flatten().collect();
+    st.patches = kept.len();
+
+    // per-view consistency: seen photo-consistently / could be seen
+    let pp = photo(p);
+    st.view_consistency = (0..views.len())
+        .map(|i| {
+            let (mut could, mut did) = (0usize, 0usize);
+            for a in &kept {
+                let v = &views[i];
+                let facing = (v.centre - a.centre).normalize().dot(&a.normal) >= pp.max_angle.cos();
+                let inside = v
+                    .project(&a.centre)
+                    .is_some_and(|(u, w)| v.inside(u, w, p.window as f64));
+                if facing && inside {
+                    could += 1;
+                    did += a.views.contains(&i) as usize;
+                }
+            }
+            if could == 0 {
+                0.0
+            } else {
+                did as f64 / could as f64
+            }
+        })
+        .collect();
+    let mut sorted = st.view_consistency.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    st.suspect_views = (0..views.len())
+        .filter(|&i| st.view_consistency[i] < 0.5 * median)
+        .collect();
+
+    let mut cloud = PointCloud::from_points(kept.iter().map(|a| a.centre).collect());
+    cloud.normals = Some(kept.iter().map(|a| a.normal).collect::<Vec<Vector3>>());
+    cloud.colors = Some(
+        kept.iter()
+            .map(|a| {
+                let v = &views[a.views[0]];
+                let (u, w) = v.project(&a.centre).unwrap_or((0.0, 0.0));
+                v.colour(u, w)
+            })
+            .collect(),
+    );
+    cloud.scalars.push((
+        "confidence".into(),
+        kept.iter().map(|a| 1.0 - a.score).collect(),
+    ));
+    Ok((cloud, st))
+}
+
+/// Loads an RGB capture at `p.level` and reconstructs it.
+pub fn reconstruct(
+    capture: &crate::capture::Capture,
+    p: &MvsParams,
+) -> Result<(PointCloud, MvsStats)> {
+    let t = Instant::now();
+    let views = views::load_views(capture, p.level)?;
+    let load = t.elapsed().as_secs_f64();
+    let (cloud, mut st) = reconstruct_views(&views, p)?;
+    st.seconds_load = load;
+    Ok((cloud, st))
+}

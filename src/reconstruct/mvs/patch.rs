@@ -1,0 +1,335 @@
+//! A patch (PMVS): a small oriented square in space — centre, normal, reference view — whose
+//! photometric discrepancy 1 − NCC is measured on a μ×μ grid projected into the views, and
+//! refined by moving its centre along the reference ray and turning its normal (three
+//! parameters, Nelder–Mead: the discrepancy is not smooth enough for gradients to pay).
+
+use super::views::View;
+use crate::geometry::{Point3, Vector3};
+
+/// A patch and the views that see it photo-consistently (`views[0]` is the reference).
+#[derive(Debug, Clone)]
+pub struct Patch {
+    pub centre: Point3,
+    pub normal: Vector3,
+    pub views: Vec<usize>,
+    /// Mean discrepancy 1 − NCC between the reference and the other views.
+    pub score: f64,
+}
+
+/// Knobs with PMVS's meanings.
+#[derive(Debug, Clone, Copy)]
+pub struct PhotoParams {
+    /// μ: samples per side of the patch grid.
+    pub window: usize,
+    /// Largest discrepancy for a view to count as seeing the patch (1 − PMVS's `threshold`).
+    pub max_discrepancy: f64,
+    /// Largest angle between the patch normal and a view's direction (radians).
+    pub max_angle: f64,
+}
+
+/// The patch's grid axes: the reference camera's x axis and its complement in the patch plane,
+/// each step one reference pixel long at the patch's depth.
+fn axes(reference: &View, centre: &Point3, normal: &Vector3) -> Option<(Vector3, Vector3)> {
+    let xr = reference.cam_from_base.rotation.inverse() * Vector3::x();
+    let ax = xr - normal * xr.dot(normal);
+    let n = ax.norm();
+    if n < 1e-6 {
+        return None;
+    }
+    let step = reference.depth(centre) / reference.fx;
+    let ax = ax / n * step;
+    let ay = normal.cross(&ax);
+    Some((ax, ay))
+}
+
+/// The grid's grey values in `view`; `false` when the grid leaves it. The grid is projected
+/// through the local affine map of the patch plane (its centre and the two axis directions):
+/// across a patch a few pixels wide perspective is affine to far below a pixel.
+fn texture(
+    view: &View,
+    centre: &Point3,
+    ax: &Vector3,
+    ay: &Vector3,
+    mu: usize,
+    out: &mut Vec<f32>,
+) -> bool {
+    out.clear();
+    let half = (mu as f64 - 1.0) / 2.0;
+    let (Some(c), Some(px), Some(nx), Some(py), Some(ny)) = (
+        view.project(centre),
+        view.project(&(centre + ax * half)),
+        view.project(&(centre - ax * half)),
+        view.project(&(centre + ay * half)),
+        view.project(&(centre - ay * half)),
+    ) else {
+        return false;
+    };
+    let (dxu, dxv) = ((px.0 - nx.0) / (2.0 * half), (px.1 - nx.1) / (2.0 * half));
+    let (dyu, dyv) = ((py.0 - ny.0) / (2.0 * half), (py.1 - ny.1) / (2.0 * half));
+    let reach_u = half * (dxu.abs() + dyu.abs());
+    let reach_v = half * (dxv.abs() + dyv.abs());
+    if !(view.inside(c.0 - reach_u, c.1 - reach_v, 1.0)
+        && view.inside(c.0 + reach_u, c.1 + reach_v, 1.0))
+    {
+        return false;
+    }
+    for j in 0..mu {
+        let b = j as f64 - half;
+        let (u0, v0) = (c.0 + b * dyu, c.1 + b * dyv);
+        for i in 0..mu {
+            let a = i as f64 - half;
+            out.push(view.sample(u0 + a * dxu, v0 + a * dxv));
+        }
+    }
+    true
+}
+
+/// Normalised cross-correlation of two equal-length samples; flat ones correlate with nothing.
+fn ncc(a: &[f32], b: &[f32]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (
+        a.iter().map(|&x| x as f64).sum::<f64>() / n,
+        b.iter().map(|&x| x as f64).sum::<f64>() / n,
+    );
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (&x, &y) in a.iter().zip(b) {
+        let (dx, dy) = (x as f64 - ma, y as f64 - mb);
+        sab += dx * dy;
+        saa += dx * dx;
+        sbb += dy * dy;
+    }
+    // below ~1 grey level of contrast there is nothing to correlate
+    if saa < n * 1.0 || sbb < n * 1.0 {
+        return -1.0;
+    }
+    sab / (saa * sbb).sqrt()
+}
+
+/// Discrepancy 1 − NCC of the patch between its reference and each of `others`
+/// (`f64::INFINITY` where the grid leaves a view or the view looks at its back).
+pub fn discrepancies(
+    views: &[View],
+    reference: usize,
+    centre: &Point3,
+    normal: &Vector3,
+    others: &[usize],
+    p: &PhotoParams,
+    scratch: &mut (Vec<f32>, Vec<f32>),
+) -> Vec<f64> {
+    let r = &views[reference];
+    let Some((ax, ay)) = axes(r, centre, normal) else {
+        return vec![f64::INFINITY; others.len()];
+    };
+    let (a, b) = scratch;
+    if !texture(r, centre, &ax, &ay, p.window, a) {
+        return vec![f64::INFINITY; others.len()];
+    }
+    others
+        .iter()
+        .map(|&j| {
+            let v = &views[j];
+            let to = (v.centre - centre).normalize();
+            if to.dot(normal) < p.max_angle.cos() || !texture(v, centre, &ax, &ay, p.window, b) {
+                return f64::INFINITY;
+            }
+            1.0 - ncc(a, b)
+        })
+        .collect()
+}
+
+/// Views (other than the reference) that can see the patch: in front, inside, and facing it
+/// within the angle limit.
+pub fn candidate_views(
+    views: &[View],
+    reference: usize,
+    centre: &Point3,
+    normal: &Vector3,
+    p: &PhotoParams,
+) -> Vec<usize> {
+    (0..views.len())
+        .filter(|&j| j != reference)
+        .filter(|&j| {
+            let v = &views[j];
+            let to = (v.centre - centre).normalize();
+            to.dot(normal) >= p.max_angle.cos()
+                && v.project(centre)
+                    .is_some_and(|(u, w)| v.inside(u, w, p.window as f64))
+        })
+        .collect()
+}
+
+/// Spherical angles of a unit normal, and back.
+fn to_angles(n: &Vector3) -> (f64, f64) {
+    (n.z.clamp(-1.0, 1.0).acos(), n.y.atan2(n.x))
+}
+
+fn from_angles(theta: f64, phi: f64) -> Vector3 {
+    Vector3::new(
+        theta.sin() * phi.cos(),
+        theta.sin() * phi.sin(),
+        theta.cos(),
+    )
+}
+
+/// Mean of the discrepancies below `cut` — the score of a patch over the views that see it.
+fn mean_below(d: &[f64], cut: f64) -> Option<(f64, usize)> {
+    let ok: Vec<f64> = d.iter().copied().filter(|&x| x <= cut).collect();
+    (!ok.is_empty()).then(|| (ok.iter().sum::<f64>() / ok.len() as f64, ok.len()))
+}
+
+/// Refines a patch over `others` (views that may see it): centre along the reference ray and the
+/// normal's two angles, minimising the mean discrepancy over the views below the relaxed cut.
+pub fn optimise(
+    views: &[View],
+    reference: usize,
+    centre: Point3,
+    normal: Vector3,
+    others: &[usize],
+    p: &PhotoParams,
+    scratch: &mut (Vec<f32>, Vec<f32>),
+) -> (Point3, Vector3) {
+    let r = &views[reference];
+    let ray = (centre - r.centre).normalize();
+    let t0 = (centre - r.centre).norm();
+    let pixel = t0 / r.fx;
+    let (th0, ph0) = to_angles(&normal);
+    let cut = (p.max_discrepancy * 1.5).min(1.0);
+    let cost = |x: &[f64; 3], scratch: &mut (Vec<f32>, Vec<f32>)| -> f64 {
+        let c = r.centre + ray * (t0 + x[0] * pixel);
+        let n = from_angles(th0 + x[1], ph0 + x[2]);
+        if ray.dot(&n) > -0.1 {
+            return 2.0; // facing away from the reference
+        }
+        let d = discrepancies(views, reference, &c, &n, others, p, scratch);
+        match mean_below(&d, cut) {
+            Some((m, k)) => m - 0.01 * k as f64,
+            None => 2.0,
+        }
+    };
+    // Nelder–Mead in (depth in reference pixels, θ, φ)
+    let mut simplex: Vec<([f64; 3], f64)> = [
+        [0.0, 0.0, 0.0],
+        [2.0, 0.0, 0.0],
+        [0.0, 0.2, 0.0],
+        [0.0, 0.0, 0.2],
+    ]
+    .into_iter()
+    .map(|x| {
+        let f = cost(&x, scratch);
+        (x, f)
+    })
+    .collect();
+    for _ in 0..40 {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        if (simplex[3].1 - simplex[0].1).abs() < 1e-3 {
+            break;
+        }
+        let mut c = [0.0; 3];
+        for s in &simplex[..3] {
+            for k in 0..3 {
+                c[k] += s.0[k] / 3.0;
+            }
+        }
+        let at =
+            |a: f64| -> [f64; 3] { std::array::from_fn(|k| c[k] + a * (simplex[3].0[k] - c[k])) };
+        let xr = at(-1.0);
+        let fr = cost(&xr, scratch);
+        if fr < simplex[0].1 {
+            let xe = at(-2.0);
+            let fe = cost(&xe, scratch);
+            simplex[3] = if fe < fr { (xe, fe) } else { (xr, fr) };
+        } else if fr < simplex[2].1 {
+            simplex[3] = (xr, fr);
+        } else {
+            let xc = at(0.5);
+            let fc = cost(&xc, scratch);
+            if fc < simplex[3].1 {
+                simplex[3] = (xc, fc);
+            } else {
+                let best = simplex[0].0;
+                for s in simplex.iter_mut().skip(1) {
+                    s.0 = std::array::from_fn(|k| best[k] + 0.5 * (s.0[k] - best[k]));
+                    s.1 = cost(&s.0, scratch);
+                }
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let x = simplex[0].0;
+    (
+        r.centre + ray * (t0 + x[0] * pixel),
+        from_angles(th0 + x[1], ph0 + x[2]),
+    )
+}
+
+/// Builds a patch from a starting centre and normal: optimise, then keep the views within the
+/// discrepancy limit; `None` with fewer than `min_views` (reference included).
+#[allow(clippy::too_many_arguments)]
+pub fn make_patch(
+    views: &[View],
+    reference: usize,
+    centre: Point3,
+    normal: Vector3,
+    extra: &[usize],
+    p: &PhotoParams,
+    min_views: usize,
+    scratch: &mut (Vec<f32>, Vec<f32>),
+) -> Option<Patch> {
+    let mut others = candidate_views(views, reference, &centre, &normal, p);
+    for &e in extra {
+        if e != reference && !others.contains(&e) {
+            others.push(e);
+        }
+    }
+    others.sort_unstable();
+    // a cheap first look with the relaxed cut before optimising
+    let d0 = discrepancies(views, reference, &centre, &normal, &others, p, scratch);
+    let keep0: Vec<usize> = others
+        .iter()
+        .zip(&d0)
+        .filter(|(_, &d)| d <= (p.max_discrepancy * 1.5).min(1.0))
+        .map(|(&j, _)| j)
+        .collect();
+    if keep0.len() + 1 < min_views {
+        return None;
+    }
+    let (c, n) = optimise(views, reference, centre, normal, &keep0, p, scratch);
+    let others = candidate_views(views, reference, &c, &n, p);
+    let d = discrepancies(views, reference, &c, &n, &others, p, scratch);
+    let seen: Vec<(usize, f64)> = others
+        .iter()
+        .zip(&d)
+        .filter(|(_, &x)| x <= p.max_discrepancy)
+        .map(|(&j, &x)| (j, x))
+        .collect();
+    if seen.len() + 1 < min_views {
+        return None;
+    }
+    let score = seen.iter().map(|s| s.1).sum::<f64>() / seen.len() as f64;
+    let mut v = vec![reference];
+    v.extend(seen.iter().map(|s| s.0));
+    Some(Patch {
+        centre: c,
+        normal: n,
+        views: v,
+        score,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ncc_is_one_for_affine_copies_and_refuses_flat_samples() {
+        let a: Vec<f32> = (0..49).map(|i| ((i * 37) % 11) as f32 * 10.0).collect();
+        let b: Vec<f32> = a.iter().map(|x| 0.5 * x + 20.0).collect();
+        assert!((ncc(&a, &b) - 1.0).abs() < 1e-9);
+        let c: Vec<f32> = a.iter().map(|x| 255.0 - x).collect();
+        assert!((ncc(&a, &c) + 1.0).abs() < 1e-9);
+        assert_eq!(ncc(&a, &[7.0; 49]), -1.0);
+        let n = Vector3::new(0.3, -0.2, 0.9).normalize();
+        let (t, p) = to_angles(&n);
+        assert!((from_angles(t, p) - n).norm() < 1e-12);
+    }
+}

@@ -1,0 +1,199 @@
+//! The views of multi-view stereo: each capture frame at a pyramid level, undistorted to a
+//! pinhole, with its projection `P_i = K_L [R | t]` from `T_cam_base = (T_base_flange ·
+//! T_flange_cam)⁻¹` (DESIGN §5).
+
+use nalgebra::{Matrix3, Matrix3x4, Vector3 as V3};
+use rayon::prelude::*;
+
+use crate::camera::Intrinsics;
+use crate::capture::Capture;
+use crate::geometry::{Iso3, Point3, Vector3};
+use crate::{Error, Result};
+
+/// One view at the working level: grey and colour pixels (row-major) and its camera.
+pub struct View {
+    pub width: usize,
+    pub height: usize,
+    pub gray: Vec<f32>,
+    pub rgb: Vec<[u8; 3]>,
+    /// Pinhole intrinsics at the level (no distortion: the pixels are undistorted).
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub cam_from_base: Iso3,
+    /// `K [R | t]`.
+    pub p: Matrix3x4<f64>,
+    /// Optical centre and viewing axis in the base frame.
+    pub centre: Point3,
+    pub axis: Vector3,
+}
+
+impl View {
+    /// Pixel of a base-frame point; `None` behind the camera.
+    #[inline]
+    pub fn project(&self, x: &Point3) -> Option<(f64, f64)> {
+        let q = self.p * x.to_homogeneous();
+        (q.z > 1e-9).then(|| (q.x / q.z, q.y / q.z))
+    }
+
+    /// Depth of a base-frame point along the viewing axis (mm).
+    #[inline]
+    pub fn depth(&self, x: &Point3) -> f64 {
+        (x - self.centre).dot(&self.axis)
+    }
+
+    /// Unit ray through pixel `(u, v)` in the base frame.
+    pub fn ray(&self, u: f64, v: f64) -> Vector3 {
+        let d = V3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0);
+        (self.cam_from_base.rotation.inverse() * d).normalize()
+    }
+
+    #[inline]
+    pub fn inside(&self, u: f64, v: f64, margin: f64) -> bool {
+        u >= margin
+            && v >= margin
+            && u <= self.width as f64 - 1.0 - margin
+            && v <= self.height as f64 - 1.0 - margin
+    }
+
+    /// Bilinear grey value; the caller keeps `(u, v)` inside.
+    #[inline]
+    pub fn sample(&self, u: f64, v: f64) -> f32 {
+        let (x0, y0) = (u.floor() as usize, v.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = ((u - x0 as f64) as f32, (v - y0 as f64) as f32);
+        let g = |x: usize, y: usize| self.gray[y * self.width + x];
+        let top = g(x0, y0) * (1.0 - fx) + g(x1, y0) * fx;
+        let bottom = g(x0, y1) * (1.0 - fx) + g(x1, y1) * fx;
+        top * (1.0 - fy) + bottom * fy
+    }
+
+    /// The colour at the nearest pixel.
+    pub fn colour(&self, u: f64, v: f64) -> [u8; 3] {
+        let x = (u.round().max(0.0) as usize).min(self.width - 1);
+        let y = (v.round().max(0.0) as usize).min(self.height - 1);
+        self.rgb[y * self.width + x]
+    }
+}
+
+/// Halves an RGB image by 2×2 averaging (odd edges dropped).
+fn halve(img: &image::RgbImage) -> image::RgbImage {
+    let (w, h) = (img.width() / 2, img.height() / 2);
+    image::RgbImage::from_fn(w.max(1), h.max(1), |x, y| {
+        let mut s = [0u32; 3];
+        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+            let p = img.get_pixel(
+                (2 * x + dx).min(img.width() - 1),
+                (2 * y + dy).min(img.height() - 1),
+            );
+            for c in 0..3 {
+                s[c] += p.0[c] as u32;
+            }
+        }
+        image::Rgb(s.map(|v| ((v + 2) / 4) as u8))
+    })
+}
+
+/// Intrinsics of pyramid level `level` (each level halves the image; pixel centres stay at
+/// integer coordinates).
+pub fn level_intrinsics(k: &Intrinsics, level: u32) -> Intrinsics {
+    let s = 0.5f64.powi(level as i32);
+    Intrinsics {
+        width: (k.width >> level).max(1),
+        height: (k.height >> level).max(1),
+        fx: k.fx * s,
+        fy: k.fy * s,
+        cx: (k.cx + 0.5) * s - 0.5,
+        cy: (k.cy + 0.5) * s - 0.5,
+        distortion: k.distortion,
+    }
+}
+
+/// Loads every frame of an RGB capture at `level`, undistorted.
+pub fn load_views(capture: &Capture, level: u32) -> Result<Vec<View>> {
+    let k = level_intrinsics(&capture.manifest.intrinsics, level);
+    if k.width < 16 || k.height < 16 {
+        return Err(Error::invalid(
+            "reconstruct",
+            format!("level {level} leaves {}×{} pixels", k.width, k.height),
+        ));
+    }
+    let distorted = k.distortion.iter().any(|&d| d != 0.0);
+    (0..capture.manifest.frames.len())
+        .into_par_iter()
+        .map(|i| {
+            let f = &capture.manifest.frames[i];
+            let rel = f.rgb.as_ref().ok_or_else(|| {
+                Error::invalid(format!("frame {i}"), "has no colour image for stereo")
+            })?;
+            let path = capture.dir.join(rel);
+            let mut img = image::open(&path)
+                .map_err(|e| {
+                    Error::invalid(format!("frame {i} rgb"), format!("{}: {e}", path.display()))
+                })?
+                .to_rgb8();
+            for _ in 0..level {
+                img = halve(&img);
+            }
+            let (w, h) = (k.width as usize, k.height as usize);
+            let at = |x: usize, y: usize| -> [u8; 3] {
+                img.get_pixel(
+                    (x as u32).min(img.width() - 1),
+                    (y as u32).min(img.height() - 1),
+                )
+                .0
+            };
+            let rgb: Vec<[u8; 3]> = if distorted {
+                // undistort: each pinhole pixel takes the distorted image's bilinear value
+                (0..w * h)
+                    .map(|j| {
+                        let (u, v) = ((j % w) as f64, (j / w) as f64);
+                        let (xd, yd) = k.distort((u - k.cx) / k.fx, (v - k.cy) / k.fy);
+                        let (su, sv) = (xd * k.fx + k.cx, yd * k.fy + k.cy);
+                        if su < 0.0 || sv < 0.0 || su > (w - 1) as f64 || sv > (h - 1) as f64 {
+                            return [0, 0, 0];
+                        }
+                        let (x0, y0) = (su as usize, sv as usize);
+                        let (ax, ay) = (su - x0 as f64, sv - y0 as f64);
+                        let mut out = [0u8; 3];
+                        for (c, o) in out.iter_mut().enumerate() {
+                            let g = |x, y| at(x, y)[c] as f64;
+                            let v = (g(x0, y0) * (1.0 - ax) + g(x0 + 1, y0) * ax) * (1.0 - ay)
+                                + (g(x0, y0 + 1) * (1.0 - ax) + g(x0 + 1, y0 + 1) * ax) * ay;
+                            *o = v.round().clamp(0.0, 255.0) as u8;
+                        }
+                        out
+                    })
+                    .collect()
+            } else {
+                (0..w * h).map(|j| at(j % w, j / w)).collect()
+            };
+            let gray = rgb
+                .iter()
+                .map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
+                .collect();
+            let cam_from_base = capture.base_from_cam(i)?.iso().inverse();
+            let km = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
+            let rt = cam_from_base
+                .to_homogeneous()
+                .fixed_view::<3, 4>(0, 0)
+                .into_owned();
+            let base_from_cam = cam_from_base.inverse();
+            Ok(View {
+                width: w,
+                height: h,
+                gray,
+                rgb,
+                fx: k.fx,
+                fy: k.fy,
+                cx: k.cx,
+                cy: k.cy,
+                p: km * rt,
+                centre: Point3::from(base_from_cam.translation.vector),
+                axis: base_from_cam.rotation * Vector3::z(),
+                cam_from_base,
+            })
+        })
+        .collect()
+}
