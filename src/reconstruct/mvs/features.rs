@@ -97,11 +97,16 @@ pub fn detect(v: &View, cell: usize, per_cell: usize) -> Vec<Feature> {
                         if s <= floor {
                             continue;
                         }
+                        // a plateau keeps one pixel: strictly above the neighbours before it
+                        // in raster order, at least equal to those after it
                         let is_max = (-1i64..=1).all(|dy| {
                             (-1i64..=1).all(|dx| {
-                                (dx == 0 && dy == 0)
-                                    || r[(y as i64 + dy) as usize * w + (x as i64 + dx) as usize]
-                                        < s
+                                let q = r[(y as i64 + dy) as usize * w + (x as i64 + dx) as usize];
+                                match (dy, dx) {
+                                    (0, 0) => true,
+                                    _ if dy < 0 || (dy == 0 && dx < 0) => q < s,
+                                    _ => q <= s,
+                                }
                             })
                         });
                         if is_max {
@@ -119,4 +124,44 @@ pub fn detect(v: &View, cell: usize, per_cell: usize) -> Vec<Feature> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Intrinsics;
+    use crate::geometry::Iso3;
+
+    #[test]
+    fn corners_of_a_checkerboard_are_found_and_flat_images_give_none() {
+        let k = Intrinsics {
+            width: 128,
+            height: 128,
+            fx: 100.0,
+            fy: 100.0,
+            cx: 64.0,
+            cy: 64.0,
+            distortion: [0.0; 5],
+        };
+        // 16-pixel squares: corners at multiples of 16 (between pixels 15 and 16)
+        let rgb = (0..128 * 128)
+            .map(|i| {
+                let (x, y) = (i % 128 / 16, i / 128 / 16);
+                [if (x + y) % 2 == 0 { 40 } else { 210 }; 3]
+            })
+            .collect();
+        let v = View::new(128, 128, rgb, &k, Iso3::identity());
+        let f = detect(&v, 32, 4);
+        let harris: Vec<&Feature> = f.iter().filter(|f| f.kind == 0).collect();
+        assert!(harris.len() >= 20, "{} Harris features", harris.len());
+        for h in &harris {
+            let off = |c: f64| ((c + 0.5) / 16.0 - ((c + 0.5) / 16.0).round()).abs() * 16.0;
+            assert!(
+                off(h.u) <= 1.5 && off(h.v) <= 1.5,
+                "{h:?} is not at a corner"
+            );
+        }
+        let flat = View::new(128, 128, vec![[90; 3]; 128 * 128], &k, Iso3::identity());
+        assert!(detect(&flat, 32, 4).is_empty());
+    }
 }

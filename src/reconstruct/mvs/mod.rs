@@ -23,6 +23,9 @@ use features::Feature;
 use patch::{make_patch, Patch, PhotoParams};
 use views::View;
 
+/// Expansion targets handled between two commits.
+const EXPANSION_CHUNK: usize = 1024;
+
 /// Parameters, with PMVS2's names and defaults where it has them.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct MvsParams {
@@ -271,77 +274,98 @@ fn expand(views: &[View], patches: &mut Vec<Option<Patch>>, cells: &mut Cells, p
                 }
             }
         }
-        let proposals: Vec<(usize, usize, Option<Patch>)> = targets
-            .par_iter()
-            .map_init(
-                || (Vec::new(), Vec::new()),
-                |scratch, &(id, i, nk)| {
-                    let src = patches[id as usize].as_ref().expect("in the wave");
-                    let gw = views[i].width.div_ceil(cells.cell);
-                    let (nx, ny) = (nk % gw, nk / gw);
-                    // the new centre: the ray through the cell centre meets the source's plane
-                    let v = &views[i];
-                    let ray = v.ray((nx * cells.cell) as f64, (ny * cells.cell) as f64);
-                    let den = ray.dot(&src.normal);
-                    if den.abs() < 1e-6 {
-                        return (i, nk, None);
-                    }
-                    let t = (src.centre - v.centre).dot(&src.normal) / den;
-                    if t <= 0.0 {
-                        return (i, nk, None);
-                    }
-                    let c = v.centre + ray * t;
-                    // a surface point already covered in the reference view: nothing to add
-                    let r = src.views[0];
-                    if let Some(rk) = cells.index(views, r, &c) {
-                        let probe = Patch {
-                            centre: c,
-                            ..src.clone()
-                        };
-                        if cells.grid[r][rk].iter().any(|&o| {
-                            patches[o as usize]
-                                .as_ref()
-                                .is_some_and(|q| neighbours(views, cells.cell, &probe, q))
-                        }) {
+        let mut next = Vec::new();
+        let (mut n_targets, mut made) = (0usize, 0usize);
+        // in fixed-size chunks, committed in order: later chunks see the cells earlier ones
+        // filled (fewer duplicates), and the result does not depend on the thread count
+        for chunk in targets.chunks(EXPANSION_CHUNK) {
+            let proposals: Vec<(usize, usize, Option<Patch>)> = chunk
+                .par_iter()
+                .map_init(
+                    || (Vec::new(), Vec::new()),
+                    |scratch, &(id, i, nk)| {
+                        // filled by an earlier chunk of this wave
+                        if !cells.grid[i][nk].is_empty() {
                             return (i, nk, None);
                         }
-                    }
-                    let made = make_patch(
-                        views,
-                        src.views[0],
-                        c,
-                        src.normal,
-                        &src.views,
-                        &pp,
-                        p.min_images,
-                        scratch,
-                    )
-                    // seen in the view it was made for, in the cell it was made for
-                    .filter(|np| {
-                        np.views.contains(&i) && cells.index(views, i, &np.centre) == Some(nk)
-                    });
-                    (i, nk, made)
-                },
-            )
-            .collect();
-        let mut next = Vec::new();
-        for (i, nk, np) in proposals {
-            // a cell is tried once per round, whether or not a patch came of it
-            tried[i][nk] = true;
-            let Some(np) = np else {
-                continue;
-            };
-            if !cells.grid[i][nk].is_empty() {
-                continue;
+                        let src = patches[id as usize].as_ref().expect("in the wave");
+                        let gw = views[i].width.div_ceil(cells.cell);
+                        let (nx, ny) = (nk % gw, nk / gw);
+                        // the new centre: the ray through the cell centre meets the source's plane
+                        let v = &views[i];
+                        let ray = v.ray((nx * cells.cell) as f64, (ny * cells.cell) as f64);
+                        let den = ray.dot(&src.normal);
+                        if den.abs() < 1e-6 {
+                            return (i, nk, None);
+                        }
+                        let t = (src.centre - v.centre).dot(&src.normal) / den;
+                        if t <= 0.0 {
+                            return (i, nk, None);
+                        }
+                        let c = v.centre + ray * t;
+                        // a surface point already covered in the reference view: nothing to add
+                        let r = src.views[0];
+                        if let Some(rk) = cells.index(views, r, &c) {
+                            let probe = Patch {
+                                centre: c,
+                                ..src.clone()
+                            };
+                            if cells.grid[r][rk].iter().any(|&o| {
+                                patches[o as usize]
+                                    .as_ref()
+                                    .is_some_and(|q| neighbours(views, cells.cell, &probe, q))
+                            }) {
+                                return (i, nk, None);
+                            }
+                        }
+                        // it must be seen in the view whose cell it fills: a cheap first test
+                        if i != r {
+                            let d =
+                                patch::discrepancies(views, r, &c, &src.normal, &[i], &pp, scratch);
+                            if d[0] > (pp.max_discrepancy * 1.5).min(1.0) {
+                                return (i, nk, None);
+                            }
+                        }
+                        let made = make_patch(
+                            views,
+                            src.views[0],
+                            c,
+                            src.normal,
+                            &src.views,
+                            &pp,
+                            p.min_images,
+                            scratch,
+                        )
+                        // seen in the view it was made for, in the cell it was made for
+                        .filter(|np| {
+                            np.views.contains(&i) && cells.index(views, i, &np.centre) == Some(nk)
+                        });
+                        (i, nk, made)
+                    },
+                )
+                .collect();
+            n_targets += proposals.len();
+            made += proposals.iter().filter(|p| p.2.is_some()).count();
+            for (i, nk, np) in proposals {
+                // a cell is tried once per round, whether or not a patch came of it
+                tried[i][nk] = true;
+                let Some(np) = np else {
+                    continue;
+                };
+                if !cells.grid[i][nk].is_empty() {
+                    continue;
+                }
+                let id = patches.len() as u32;
+                cells.add(views, id, &np);
+                patches.push(Some(np));
+                next.push(id);
             }
-            let id = patches.len() as u32;
-            cells.add(views, id, &np);
-            patches.push(Some(np));
-            next.push(id);
         }
         tracing::debug!(
-            "mvs: expansion wave of {} → {} new patches",
+            "mvs: expansion wave of {}: {} cells tried, {} made a patch, {} new",
             wave.len(),
+            n_targets,
+            made,
             next.len()
         );
         wave = next;

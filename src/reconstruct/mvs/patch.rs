@@ -6,6 +6,12 @@
 use super::views::View;
 use crate::geometry::{Point3, Vector3};
 
+/// Nelder–Mead iterations per patch.
+const MAX_ITERATIONS: usize = 25;
+
+/// Views (besides the reference) the optimisation of a patch looks through.
+const OPTIMISE_VIEWS: usize = 5;
+
 /// A patch and the views that see it photo-consistently (`views[0]` is the reference).
 #[derive(Debug, Clone)]
 pub struct Patch {
@@ -84,25 +90,36 @@ fn texture(
     true
 }
 
-/// Normalised cross-correlation of two equal-length samples; flat ones correlate with nothing.
-fn ncc(a: &[f32], b: &[f32]) -> f64 {
-    let n = a.len() as f64;
-    let (ma, mb) = (
-        a.iter().map(|&x| x as f64).sum::<f64>() / n,
-        b.iter().map(|&x| x as f64).sum::<f64>() / n,
-    );
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (&x, &y) in a.iter().zip(b) {
-        let (dx, dy) = (x as f64 - ma, y as f64 - mb);
-        sab += dx * dy;
-        saa += dx * dx;
-        sbb += dy * dy;
+/// A sample made zero-mean with its norm, so one pass correlates it with each other sample;
+/// `None` when it is flat (below ~1 grey level of contrast there is nothing to correlate).
+fn centred(a: &[f32]) -> Option<(Vec<f32>, f32)> {
+    let n = a.len() as f32;
+    let m = a.iter().sum::<f32>() / n;
+    let c: Vec<f32> = a.iter().map(|x| x - m).collect();
+    let ss: f32 = c.iter().map(|x| x * x).sum();
+    (ss >= n).then(|| (c, ss.sqrt()))
+}
+
+/// NCC of a centred sample (`centred`) with another; -1 for a flat one.
+fn ncc_centred(a: &(Vec<f32>, f32), b: &[f32]) -> f64 {
+    let n = b.len() as f32;
+    let (mut sb, mut sbb, mut sab) = (0.0f32, 0.0f32, 0.0f32);
+    for (&x, &y) in a.0.iter().zip(b) {
+        sb += y;
+        sbb += y * y;
+        sab += x * y;
     }
-    // below ~1 grey level of contrast there is nothing to correlate
-    if saa < n * 1.0 || sbb < n * 1.0 {
+    let var = sbb - sb * sb / n;
+    if var < n {
         return -1.0;
     }
-    sab / (saa * sbb).sqrt()
+    (sab / (a.1 * var.sqrt())) as f64
+}
+
+/// Normalised cross-correlation of two equal-length samples; flat ones correlate with nothing.
+#[cfg(test)]
+fn ncc(a: &[f32], b: &[f32]) -> f64 {
+    centred(a).map_or(-1.0, |c| ncc_centred(&c, b))
 }
 
 /// Discrepancy 1 − NCC of the patch between its reference and each of `others`
@@ -124,6 +141,9 @@ pub fn discrepancies(
     if !texture(r, centre, &ax, &ay, p.window, a) {
         return vec![f64::INFINITY; others.len()];
     }
+    let Some(a) = centred(a) else {
+        return vec![f64::INFINITY; others.len()];
+    };
     others
         .iter()
         .map(|&j| {
@@ -132,7 +152,7 @@ pub fn discrepancies(
             if to.dot(normal) < p.max_angle.cos() || !texture(v, centre, &ax, &ay, p.window, b) {
                 return f64::INFINITY;
             }
-            1.0 - ncc(a, b)
+            1.0 - ncc_centred(&a, b)
         })
         .collect()
 }
@@ -219,17 +239,13 @@ pub fn optimise(
         (x, f)
     })
     .collect();
-    for _ in 0..40 {
+    for _ in 0..MAX_ITERATIONS {
         simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
         if (simplex[3].1 - simplex[0].1).abs() < 1e-3 {
             break;
         }
-        let mut c = [0.0; 3];
-        for s in &simplex[..3] {
-            for k in 0..3 {
-                c[k] += s.0[k] / 3.0;
-            }
-        }
+        let c: [f64; 3] =
+            std::array::from_fn(|k| simplex[..3].iter().map(|s| s.0[k]).sum::<f64>() / 3.0);
         let at =
             |a: f64| -> [f64; 3] { std::array::from_fn(|k| c[k] + a * (simplex[3].0[k] - c[k])) };
         let xr = at(-1.0);
@@ -284,16 +300,26 @@ pub fn make_patch(
     others.sort_unstable();
     // a cheap first look with the relaxed cut before optimising
     let d0 = discrepancies(views, reference, &centre, &normal, &others, p, scratch);
-    let keep0: Vec<usize> = others
+    let mut keep0: Vec<(f64, usize)> = others
         .iter()
         .zip(&d0)
         .filter(|(_, &d)| d <= (p.max_discrepancy * 1.5).min(1.0))
-        .map(|(&j, _)| j)
+        .map(|(&j, &d)| (d, j))
         .collect();
     if keep0.len() + 1 < min_views {
         return None;
     }
+    // the optimisation looks through the best-agreeing few views (the final visibility test
+    // uses them all): beyond a handful, more views cost time and barely move the optimum
+    keep0.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    keep0.truncate(OPTIMISE_VIEWS);
+    let keep0: Vec<usize> = keep0.into_iter().map(|(_, j)| j).collect();
     let (c, n) = optimise(views, reference, centre, normal, &keep0, p, scratch);
+    // the reference must face the patch as every other view must (grazing patches sit on
+    // silhouettes, half on the background)
+    if (views[reference].centre - c).normalize().dot(&n) < p.max_angle.cos() {
+        return None;
+    }
     let others = candidate_views(views, reference, &c, &n, p);
     let d = discrepancies(views, reference, &c, &n, &others, p, scratch);
     let seen: Vec<(usize, f64)> = others
@@ -324,9 +350,9 @@ mod tests {
     fn ncc_is_one_for_affine_copies_and_refuses_flat_samples() {
         let a: Vec<f32> = (0..49).map(|i| ((i * 37) % 11) as f32 * 10.0).collect();
         let b: Vec<f32> = a.iter().map(|x| 0.5 * x + 20.0).collect();
-        assert!((ncc(&a, &b) - 1.0).abs() < 1e-9);
+        assert!((ncc(&a, &b) - 1.0).abs() < 1e-5);
         let c: Vec<f32> = a.iter().map(|x| 255.0 - x).collect();
-        assert!((ncc(&a, &c) + 1.0).abs() < 1e-9);
+        assert!((ncc(&a, &c) + 1.0).abs() < 1e-5);
         assert_eq!(ncc(&a, &[7.0; 49]), -1.0);
         let n = Vector3::new(0.3, -0.2, 0.9).normalize();
         let (t, p) = to_angles(&n);

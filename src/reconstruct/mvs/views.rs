@@ -30,6 +30,40 @@ pub struct View {
 }
 
 impl View {
+    /// A view from undistorted colour pixels (row-major), pinhole intrinsics and `T_cam_base`.
+    pub fn new(
+        width: usize,
+        height: usize,
+        rgb: Vec<[u8; 3]>,
+        k: &Intrinsics,
+        cam_from_base: Iso3,
+    ) -> View {
+        let gray = rgb
+            .iter()
+            .map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
+            .collect();
+        let km = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
+        let rt = cam_from_base
+            .to_homogeneous()
+            .fixed_view::<3, 4>(0, 0)
+            .into_owned();
+        let base_from_cam = cam_from_base.inverse();
+        View {
+            width,
+            height,
+            gray,
+            rgb,
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            p: km * rt,
+            centre: Point3::from(base_from_cam.translation.vector),
+            axis: base_from_cam.rotation * Vector3::z(),
+            cam_from_base,
+        }
+    }
+
     /// Pixel of a base-frame point; `None` behind the camera.
     #[inline]
     pub fn project(&self, x: &Point3) -> Option<(f64, f64)> {
@@ -57,16 +91,18 @@ impl View {
             && v <= self.height as f64 - 1.0 - margin
     }
 
-    /// Bilinear grey value; the caller keeps `(u, v)` inside.
+    /// Bilinear grey value; the caller keeps `(u, v)` inside (`inside(u, v, 1.0)`), so the
+    /// truncation is a floor and the 2×2 neighbourhood exists.
     #[inline]
     pub fn sample(&self, u: f64, v: f64) -> f32 {
-        let (x0, y0) = (u.floor() as usize, v.floor() as usize);
-        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
-        let (fx, fy) = ((u - x0 as f64) as f32, (v - y0 as f64) as f32);
-        let g = |x: usize, y: usize| self.gray[y * self.width + x];
-        let top = g(x0, y0) * (1.0 - fx) + g(x1, y0) * fx;
-        let bottom = g(x0, y1) * (1.0 - fx) + g(x1, y1) * fx;
-        top * (1.0 - fy) + bottom * fy
+        let (u, v) = (u as f32, v as f32);
+        let (x0, y0) = (u as usize, v as usize);
+        let (fx, fy) = (u - x0 as f32, v - y0 as f32);
+        let i = y0 * self.width + x0;
+        let g = &self.gray;
+        let top = g[i] + (g[i + 1] - g[i]) * fx;
+        let bottom = g[i + self.width] + (g[i + self.width + 1] - g[i + self.width]) * fx;
+        top + (bottom - top) * fy
     }
 
     /// The colour at the nearest pixel.
@@ -87,8 +123,8 @@ fn halve(img: &image::RgbImage) -> image::RgbImage {
                 (2 * x + dx).min(img.width() - 1),
                 (2 * y + dy).min(img.height() - 1),
             );
-            for c in 0..3 {
-                s[c] += p.0[c] as u32;
+            for (acc, v) in s.iter_mut().zip(p.0) {
+                *acc += v as u32;
             }
         }
         image::Rgb(s.map(|v| ((v + 2) / 4) as u8))
@@ -169,31 +205,72 @@ pub fn load_views(capture: &Capture, level: u32) -> Result<Vec<View>> {
             } else {
                 (0..w * h).map(|j| at(j % w, j / w)).collect()
             };
-            let gray = rgb
-                .iter()
-                .map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
-                .collect();
-            let cam_from_base = capture.base_from_cam(i)?.iso().inverse();
-            let km = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
-            let rt = cam_from_base
-                .to_homogeneous()
-                .fixed_view::<3, 4>(0, 0)
-                .into_owned();
-            let base_from_cam = cam_from_base.inverse();
-            Ok(View {
-                width: w,
-                height: h,
-                gray,
+            Ok(View::new(
+                w,
+                h,
                 rgb,
-                fx: k.fx,
-                fy: k.fy,
-                cx: k.cx,
-                cy: k.cy,
-                p: km * rt,
-                centre: Point3::from(base_from_cam.translation.vector),
-                axis: base_from_cam.rotation * Vector3::z(),
-                cam_from_base,
-            })
+                &k,
+                capture.base_from_cam(i)?.iso().inverse(),
+            ))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn projection_rays_and_levels_agree() {
+        let k = Intrinsics {
+            width: 640,
+            height: 480,
+            fx: 600.0,
+            fy: 610.0,
+            cx: 319.5,
+            cy: 241.0,
+            distortion: [0.0; 5],
+        };
+        let cam_from_base = Iso3::from_parts(
+            Translation3::new(10.0, -20.0, 400.0),
+            UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3),
+        );
+        let v = View::new(640, 480, vec![[0; 3]; 640 * 480], &k, cam_from_base);
+        let x = Point3::new(15.0, 30.0, -40.0);
+        let (u, w) = v.project(&x).unwrap();
+        // the ray through the pixel passes through the point
+        let r = v.ray(u, w);
+        let along = (x - v.centre).normalize();
+        assert!((r - along).norm() < 1e-12);
+        assert!((v.depth(&x) - (cam_from_base * x).z).abs() < 1e-9);
+        // level 1: the same point lands at the half-resolution pixel of the same spot
+        let k1 = level_intrinsics(&k, 1);
+        let v1 = View::new(320, 240, vec![[0; 3]; 320 * 240], &k1, cam_from_base);
+        let (u1, w1) = v1.project(&x).unwrap();
+        assert!(
+            (u1 - ((u + 0.5) / 2.0 - 0.5)).abs() < 1e-9
+                && (w1 - ((w + 0.5) / 2.0 - 0.5)).abs() < 1e-9
+        );
+    }
+
+    #[test]
+    fn bilinear_samples_interpolate() {
+        let k = Intrinsics {
+            width: 4,
+            height: 4,
+            fx: 1.0,
+            fy: 1.0,
+            cx: 0.0,
+            cy: 0.0,
+            distortion: [0.0; 5],
+        };
+        // grey = 10·x + 40·y (equal RGB)
+        let rgb = (0..16)
+            .map(|i| [(10 * (i % 4) + 40 * (i / 4)) as u8; 3])
+            .collect();
+        let v = View::new(4, 4, rgb, &k, Iso3::identity());
+        let g = v.sample(1.25, 2.5);
+        assert!((g - 112.5).abs() < 1e-3, "{g}");
+    }
 }
