@@ -182,3 +182,40 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
         stats.view_consistency
     );
 }
+
+#[test]
+fn bad_middlebury_files_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let par = dir.path().join("x_par.txt");
+    let out = dir.path().join("cap");
+    std::fs::write(&par, "2\na.png 1 0 0 0 1 0 0 0 1\n").unwrap();
+    common::expect_error(
+        &[
+            "capture",
+            "--backend",
+            "middlebury",
+            "--par",
+            common::s(&par),
+            "--out",
+            common::s(&out),
+        ],
+        &out.join("manifest.json"),
+        "image line 1: 10 fields, expected 22",
+    );
+    // R not a rotation
+    let line = "a.png 1500 0 300 0 1500 240 0 0 1 1 0 0 0 2 0 0 0 1 0 0 0.5";
+    std::fs::write(&par, format!("1\n{line}\n")).unwrap();
+    common::expect_error(
+        &[
+            "capture",
+            "--backend",
+            "middlebury",
+            "--par",
+            common::s(&par),
+            "--out",
+            common::s(&out),
+        ],
+        &out.join("manifest.json"),
+        "R is not a rotation",
+    );
+}
