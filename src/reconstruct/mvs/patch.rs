@@ -229,9 +229,9 @@ pub fn optimise(
     // Nelder–Mead in (depth in reference pixels, θ, φ)
     let mut simplex: Vec<([f64; 3], f64)> = [
         [0.0, 0.0, 0.0],
-        [2.0, 0.0, 0.0],
-        [0.0, 0.2, 0.0],
-        [0.0, 0.0, 0.2],
+        [1.0, 0.0, 0.0],
+        [0.0, 0.1, 0.0],
+        [0.0, 0.0, 0.1],
     ]
     .into_iter()
     .map(|x| {
