@@ -21,7 +21,7 @@ use serde::Serialize;
 
 use super::align::align_depth;
 use super::manifest::{self, Frame, Manifest, Provenance};
-use super::timing::{motion_within, pose_at, PairingOptions, TimedPose};
+use super::timing::{motion_within, nearest_sample_ns, pose_at, PairingOptions, TimedPose};
 use crate::camera::Intrinsics;
 use crate::geometry::pose::{Base, Flange};
 use crate::geometry::{Iso3, Pose};
@@ -423,7 +423,7 @@ pub fn import_bag(
             None => None,
         };
         let mid = t as i64 - p.latency_ns + p.exposure_ns / 2;
-        let gap = nearest_gap(&s.poses, mid);
+        let gap = nearest_sample_ns(&s.poses, mid);
         let pose = pose_at(&s.poses, mid).filter(|_| gap <= p.max_gap_ns);
         let motion = motion_within(&s.poses, mid - opts.still_ns / 2, mid + opts.still_ns / 2);
         let (Some(pose), Some((mm, deg))) = (pose, motion) else {
@@ -585,18 +585,6 @@ pub fn import_bag(
     }
     manifest::write(out, &m, force)?;
     Ok((m, summary))
-}
-
-/// Time from `t` to the nearest robot sample (ns).
-fn nearest_gap(poses: &[TimedPose], t: i64) -> i64 {
-    let k = poses.partition_point(|p| p.t_ns < t);
-    [k.checked_sub(1), Some(k)]
-        .into_iter()
-        .flatten()
-        .filter_map(|i| poses.get(i))
-        .map(|p| (p.t_ns - t).abs())
-        .min()
-        .unwrap_or(i64::MAX)
 }
 
 /// One frame per station: consecutive still frames whose poses stay within `mm` / `deg` of the

@@ -54,6 +54,18 @@ impl Default for PairingOptions {
     }
 }
 
+/// Time from `t_ns` to the nearest sample (ns; poses in time order).
+pub fn nearest_sample_ns(poses: &[TimedPose], t_ns: i64) -> i64 {
+    let k = poses.partition_point(|p| p.t_ns < t_ns);
+    [k.checked_sub(1), Some(k)]
+        .into_iter()
+        .flatten()
+        .filter_map(|i| poses.get(i))
+        .map(|p| (p.t_ns - t_ns).abs())
+        .min()
+        .unwrap_or(i64::MAX)
+}
+
 /// The pose at `t_ns` (robot clock), interpolated; `None` outside the samples' span.
 pub fn pose_at(poses: &[TimedPose], t_ns: i64) -> Option<Pose<Base, Flange>> {
     let k = poses.partition_point(|p| p.t_ns <= t_ns);
@@ -97,11 +109,7 @@ pub fn pair(
         // Robot time of the image's start, middle and end of exposure.
         let start = t - opts.latency_ns;
         let (mid, end) = (start + opts.exposure_ns / 2, start + opts.exposure_ns);
-        let nearest = poses
-            .iter()
-            .map(|p| (p.t_ns - mid).abs())
-            .min()
-            .unwrap_or(i64::MAX);
+        let nearest = nearest_sample_ns(poses, mid);
         if nearest > opts.max_gap_ns {
             return Err(Error::invalid(
                 format!("image {i}"),

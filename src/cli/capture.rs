@@ -134,10 +134,7 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
             let poses = match (&a.presets, &a.robot) {
                 (Some(path), Some(addr)) => {
                     let goals = plan::read(path)?.base_from_flange;
-                    let (host, port) = addr
-                        .rsplit_once(':')
-                        .and_then(|(h, p)| Some((h, p.parse::<u16>().ok()?)))
-                        .with_context(|| format!("--robot {addr}: expected HOST:PORT"))?;
+                    let (host, port) = super::parse_host_port(addr, "--robot")?;
                     let mut robot = IgtlRobot::connect(host, port, &a.robot_device)?;
                     let pb = camreg::progress::spinner("driving the robot", g.quiet);
                     let opts = PairingOptions {
@@ -310,10 +307,7 @@ fn capture_realsense(a: CaptureArgs, g: &super::Global) -> Result<i32> {
     camreg::io::check_output(&a.out.join("manifest.json"), a.force)?;
     let x = hand_eye_rows(a.hand_eye.as_ref())?;
     let mut camera = RealSense::open(a.serial.as_deref(), w, h, fps)?;
-    let (host, port) = addr
-        .rsplit_once(':')
-        .and_then(|(h, p)| Some((h, p.parse::<u16>().ok()?)))
-        .with_context(|| format!("--robot {addr}: expected HOST:PORT"))?;
+    let (host, port) = super::parse_host_port(addr, "--robot")?;
     let mut robot = IgtlRobot::connect(host, port, &a.robot_device)?;
     for sub in ["rgb", "depth"] {
         std::fs::create_dir_all(a.out.join(sub))?;

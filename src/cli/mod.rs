@@ -179,6 +179,13 @@ pub fn read_cloud(path: &std::path::Path, unit: Unit) -> Result<camreg::cloud::P
 }
 
 /// Parses `a,b,c,...` into exactly `N` numbers.
+/// `HOST:PORT` of a flag, `what` naming it in the error.
+pub fn parse_host_port<'a>(s: &'a str, what: &str) -> Result<(&'a str, u16)> {
+    s.rsplit_once(':')
+        .and_then(|(h, p)| Some((h, p.parse::<u16>().ok()?)))
+        .ok_or_else(|| anyhow::anyhow!("{what} {s}: expected HOST:PORT"))
+}
+
 pub fn parse_numbers<const N: usize>(s: &str, what: &str) -> Result<[f64; N]> {
     let v: Vec<f64> = s
         .split(',')

@@ -158,8 +158,7 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         a.out.display()
     );
     if let Some(hp) = &a.igtl {
-        let (host, port) = hp.rsplit_once(':').context("--igtl wants host:port")?;
-        let port: u16 = port.parse().context("--igtl port")?;
+        let (host, port) = super::parse_host_port(hp, "--igtl")?;
         let mut s = camreg::igtl::net::connect(host, port, Duration::from_secs(5))?;
         use camreg::igtl::{net, Body, Message};
         net::send(

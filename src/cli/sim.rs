@@ -211,16 +211,15 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
             a.force,
         )?;
     }
+    let mut sorted = stats.view_consistency.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
     for &v in &stats.suspect_views {
         tracing::warn!(
             "view {v}: only {:.0} % of the patches it should see are photo-consistent in it \
              (median {:.0} %): its pose or image is suspect",
             100.0 * stats.view_consistency[v],
-            100.0 * {
-                let mut c = stats.view_consistency.clone();
-                c.sort_by(f64::total_cmp);
-                c[c.len() / 2]
-            }
+            100.0 * median
         );
     }
     println!(
