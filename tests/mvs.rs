@@ -81,10 +81,10 @@ fn simulated_head_is_reconstructed_close_to_the_truth() {
         "head: {} points, mean {head_mean:.3} mm, median {head_median:.3} mm",
         on_head.len()
     );
-    // measured: head mean 0.45, median 0.25 mm (issue 6 asks a mean of 0.3 mm: not reached
+    // measured: head mean 0.38, median 0.19 mm (issue 6 asks a mean of 0.3 mm: not reached
     // yet); the whole scene's far table points seen at grazing angles add a tail
     assert!(
-        head_median < 0.35 && head_mean < 0.6,
+        head_median < 0.3 && head_mean < 0.5,
         "head mean {head_mean}, median {head_median}"
     );
     assert!(median < 0.4, "scene median {median}");
@@ -108,7 +108,7 @@ fn simulated_head_is_reconstructed_close_to_the_truth() {
         .collect();
     let covered = seen.iter().filter(|x| near(x)).count() as f64 / seen.len() as f64;
     eprintln!("completeness {covered:.3}");
-    // measured 0.73 with 12 views of 480×360 (0.87 with 20 of 640×480; issue 6 asks 0.95)
+    // measured 0.73 with 12 views of 480×360 (0.85 with 20 of 482×362; issue 6 asks 0.95)
     assert!(covered > 0.65, "completeness {covered}");
 
     // the same output on 1 thread
@@ -157,8 +157,32 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
         "{c}"
     );
 
-    let (cloud, stats) = in_pool(2, || reconstruct(&cap, &MvsParams::default())).unwrap();
-    eprintln!("{stats:?}");
+    // through the command line, with the statistics and the report
+    let (out, stats_json, report) = (
+        dir.path().join("temple.ply"),
+        dir.path().join("stats.json"),
+        dir.path().join("report"),
+    );
+    let o = common::camreg(&[
+        "-q",
+        "reconstruct",
+        common::s(&cap_dir),
+        "--threads",
+        "2",
+        "--out",
+        common::s(&out),
+        "--stats",
+        common::s(&stats_json),
+        "--report",
+        common::s(&report),
+    ]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let cloud = camreg::io::read_cloud(&out, camreg::io::Unit::Mm).unwrap();
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats_json).unwrap()).unwrap();
+    let stats = &stats["stats"];
+    eprintln!("{stats}");
+    assert_eq!(stats["patches"].as_u64(), Some(cloud.len() as u64));
     // the tight bounding box of the README (m → mm)
     let lo = [-73.568, 21.728, -12.445];
     let hi = [28.855, 181.892, 62.736];
@@ -174,13 +198,36 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
     );
     // PMVS2 at level 1: 16 397 points, 80 % inside → 13 118 inside
     assert!(inside >= 13_118, "{inside} inside");
-    // measured 0.75 (PMVS2 0.80; issue 6 asks 0.85)
-    assert!(share > 0.70, "{share}");
-    assert!(
-        stats.suspect_views.is_empty(),
-        "{:?}",
-        stats.view_consistency
+    // measured 0.77 (PMVS2 0.80; issue 6 asks 0.85): the rest is the textured cloth behind
+    assert!(share > 0.72, "{share}");
+    assert_eq!(
+        stats["suspect_views"].as_array().map(Vec::len),
+        Some(0),
+        "{}",
+        stats["view_consistency"]
     );
+
+    // the report shows the temple: three pictures, each mostly the cloud's own colours in the
+    // middle (the cloud framed, not a blank page)
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    let pictures: Vec<&str> = html
+        .split("data:image/png;base64,")
+        .skip(1)
+        .map(|p| &p[..p.find('"').unwrap()])
+        .collect();
+    assert_eq!(pictures.len(), 3, "pictures in the report");
+    use base64::Engine;
+    for p in pictures {
+        let png = base64::engine::general_purpose::STANDARD.decode(p).unwrap();
+        let img = image::load_from_memory(&png).unwrap().to_rgb8();
+        let (w, h) = img.dimensions();
+        let centre = (w / 4..3 * w / 4)
+            .flat_map(|x| (h / 4..3 * h / 4).map(move |y| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 != [255, 255, 255])
+            .count() as f64
+            / (w * h / 4) as f64;
+        assert!(centre > 0.3, "{centre} of the picture's middle drawn");
+    }
 }
 
 #[test]

@@ -170,6 +170,9 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
     if let Some(s) = &a.stats {
         io::check_output(s, a.force)?;
     }
+    if let Some(r) = &a.report {
+        io::check_output(&r.join("index.html"), a.force)?;
+    }
     let p = MvsParams {
         level: a.level,
         cell: a.csize,
@@ -210,6 +213,23 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
             &serde_json::json!({"params": p, "stats": stats}),
             a.force,
         )?;
+    }
+    if let Some(dir) = &a.report {
+        let cameras = (0..capture.manifest.frames.len())
+            .map(|i| capture.base_from_cam(i).map(|x| *x.iso()))
+            .collect::<camreg::Result<Vec<_>>>()?;
+        let notes = [format!(
+            "{} at level {}, csize {}, threshold {}, wsize {}, min images {}",
+            a.capture.display(),
+            p.level,
+            p.cell,
+            p.threshold,
+            p.window,
+            p.min_images
+        )];
+        let page = camreg::eval::pages::stereo_page(&cloud, &stats, &cameras, &notes)?;
+        let path = page.write(dir, a.force)?;
+        println!("report: {}", path.display());
     }
     let mut sorted = stats.view_consistency.clone();
     sorted.sort_by(f64::total_cmp);
@@ -274,6 +294,10 @@ pub struct ReconstructArgs {
     /// consistency) as JSON.
     #[arg(long)]
     stats: Option<PathBuf>,
+    /// Write a report (DIR/index.html) of the stereo: pictures of the cloud, per-view
+    /// consistency, patches per round and seconds per stage (RGB captures).
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
     #[arg(long)]
     force: bool,
 }

@@ -170,65 +170,61 @@ fn seeds(views: &[View], feats: &[Vec<Feature>], p: &MvsParams) -> Vec<Patch> {
         .collect();
     let found: Vec<Option<Patch>> = jobs
         .par_iter()
-        .map_init(
-            || (Vec::new(), Vec::new()),
-            |scratch, &(i, k)| {
-                let vi = &views[i];
-                let f = feats[i][k];
-                let ray_i = vi.ray(f.u, f.v);
-                let mut cands: Vec<(f64, Point3)> = Vec::new();
-                for (j, vj) in views.iter().enumerate() {
-                    if j == i || vi.axis.dot(&vj.axis) < pp.max_angle.cos() {
-                        continue;
-                    }
-                    // epipolar line of the feature in view j: through the projections of two
-                    // points on its ray
-                    let (Some(a), Some(b)) = (
-                        vj.project(&(vi.centre + ray_i * 50.0)),
-                        vj.project(&(vi.centre + ray_i * 5000.0)),
-                    ) else {
-                        continue;
-                    };
-                    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
-                    let len = (dx * dx + dy * dy).sqrt();
-                    if len < 1e-9 {
-                        continue;
-                    }
-                    for g in feats[j].iter().filter(|g| g.kind == f.kind) {
-                        let dist = ((g.u - a.0) * dy - (g.v - a.1) * dx).abs() / len;
-                        if dist > p.epipolar_px {
-                            continue;
-                        }
-                        // midpoint of the two rays' closest points
-                        let ray_j = vj.ray(g.u, g.v);
-                        let w0 = vi.centre - vj.centre;
-                        let (b1, d1, e1) = (ray_i.dot(&ray_j), ray_i.dot(&w0), ray_j.dot(&w0));
-                        let den = 1.0 - b1 * b1;
-                        if den < 1e-6 {
-                            continue;
-                        }
-                        let s = (b1 * e1 - d1) / den;
-                        let t = (e1 - b1 * d1) / den;
-                        if s <= 0.0 || t <= 0.0 {
-                            continue;
-                        }
-                        let x = Point3::from(
-                            (vi.centre.coords + ray_i * s + vj.centre.coords + ray_j * t) / 2.0,
-                        );
-                        cands.push((s, x));
-                    }
+        .map_init(Vec::new, |scratch, &(i, k)| {
+            let vi = &views[i];
+            let f = feats[i][k];
+            let ray_i = vi.ray(f.u, f.v);
+            let mut cands: Vec<(f64, Point3)> = Vec::new();
+            for (j, vj) in views.iter().enumerate() {
+                if j == i || vi.axis.dot(&vj.axis) < pp.max_angle.cos() {
+                    continue;
                 }
-                cands.sort_by(|a, b| a.0.total_cmp(&b.0));
-                for (_, x) in cands.into_iter().take(12) {
-                    let n = (vi.centre - x).normalize();
-                    if let Some(patch) = make_patch(views, i, x, n, &[], &pp, p.min_images, scratch)
-                    {
-                        return Some(patch);
-                    }
+                // epipolar line of the feature in view j: through the projections of two
+                // points on its ray
+                let (Some(a), Some(b)) = (
+                    vj.project(&(vi.centre + ray_i * 50.0)),
+                    vj.project(&(vi.centre + ray_i * 5000.0)),
+                ) else {
+                    continue;
+                };
+                let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                let len = (dx * dx + dy * dy).sqrt();
+                if len < 1e-9 {
+                    continue;
                 }
-                None
-            },
-        )
+                for g in feats[j].iter().filter(|g| g.kind == f.kind) {
+                    let dist = ((g.u - a.0) * dy - (g.v - a.1) * dx).abs() / len;
+                    if dist > p.epipolar_px {
+                        continue;
+                    }
+                    // midpoint of the two rays' closest points
+                    let ray_j = vj.ray(g.u, g.v);
+                    let w0 = vi.centre - vj.centre;
+                    let (b1, d1, e1) = (ray_i.dot(&ray_j), ray_i.dot(&w0), ray_j.dot(&w0));
+                    let den = 1.0 - b1 * b1;
+                    if den < 1e-6 {
+                        continue;
+                    }
+                    let s = (b1 * e1 - d1) / den;
+                    let t = (e1 - b1 * d1) / den;
+                    if s <= 0.0 || t <= 0.0 {
+                        continue;
+                    }
+                    let x = Point3::from(
+                        (vi.centre.coords + ray_i * s + vj.centre.coords + ray_j * t) / 2.0,
+                    );
+                    cands.push((s, x));
+                }
+            }
+            cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+            for (_, x) in cands.into_iter().take(12) {
+                let n = (vi.centre - x).normalize();
+                if let Some(patch) = make_patch(views, i, x, n, &[], &pp, p.min_images, scratch) {
+                    return Some(patch);
+                }
+            }
+            None
+        })
         .collect();
     found.into_iter().flatten().collect()
 }
@@ -281,68 +277,68 @@ fn expand(views: &[View], patches: &mut Vec<Option<Patch>>, cells: &mut Cells, p
         for chunk in targets.chunks(EXPANSION_CHUNK) {
             let proposals: Vec<(usize, usize, Option<Patch>)> = chunk
                 .par_iter()
-                .map_init(
-                    || (Vec::new(), Vec::new()),
-                    |scratch, &(id, i, nk)| {
-                        // filled by an earlier chunk of this wave
-                        if !cells.grid[i][nk].is_empty() {
+                .map_init(Vec::new, |scratch, &(id, i, nk)| {
+                    // filled by an earlier chunk of this wave
+                    if !cells.grid[i][nk].is_empty() {
+                        return (i, nk, None);
+                    }
+                    let src = patches[id as usize].as_ref().expect("in the wave");
+                    let gw = views[i].width.div_ceil(cells.cell);
+                    let (nx, ny) = (nk % gw, nk / gw);
+                    // the new centre: the ray through the cell centre meets the source's plane
+                    let v = &views[i];
+                    let ray = v.ray((nx * cells.cell) as f64, (ny * cells.cell) as f64);
+                    let den = ray.dot(&src.normal);
+                    if den.abs() < 1e-6 {
+                        return (i, nk, None);
+                    }
+                    let t = (src.centre - v.centre).dot(&src.normal) / den;
+                    if t <= 0.0 {
+                        return (i, nk, None);
+                    }
+                    let c = v.centre + ray * t;
+                    // a surface point already covered in the reference view: nothing to add
+                    let r = src.views[0];
+                    if let Some(rk) = cells.index(views, r, &c) {
+                        let probe = Patch {
+                            centre: c,
+                            ..src.clone()
+                        };
+                        if cells.grid[r][rk].iter().any(|&o| {
+                            patches[o as usize]
+                                .as_ref()
+                                .is_some_and(|q| neighbours(views, cells.cell, &probe, q))
+                        }) {
                             return (i, nk, None);
                         }
-                        let src = patches[id as usize].as_ref().expect("in the wave");
-                        let gw = views[i].width.div_ceil(cells.cell);
-                        let (nx, ny) = (nk % gw, nk / gw);
-                        // the new centre: the ray through the cell centre meets the source's plane
-                        let v = &views[i];
-                        let ray = v.ray((nx * cells.cell) as f64, (ny * cells.cell) as f64);
-                        let den = ray.dot(&src.normal);
-                        if den.abs() < 1e-6 {
+                    }
+                    // it must be seen in the view whose cell it fills: a cheap first test
+                    if i != r {
+                        let Some(w) = patch::reference_window(views, r, &c, &pp, scratch) else {
+                            return (i, nk, None);
+                        };
+                        let d =
+                            patch::discrepancies(views, r, &w, &c, &src.normal, &[i], &pp, scratch);
+                        if d[0] > (pp.max_discrepancy * 1.5).min(1.0) {
                             return (i, nk, None);
                         }
-                        let t = (src.centre - v.centre).dot(&src.normal) / den;
-                        if t <= 0.0 {
-                            return (i, nk, None);
-                        }
-                        let c = v.centre + ray * t;
-                        // a surface point already covered in the reference view: nothing to add
-                        let r = src.views[0];
-                        if let Some(rk) = cells.index(views, r, &c) {
-                            let probe = Patch {
-                                centre: c,
-                                ..src.clone()
-                            };
-                            if cells.grid[r][rk].iter().any(|&o| {
-                                patches[o as usize]
-                                    .as_ref()
-                                    .is_some_and(|q| neighbours(views, cells.cell, &probe, q))
-                            }) {
-                                return (i, nk, None);
-                            }
-                        }
-                        // it must be seen in the view whose cell it fills: a cheap first test
-                        if i != r {
-                            let d =
-                                patch::discrepancies(views, r, &c, &src.normal, &[i], &pp, scratch);
-                            if d[0] > (pp.max_discrepancy * 1.5).min(1.0) {
-                                return (i, nk, None);
-                            }
-                        }
-                        let made = make_patch(
-                            views,
-                            src.views[0],
-                            c,
-                            src.normal,
-                            &src.views,
-                            &pp,
-                            p.min_images,
-                            scratch,
-                        )
-                        // seen in the view it was made for, in the cell it was made for
-                        .filter(|np| {
-                            np.views.contains(&i) && cells.index(views, i, &np.centre) == Some(nk)
-                        });
-                        (i, nk, made)
-                    },
-                )
+                    }
+                    let made = make_patch(
+                        views,
+                        src.views[0],
+                        c,
+                        src.normal,
+                        &src.views,
+                        &pp,
+                        p.min_images,
+                        scratch,
+                    )
+                    // seen in the view it was made for, in the cell it was made for
+                    .filter(|np| {
+                        np.views.contains(&i) && cells.index(views, i, &np.centre) == Some(nk)
+                    });
+                    (i, nk, made)
+                })
                 .collect();
             n_targets += proposals.len();
             made += proposals.iter().filter(|p| p.2.is_some()).count();
@@ -373,9 +369,11 @@ fn expand(views: &[View], patches: &mut Vec<Option<Patch>>, cells: &mut Cells, p
 }
 
 /// The three PMVS filters: weaker than the patches it conflicts with in its cells; seen
-/// unoccluded by too few views; too few neighbours around it in its reference view.
+/// unoccluded by too few views; too few neighbours around it in its reference view. Besides
+/// them, free space: a patch is dropped when a view it faces sees through it.
 fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &MvsParams) {
     let cell = cells.cell;
+    let cos_max = p.max_angle_deg.to_radians().cos();
     // 1 and 2: visibility consistency
     let drop: Vec<bool> = (0..patches.len())
         .into_par_iter()
@@ -411,7 +409,32 @@ fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &
                     unoccluded += 1;
                 }
             }
-            (a.views.len() as f64) * (1.0 - a.score) < conflict || unoccluded < p.min_images
+            // free space: a view that `a` faces but that does not see it, and that sees
+            // patches right behind it — `a` would hide them, so it hangs in the air in front of
+            // what that view saw (the occluding-contour "fattening" of stereo, where windows
+            // across a silhouette match at the visual hull a few mm outside the surface)
+            let free_space = views.iter().enumerate().any(|(i, v)| {
+                // views that `a` faces (at a view's silhouette, where `a` is grazed, its cell
+                // also holds the background beyond the rim)
+                let facing = (v.centre - a.centre).normalize().dot(&a.normal) >= cos_max;
+                if !facing || a.views.contains(&i) {
+                    return false;
+                }
+                let Some(k) = cells.index(views, i, &a.centre) else {
+                    return false;
+                };
+                let da = v.depth(&a.centre);
+                let tol = 2.0 * cell as f64 * da / v.fx;
+                da > 0.0
+                    && cells.grid[i][k].iter().any(|&o| {
+                        patches[o as usize].as_ref().is_some_and(|b| {
+                            v.depth(&b.centre) > da + tol && !neighbours(views, cell, a, b)
+                        })
+                    })
+            });
+            (a.views.len() as f64) * (1.0 - a.score) < conflict
+                || unoccluded < p.min_images
+                || free_space
         })
         .collect();
     for (id, d) in drop.into_iter().enumerate() {
@@ -465,6 +488,12 @@ fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &
 
 /// Runs the whole stereo on loaded views. Deterministic for any thread count.
 pub fn reconstruct_views(views: &[View], p: &MvsParams) -> Result<(PointCloud, MvsStats)> {
+    let (kept, st) = patches(views, p)?;
+    Ok((to_cloud(views, &kept), st))
+}
+
+/// The stereo's patches (centre, normal, the views that see them) and what each stage did.
+pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> {
     if views.len() < p.min_images {
         return Err(Error::invalid(
             "reconstruct",
@@ -541,7 +570,7 @@ pub fn reconstruct_views(views: &[View], p: &MvsParams) -> Result<(PointCloud, M
             st.seconds_filtering
         );
     }
-    let kept: Vec<&Patch> = patches.iter().flatten().collect();
+    let kept: Vec<Patch> = patches.into_iter().flatten().collect();
     st.patches = kept.len();
 
     // per-view consistency: seen photo-consistently / could be seen
@@ -574,6 +603,12 @@ pub fn reconstruct_views(views: &[View], p: &MvsParams) -> Result<(PointCloud, M
         .filter(|&i| st.view_consistency[i] < 0.5 * median)
         .collect();
 
+    Ok((kept, st))
+}
+
+/// Oriented points of the patches, coloured from their reference views, with a `confidence`
+/// (mean NCC over the views that see them).
+fn to_cloud(views: &[View], kept: &[Patch]) -> PointCloud {
     let mut cloud = PointCloud::from_points(kept.iter().map(|a| a.centre).collect());
     cloud.normals = Some(kept.iter().map(|a| a.normal).collect::<Vec<Vector3>>());
     cloud.colors = Some(
@@ -589,7 +624,7 @@ pub fn reconstruct_views(views: &[View], p: &MvsParams) -> Result<(PointCloud, M
         "confidence".into(),
         kept.iter().map(|a| 1.0 - a.score).collect(),
     ));
-    Ok((cloud, st))
+    cloud
 }
 
 /// Loads an RGB capture at `p.level` and reconstructs it.

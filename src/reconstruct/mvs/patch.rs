@@ -33,19 +33,26 @@ pub struct PhotoParams {
     pub max_angle: f64,
 }
 
-/// The patch's grid axes: the reference camera's x axis and its complement in the patch plane,
-/// each step one reference pixel long at the patch's depth.
+/// The patch's grid axes: the steps on the patch plane whose images in the reference are one
+/// pixel along u and along v, so the grid projects onto the reference's pixel lattice around the
+/// centre (the reference's window then depends on the centre's pixel only, which moving along
+/// the reference ray keeps). `None` when the plane is seen edge-on.
 fn axes(reference: &View, centre: &Point3, normal: &Vector3) -> Option<(Vector3, Vector3)> {
-    let xr = reference.cam_from_base.rotation.inverse() * Vector3::x();
-    let ax = xr - normal * xr.dot(normal);
-    let n = ax.norm();
-    if n < 1e-6 {
+    let rot = reference.cam_from_base.rotation;
+    let x = reference.cam_from_base * centre;
+    if x.z <= 1e-9 {
         return None;
     }
-    let step = reference.depth(centre) / reference.fx;
-    let ax = ax / n * step;
-    let ay = normal.cross(&ax);
-    Some((ax, ay))
+    let d = x.coords / x.z;
+    let n = rot * normal;
+    let nd = n.dot(&d);
+    if nd.abs() < 1e-3 {
+        return None;
+    }
+    let ax = (Vector3::x() - d * (n.x / nd)) * (x.z / reference.fx);
+    let ay = (Vector3::y() - d * (n.y / nd)) * (x.z / reference.fy);
+    let back = rot.inverse();
+    Some((back * ax, back * ay))
 }
 
 /// The grid's grey values in `view`; `false` when the grid leaves it. The grid is projected
@@ -59,7 +66,6 @@ fn texture(
     mu: usize,
     out: &mut Vec<f32>,
 ) -> bool {
-    out.clear();
     let half = (mu as f64 - 1.0) / 2.0;
     let (Some(c), Some(px), Some(nx), Some(py), Some(ny)) = (
         view.project(centre),
@@ -79,32 +85,69 @@ fn texture(
     {
         return false;
     }
-    for j in 0..mu {
-        let b = j as f64 - half;
-        let (u0, v0) = (c.0 + b * dyu, c.1 + b * dyv);
-        for i in 0..mu {
-            let a = i as f64 - half;
-            out.push(view.sample(u0 + a * dxu, v0 + a * dxv));
+    // the grid in f32 with one bounds check per sample: this loop is most of the stereo's time
+    let (w, g) = (view.width, view.gray.as_slice());
+    let (dxu, dxv, dyu, dyv) = (dxu as f32, dxv as f32, dyu as f32, dyv as f32);
+    let half = half as f32;
+    out.resize(mu * mu, 0.0);
+    for (j, row) in out.chunks_exact_mut(mu).enumerate() {
+        let b = j as f32 - half;
+        let (u0, v0) = (c.0 as f32 + b * dyu, c.1 as f32 + b * dyv);
+        for (i, o) in row.iter_mut().enumerate() {
+            let a = i as f32 - half;
+            let (u, v) = (u0 + a * dxu, v0 + a * dxv);
+            // inside by the test above, so truncation is a floor and the 2×2 block exists
+            let (x0, y0) = (u as usize, v as usize);
+            let (fx, fy) = (u - x0 as f32, v - y0 as f32);
+            let k = y0 * w + x0;
+            let q = &g[k..k + w + 2];
+            let top = q[0] + (q[1] - q[0]) * fx;
+            let bottom = q[w] + (q[w + 1] - q[w]) * fx;
+            *o = top + (bottom - top) * fy;
         }
     }
     true
 }
 
-/// A sample made zero-mean with its norm, so one pass correlates it with each other sample;
-/// `None` when it is flat (below ~1 grey level of contrast there is nothing to correlate).
-fn centred(a: &[f32]) -> Option<(Vec<f32>, f32)> {
+/// A sample made zero-mean, with its norm, so one pass correlates it with each other sample.
+pub struct Centred {
+    values: Vec<f32>,
+    norm: f32,
+}
+
+/// `None` when the sample is flat (below ~1 grey level of contrast there is nothing to
+/// correlate).
+fn centred(a: &[f32]) -> Option<Centred> {
     let n = a.len() as f32;
     let m = a.iter().sum::<f32>() / n;
-    let c: Vec<f32> = a.iter().map(|x| x - m).collect();
-    let ss: f32 = c.iter().map(|x| x * x).sum();
-    (ss >= n).then(|| (c, ss.sqrt()))
+    let values: Vec<f32> = a.iter().map(|x| x - m).collect();
+    let ss: f32 = values.iter().map(|x| x * x).sum();
+    (ss >= n).then(|| Centred {
+        values,
+        norm: ss.sqrt(),
+    })
+}
+
+/// The reference's μ×μ window around the pixel of `centre` (the patch grid's image there,
+/// whatever the normal), centred; `None` off the image or flat.
+pub fn reference_window(
+    views: &[View],
+    reference: usize,
+    centre: &Point3,
+    p: &PhotoParams,
+    scratch: &mut Vec<f32>,
+) -> Option<Centred> {
+    let r = &views[reference];
+    let (ax, ay) = axes(r, centre, &(r.centre - centre).normalize())?;
+    texture(r, centre, &ax, &ay, p.window, scratch).then_some(())?;
+    centred(scratch)
 }
 
 /// NCC of a centred sample (`centred`) with another; -1 for a flat one.
-fn ncc_centred(a: &(Vec<f32>, f32), b: &[f32]) -> f64 {
+fn ncc_centred(a: &Centred, b: &[f32]) -> f64 {
     let n = b.len() as f32;
     let (mut sb, mut sbb, mut sab) = (0.0f32, 0.0f32, 0.0f32);
-    for (&x, &y) in a.0.iter().zip(b) {
+    for (&x, &y) in a.values.iter().zip(b) {
         sb += y;
         sbb += y * y;
         sab += x * y;
@@ -113,7 +156,7 @@ fn ncc_centred(a: &(Vec<f32>, f32), b: &[f32]) -> f64 {
     if var < n {
         return -1.0;
     }
-    (sab / (a.1 * var.sqrt())) as f64
+    (sab / (a.norm * var.sqrt())) as f64
 }
 
 /// Normalised cross-correlation of two equal-length samples; flat ones correlate with nothing.
@@ -122,26 +165,21 @@ fn ncc(a: &[f32], b: &[f32]) -> f64 {
     centred(a).map_or(-1.0, |c| ncc_centred(&c, b))
 }
 
-/// Discrepancy 1 − NCC of the patch between its reference and each of `others`
-/// (`f64::INFINITY` where the grid leaves a view or the view looks at its back).
+/// Discrepancy 1 − NCC of the patch between its reference window (`reference_window` at the
+/// centre's pixel) and each of `others` (`f64::INFINITY` where the grid leaves a view or the
+/// view looks at its back).
+#[allow(clippy::too_many_arguments)]
 pub fn discrepancies(
     views: &[View],
     reference: usize,
+    window: &Centred,
     centre: &Point3,
     normal: &Vector3,
     others: &[usize],
     p: &PhotoParams,
-    scratch: &mut (Vec<f32>, Vec<f32>),
+    scratch: &mut Vec<f32>,
 ) -> Vec<f64> {
-    let r = &views[reference];
-    let Some((ax, ay)) = axes(r, centre, normal) else {
-        return vec![f64::INFINITY; others.len()];
-    };
-    let (a, b) = scratch;
-    if !texture(r, centre, &ax, &ay, p.window, a) {
-        return vec![f64::INFINITY; others.len()];
-    }
-    let Some(a) = centred(a) else {
+    let Some((ax, ay)) = axes(&views[reference], centre, normal) else {
         return vec![f64::INFINITY; others.len()];
     };
     others
@@ -149,10 +187,12 @@ pub fn discrepancies(
         .map(|&j| {
             let v = &views[j];
             let to = (v.centre - centre).normalize();
-            if to.dot(normal) < p.max_angle.cos() || !texture(v, centre, &ax, &ay, p.window, b) {
+            if to.dot(normal) < p.max_angle.cos()
+                || !texture(v, centre, &ax, &ay, p.window, scratch)
+            {
                 return f64::INFINITY;
             }
-            1.0 - ncc_centred(&a, b)
+            1.0 - ncc_centred(window, scratch)
         })
         .collect()
 }
@@ -199,14 +239,16 @@ fn mean_below(d: &[f64], cut: f64) -> Option<(f64, usize)> {
 
 /// Refines a patch over `others` (views that may see it): centre along the reference ray and the
 /// normal's two angles, minimising the mean discrepancy over the views below the relaxed cut.
+#[allow(clippy::too_many_arguments)]
 pub fn optimise(
     views: &[View],
     reference: usize,
+    window: &Centred,
     centre: Point3,
     normal: Vector3,
     others: &[usize],
     p: &PhotoParams,
-    scratch: &mut (Vec<f32>, Vec<f32>),
+    scratch: &mut Vec<f32>,
 ) -> (Point3, Vector3) {
     let r = &views[reference];
     let ray = (centre - r.centre).normalize();
@@ -214,13 +256,13 @@ pub fn optimise(
     let pixel = t0 / r.fx;
     let (th0, ph0) = to_angles(&normal);
     let cut = (p.max_discrepancy * 1.5).min(1.0);
-    let cost = |x: &[f64; 3], scratch: &mut (Vec<f32>, Vec<f32>)| -> f64 {
+    let cost = |x: &[f64; 3], scratch: &mut Vec<f32>| -> f64 {
         let c = r.centre + ray * (t0 + x[0] * pixel);
         let n = from_angles(th0 + x[1], ph0 + x[2]);
         if ray.dot(&n) > -0.1 {
             return 2.0; // facing away from the reference
         }
-        let d = discrepancies(views, reference, &c, &n, others, p, scratch);
+        let d = discrepancies(views, reference, window, &c, &n, others, p, scratch);
         match mean_below(&d, cut) {
             Some((m, k)) => m - 0.01 * k as f64,
             None => 2.0,
@@ -289,8 +331,9 @@ pub fn make_patch(
     extra: &[usize],
     p: &PhotoParams,
     min_views: usize,
-    scratch: &mut (Vec<f32>, Vec<f32>),
+    scratch: &mut Vec<f32>,
 ) -> Option<Patch> {
+    let window = reference_window(views, reference, &centre, p, scratch)?;
     let mut others = candidate_views(views, reference, &centre, &normal, p);
     for &e in extra {
         if e != reference && !others.contains(&e) {
@@ -299,7 +342,9 @@ pub fn make_patch(
     }
     others.sort_unstable();
     // a cheap first look with the relaxed cut before optimising
-    let d0 = discrepancies(views, reference, &centre, &normal, &others, p, scratch);
+    let d0 = discrepancies(
+        views, reference, &window, &centre, &normal, &others, p, scratch,
+    );
     let mut keep0: Vec<(f64, usize)> = others
         .iter()
         .zip(&d0)
@@ -314,14 +359,16 @@ pub fn make_patch(
     keep0.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     keep0.truncate(OPTIMISE_VIEWS);
     let keep0: Vec<usize> = keep0.into_iter().map(|(_, j)| j).collect();
-    let (c, n) = optimise(views, reference, centre, normal, &keep0, p, scratch);
+    let (c, n) = optimise(
+        views, reference, &window, centre, normal, &keep0, p, scratch,
+    );
     // the reference must face the patch as every other view must (grazing patches sit on
     // silhouettes, half on the background)
     if (views[reference].centre - c).normalize().dot(&n) < p.max_angle.cos() {
         return None;
     }
     let others = candidate_views(views, reference, &c, &n, p);
-    let d = discrepancies(views, reference, &c, &n, &others, p, scratch);
+    let d = discrepancies(views, reference, &window, &c, &n, &others, p, scratch);
     let seen: Vec<(usize, f64)> = others
         .iter()
         .zip(&d)
