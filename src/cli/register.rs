@@ -181,13 +181,23 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                     cameras.push(camreg::geometry::Point3::from(c.iso().translation.vector));
                 }
             }
-            if !cap.manifest.is_rgbd() {
-                anyhow::bail!(
-                    "{}: an RGB-only capture; multi-view stereo is not in this build yet",
-                    dir.display()
-                );
+            if cap.manifest.is_rgbd() {
+                fuse_rgbd(&cap, &FusionParams::default())?
+            } else {
+                // an RGB capture: multi-view stereo with `camreg reconstruct`'s defaults
+                let pb = camreg::progress::spinner("multi-view stereo", g.quiet);
+                let p = camreg::reconstruct::mvs::MvsParams::default();
+                let (cloud, stats) = camreg::reconstruct::mvs::reconstruct(&cap, &p)?;
+                pb.finish_and_clear();
+                if !stats.suspect_views.is_empty() {
+                    tracing::warn!(
+                        "views {:?}: few of the patches they should see are photo-consistent \
+                         in them: their poses or images are suspect",
+                        stats.suspect_views
+                    );
+                }
+                cloud
             }
-            fuse_rgbd(&cap, &FusionParams::default())?
         }
         (None, None) => unreachable!("clap requires one"),
     };

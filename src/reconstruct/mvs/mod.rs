@@ -16,6 +16,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::cloud::normals::{estimate_normals, Orientation};
 use crate::cloud::PointCloud;
 use crate::geometry::{Point3, Vector3};
 use crate::{Error, Result};
@@ -25,6 +26,11 @@ use views::View;
 
 /// Expansion targets handled between two commits.
 const EXPANSION_CHUNK: usize = 1024;
+
+/// The shape filter: patches whose normal is further than `SHAPE_ANGLE_DEG` from the PCA normal
+/// of their `SHAPE_NEIGHBOURS` nearest patches are dropped.
+const SHAPE_NEIGHBOURS: usize = 32;
+const SHAPE_ANGLE_DEG: f64 = 50.0;
 
 /// Parameters, with PMVS2's names and defaults where it has them.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -231,12 +237,18 @@ fn seeds(views: &[View], feats: &[Vec<Feature>], p: &MvsParams) -> Vec<Patch> {
 
 /// Expansion: from each patch of the wave, into the 4-neighbouring cells of its projections
 /// that hold no patch; proposals are committed in order while their cell is still empty.
-fn expand(views: &[View], patches: &mut Vec<Option<Patch>>, cells: &mut Cells, p: &MvsParams) {
+fn expand(
+    views: &[View],
+    patches: &mut Vec<Option<Patch>>,
+    cells: &mut Cells,
+    blocked: &[Vec<bool>],
+    p: &MvsParams,
+) {
     let pp = photo(p);
     let mut wave: Vec<u32> = (0..patches.len() as u32)
         .filter(|&i| patches[i as usize].is_some())
         .collect();
-    let mut tried: Vec<Vec<bool>> = cells.grid.iter().map(|g| vec![false; g.len()]).collect();
+    let mut tried: Vec<Vec<bool>> = blocked.to_vec();
     while !wave.is_empty() {
         // targets first (cheap, in order, each empty untried cell once), then the patches for
         // them in parallel
@@ -370,10 +382,13 @@ fn expand(views: &[View], patches: &mut Vec<Option<Patch>>, cells: &mut Cells, p
 
 /// The three PMVS filters: weaker than the patches it conflicts with in its cells; seen
 /// unoccluded by too few views; too few neighbours around it in its reference view. Besides
-/// them, free space: a patch is dropped when a view it faces sees through it.
+/// them, free space (a patch is dropped when a view it faces sees through it) and shape (its
+/// normal far from the surface its neighbours in space lie on).
 fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &MvsParams) {
     let cell = cells.cell;
     let cos_max = p.max_angle_deg.to_radians().cos();
+    let count = |patches: &[Option<Patch>]| patches.iter().flatten().count();
+    let before = count(patches);
     // 1 and 2: visibility consistency
     let drop: Vec<bool> = (0..patches.len())
         .into_par_iter()
@@ -443,6 +458,7 @@ fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &
         }
     }
     cells.rebuild(views, patches);
+    let after_visibility = count(patches);
     // 3: neighbours in the 3×3 cells around it in its reference view
     let drop: Vec<bool> = (0..patches.len())
         .into_par_iter()
@@ -483,7 +499,37 @@ fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &
             patches[id] = None;
         }
     }
+    let after_neighbours = count(patches);
+    // 4: shape — a patch must face as the surface its neighbours in space sketch does; the
+    // visual-hull fringes stereo grows along silhouettes are sheets edge-on to the cameras
+    // whose patches face the cameras, square to the sheet
+    let alive: Vec<usize> = (0..patches.len())
+        .filter(|&i| patches[i].is_some())
+        .collect();
+    if alive.len() > SHAPE_NEIGHBOURS {
+        let centres = PointCloud::from_points(
+            alive
+                .iter()
+                .map(|&i| patches[i].as_ref().expect("alive").centre)
+                .collect(),
+        );
+        if let Ok(shape) = estimate_normals(&centres, SHAPE_NEIGHBOURS + 1, Orientation::None) {
+            let cos_shape = SHAPE_ANGLE_DEG.to_radians().cos();
+            for (&i, n) in alive.iter().zip(shape) {
+                let a = patches[i].as_ref().expect("alive");
+                if a.normal.dot(&n).abs() < cos_shape {
+                    patches[i] = None;
+                }
+            }
+        }
+    }
     cells.rebuild(views, patches);
+    tracing::debug!(
+        "mvs: filters dropped {} (visibility and free space), {} (neighbours), {} (shape) of {before}",
+        before - after_visibility,
+        after_visibility - after_neighbours,
+        after_neighbours - count(patches)
+    );
 }
 
 /// Runs the whole stereo on loaded views. Deterministic for any thread count.
@@ -549,13 +595,26 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
         st.seconds_matching
     );
 
+    // cells the filters vacated are not expanded into again: the next rounds would grow the
+    // same outlier into them from the same neighbours, only to filter it again — or keep it
+    let mut blocked: Vec<Vec<bool>> = cells.grid.iter().map(|g| vec![false; g.len()]).collect();
     for _ in 0..p.rounds {
         let t = Instant::now();
-        expand(views, &mut patches, &mut cells, p);
+        expand(views, &mut patches, &mut cells, &blocked, p);
         st.expanded.push(patches.iter().flatten().count());
         st.seconds_expansion += t.elapsed().as_secs_f64();
         let t = Instant::now();
+        let before = patches.clone();
         filter(views, &mut patches, &mut cells, p);
+        for (was, now) in before.iter().zip(&patches) {
+            if let (Some(a), None) = (was, now) {
+                for &i in &a.views {
+                    if let Some(k) = cells.index(views, i, &a.centre) {
+                        blocked[i][k] |= cells.grid[i][k].is_empty();
+                    }
+                }
+            }
+        }
         // compact ids so the next round starts from the survivors only
         patches.retain(Option::is_some);
         cells.rebuild(views, &patches);
