@@ -156,48 +156,68 @@ fn realsense_recordings_become_the_capture_they_recorded() {
         );
     }
 
-    // 3. depth from its own half-resolution imager: aligned to colour here
+    // depth recorded by its own imager, aligned to colour on import: per frame, the error
+    // against the truth where both have depth (median, 95 %) and the share of the truth's
+    // pixels that got depth
+    let aligned = |bag: &Path, name: &str| -> Vec<(f64, f64, f64)> {
+        let cap = d.join(name);
+        let o = camreg(&[
+            "capture",
+            "--backend",
+            "bag",
+            "--bag",
+            s(bag),
+            "--poses",
+            s(&log),
+            "--out",
+            s(&cap),
+        ]);
+        assert!(o.status.success(), "{}", common::stderr(&o));
+        assert!(String::from_utf8_lossy(&o.stdout).contains("aligned to colour here"));
+        frames(&cap)
+            .iter()
+            .enumerate()
+            .map(|(k, f)| {
+                let mut err: Vec<f64> = depth_mm(&cap, f)
+                    .iter()
+                    .zip(&truth[k])
+                    .filter(|(g, t)| **g > 0.0 && **t > 0.0)
+                    .map(|(g, t)| (g - t).abs())
+                    .collect();
+                let seen = truth[k].iter().filter(|t| **t > 0.0).count();
+                let covered = err.len() as f64 / seen as f64;
+                err.sort_by(f64::total_cmp);
+                (err[err.len() / 2], err[err.len() * 95 / 100], covered)
+            })
+            .collect()
+    };
+
+    // 3. depth from its own half-resolution imager: a half-resolution depth pixel stands for
+    //    2×2 colour pixels, so the surface's slope across one colour pixel (≈ 1 mm on the head
+    //    at 320×240) bounds the error
     let bag = d.join("half.bag");
     write(&["--out", s(&bag), "--depth-half", "--poses-out", s(&log)]);
-    let cap = d.join("cap_half");
-    let o = camreg(&[
-        "capture",
-        "--backend",
-        "bag",
-        "--bag",
-        s(&bag),
-        "--poses",
-        s(&log),
-        "--out",
-        s(&cap),
-    ]);
-    assert!(o.status.success(), "{}", common::stderr(&o));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("aligned to colour here"));
-    for (k, f) in frames(&cap).iter().enumerate() {
-        let got = depth_mm(&cap, f);
-        let mut err: Vec<f64> = got
-            .iter()
-            .zip(&truth[k])
-            .filter(|(_, t)| **t > 0.0)
-            .map(|(g, t)| {
-                if *g > 0.0 {
-                    (g - t).abs()
-                } else {
-                    f64::INFINITY
-                }
-            })
-            .collect();
-        err.sort_by(f64::total_cmp);
-        // a half-resolution depth pixel stands for 2×2 colour pixels: the surface's slope
-        // across one colour pixel (≈ 1 mm on the head at 320×240) bounds the error
-        let (median, p95) = (err[err.len() / 2], err[err.len() * 95 / 100]);
+    for (k, (median, p95, covered)) in aligned(&bag, "cap_half").into_iter().enumerate() {
         assert!(
-            median < 1.0 && p95 < 5.0,
-            "frame {k}: median {median}, 95 % {p95} mm"
+            median < 1.0 && p95 < 5.0 && covered > 0.95,
+            "frame {k}: median {median}, 95 % {p95} mm, {covered} of the pixels"
         );
     }
 
-    // 4. clocks that do not meet: a clear error, no capture
+    // 4. depth from its own imager with the colour intrinsics, 15 mm beside the colour camera
+    //    (a D4xx): the same camera info, so only the recorded extrinsics say it must be aligned
+    //    (unaligned, it is 13 mm off at the median). The depth imager does not see what the
+    //    head hides from it 15 mm aside.
+    let bag_off = d.join("offset.bag");
+    write(&["--out", s(&bag_off), "--depth-offset-mm", "15"]);
+    for (k, (median, p95, covered)) in aligned(&bag_off, "cap_offset").into_iter().enumerate() {
+        assert!(
+            median < 1.0 && p95 < 5.0 && covered > 0.9,
+            "frame {k}: median {median}, 95 % {p95} mm, {covered} of the pixels"
+        );
+    }
+
+    // 5. clocks that do not meet: a clear error, no capture
     let cap = d.join("cap_late");
     common::expect_error(
         &[

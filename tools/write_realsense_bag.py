@@ -18,6 +18,7 @@ Layouts:
 
   write_realsense_bag.py CAPTURE --out rec.bag [--layout rs|ros] [--poses-out poses.jsonl]
       [--pose-topic /robot/flange_pose] [--fps 10] [--hold 0.6] [--move 0.4] [--t0 1.7e9]
+      [--depth-half | --depth-offset-mm 15]
 """
 import argparse
 import json
@@ -81,6 +82,45 @@ def image(t_ns, frame, pixels, encoding, seq):
         step=len(raw) // h, data=np.frombuffer(raw, dtype=np.uint8))
 
 
+def undistort(xd, yd, d):
+    k1, k2, p1, p2, k3 = d
+    x, y = xd.copy(), yd.copy()
+    for _ in range(20):
+        r2 = x * x + y * y
+        radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 ** 3
+        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        x, y = (xd - dx) / radial, (yd - dy) / radial
+    return x, y
+
+
+def distort(x, y, d):
+    k1, k2, p1, p2, k3 = d
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 ** 3
+    return (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+
+
+def shifted_depth(dep, intr, offset):
+    """The depth image a camera with the same intrinsics sees from `offset` (depth units) along
+    the colour camera's +x: each colour depth pixel moved into it, the nearest kept."""
+    d = (list(intr.get('distortion') or []) + [0.0] * 5)[:5]
+    h, w = dep.shape
+    v, u = np.mgrid[0:h, 0:w]
+    ok = dep > 0
+    z = dep[ok].astype(np.float64)
+    xn, yn = undistort((u[ok] - intr['cx']) / intr['fx'], (v[ok] - intr['cy']) / intr['fy'], d)
+    xs, ys = distort((xn * z - offset) / z, yn, d)
+    ui = np.round(intr['fx'] * xs + intr['cx']).astype(int)
+    vi = np.round(intr['fy'] * ys + intr['cy']).astype(int)
+    inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+    out = np.zeros_like(dep)
+    order = np.argsort(-z[inside], kind='stable')  # far first, the nearest written last
+    out[vi[inside][order], ui[inside][order]] = dep[ok][inside][order]
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('capture')
@@ -95,6 +135,10 @@ def main():
     ap.add_argument('--depth-half', action='store_true',
                     help='rs layout: depth from its own imager at half resolution (same centre '
                          'and axes), so the reader must align it to colour')
+    ap.add_argument('--depth-offset-mm', type=float, default=0.0,
+                    help='rs layout: depth from its own imager with the colour intrinsics but its '
+                         'centre this far along the colour camera\'s +x (a D4xx baseline), so '
+                         'the reader must align it by the recorded extrinsics')
     a = ap.parse_args()
     cap = Path(a.capture)
     m = json.loads((cap / 'manifest.json').read_text())
@@ -159,8 +203,14 @@ def main():
             ident = T['geometry_msgs/msg/Transform'](
                 translation=T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0),
                 rotation=T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0))
-            for s in ([color_t, depth_t] if rgbd else [color_t]):
-                put(conn(f'{s}/tf/0', 'geometry_msgs/msg/Transform'), t0, ident)
+            put(conn(f'{color_t}/tf/0', 'geometry_msgs/msg/Transform'), t0, ident)
+            if rgbd:
+                # p_depth = T_depth_color · p_color: the depth centre at +offset along colour x
+                tf = T['geometry_msgs/msg/Transform'](
+                    translation=T['geometry_msgs/msg/Vector3'](
+                        x=-a.depth_offset_mm / 1000.0, y=0.0, z=0.0),
+                    rotation=T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0))
+                put(conn(f'{depth_t}/tf/0', 'geometry_msgs/msg/Transform'), t0, tf)
             if rgbd:
                 c_unit = conn('/device_0/sensor_0/option/Depth Units/value', 'std_msgs/msg/Float32')
                 put(c_unit, t0, T['std_msgs/msg/Float32'](data=np.float32(unit_mm / 1000.0)))
@@ -201,6 +251,8 @@ def main():
                 if a.depth_half:
                     # the colour pixel at each half-resolution pixel's centre (same rays)
                     d = dep[1::2, 1::2][:dintr['height'], :dintr['width']]
+                if a.depth_offset_mm:
+                    d = shifted_depth(dep, intr, a.depth_offset_mm / unit_mm)
                 put(c_depth, t + 2_000_000, image(t + 2_000_000, 'depth', d, '16UC1', seq))
             seq += 1
     if a.poses_out:

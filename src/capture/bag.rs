@@ -339,27 +339,38 @@ pub fn import_bag(
     let mut depth_unit_mm = None;
     if let Some(d) = depth {
         let (dt, depth_cam) = info_for(d)?;
-        if !same_camera(&depth_cam, &color_cam) {
-            let tf = |image: &str| -> Result<Iso3> {
-                let t = format!("{}/tf/0", stream_prefix(image));
-                let raw = s.transforms.get(&t).ok_or_else(|| {
-                    Error::format(
-                        bag,
-                        format!(
-                            "depth ({dt}) is not in the colour camera ({color_info_topic}) and the \
-                             bag has no extrinsics {t} to align it: record aligned depth \
-                             (realsense-ros `align_depth`) or with the RealSense recorder"
-                        ),
-                    )
-                })?;
+        // `…/tf/0` is the extrinsic from the reference point to the stream:
+        // p_stream = T_stream_ref · p_ref; mm here
+        let tf = |image: &str| -> Option<Result<Iso3>> {
+            let t = format!("{}/tf/0", stream_prefix(image));
+            s.transforms.get(&t).map(|raw| {
                 rosbag::decode_transform(raw)
                     .map(|iso| scaled(&iso, 1000.0))
                     .map_err(|e| Error::format(bag, format!("{t}: {e}")))
-            };
-            // `…/tf/0` is the extrinsic from the reference point to the stream:
-            // p_stream = T_stream_ref · p_ref.
-            let color_from_depth = tf(color)? * tf(d)?.inverse();
-            align = Some((depth_cam, color_from_depth));
+            })
+        };
+        let color_from_depth = match (tf(color), tf(d)) {
+            (Some(c), Some(dd)) => Some(c? * dd?.inverse()),
+            _ => None,
+        };
+        // depth needs aligning when its camera differs from colour's, in its intrinsics or
+        // in where it stands (a D4xx's depth imager sits ~15 mm beside its colour one)
+        let elsewhere = color_from_depth
+            .is_some_and(|x| x.translation.vector.norm() > 1e-3 || x.rotation.angle() > 1e-6);
+        if !same_camera(&depth_cam, &color_cam) || elsewhere {
+            let x = color_from_depth.ok_or_else(|| {
+                Error::format(
+                    bag,
+                    format!(
+                        "depth ({dt}) is not in the colour camera ({color_info_topic}) and the \
+                         bag has no extrinsics {}/tf/0 and {}/tf/0 to align it: record aligned \
+                         depth (realsense-ros `align_depth`) or with the RealSense recorder",
+                        stream_prefix(color),
+                        stream_prefix(d)
+                    ),
+                )
+            })?;
+            align = Some((depth_cam, x));
         }
         let unit = match opts.depth_unit_mm {
             Some(u) => u,
