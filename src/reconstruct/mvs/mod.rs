@@ -1,8 +1,10 @@
 //! Patch-based multi-view stereo for RGB captures (Furukawa & Ponce, "Accurate, dense, and robust
 //! multiview stereopsis", PAMI 2010; DESIGN §5): seed patches from Harris/DoG features matched
 //! along epipolar lines, expand them into empty neighbouring image cells, filter those that break
-//! visibility consistency or stand alone, for a few rounds. Written here because no Rust crate
-//! does MVS; PMVS2 itself is GPL C++.
+//! visibility consistency or stand alone, for a few rounds. Beyond PMVS, two filters against the
+//! fringes stereo grows at silhouettes (free space: a view sees through the patch; shape: its
+//! normal disagrees with its neighbours' surface), and cells the filters vacated are not grown
+//! into again. Written here because no Rust crate does MVS; PMVS2 itself is GPL C++.
 //!
 //! Every parallel step computes proposals from a frozen state and commits them in a fixed order,
 //! so the output depends on the inputs and parameters only, not on the thread count.
