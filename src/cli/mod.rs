@@ -178,7 +178,6 @@ pub fn read_cloud(path: &std::path::Path, unit: Unit) -> Result<camreg::cloud::P
     Ok(c)
 }
 
-/// Parses `a,b,c,...` into exactly `N` numbers.
 /// `HOST:PORT` of a flag, `what` naming it in the error.
 pub fn parse_host_port<'a>(s: &'a str, what: &str) -> Result<(&'a str, u16)> {
     s.rsplit_once(':')
@@ -186,6 +185,7 @@ pub fn parse_host_port<'a>(s: &'a str, what: &str) -> Result<(&'a str, u16)> {
         .ok_or_else(|| anyhow::anyhow!("{what} {s}: expected HOST:PORT"))
 }
 
+/// Parses `a,b,c,...` into exactly `N` numbers.
 pub fn parse_numbers<const N: usize>(s: &str, what: &str) -> Result<[f64; N]> {
     let v: Vec<f64> = s
         .split(',')

@@ -231,9 +231,7 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
         let path = page.write(dir, a.force)?;
         println!("report: {}", path.display());
     }
-    let mut sorted = stats.view_consistency.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+    let median = stats.median_consistency();
     for &v in &stats.suspect_views {
         tracing::warn!(
             "view {v}: only {:.0} % of the patches it should see are photo-consistent in it \

@@ -36,6 +36,11 @@ fn f3(v: f64) -> String {
     }
 }
 
+/// The value a fraction `f` of the way up a sorted, non-empty sample (the order statistic below).
+fn at_fraction(sorted: &[f64], f: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * f) as usize]
+}
+
 /// The page of one registration of `cloud` (base frame) to `skin` (CT frame).
 pub fn registration_page(
     cloud: &PointCloud,
@@ -115,8 +120,7 @@ pub fn registration_page(
         // the middle 98 %: a few clutter points 5 mm off would flatten the picture
         let mut sorted = residuals.clone();
         sorted.sort_by(f64::total_cmp);
-        let at = |f: f64| sorted[((sorted.len() - 1) as f64 * f) as usize];
-        let (lo, hi) = (at(0.01), at(0.99));
+        let (lo, hi) = (at_fraction(&sorted, 0.01), at_fraction(&sorted, 0.99));
         let middle: Vec<f64> = residuals
             .iter()
             .copied()
@@ -515,8 +519,8 @@ pub fn representation_page(rows: &[super::RepresentationRow]) -> Result<Report> 
 }
 
 /// The page of one multi-view stereo run: what each stage did, how consistent each view was
-/// (a view far below the others has a suspect pose), and pictures of the coloured cloud from
-/// where the cameras looked and from either side. `cameras` are `T_base_cam` of the views.
+/// (a view far below the others has a suspect pose), and pictures of the coloured cloud as
+/// three unlike views saw it. `cameras` are `T_base_cam` of the views.
 pub fn stereo_page(
     cloud: &PointCloud,
     stats: &crate::reconstruct::mvs::MvsStats,
@@ -524,6 +528,10 @@ pub fn stereo_page(
     notes: &[String],
 ) -> Result<Report> {
     use crate::geometry::Vector3;
+    cloud.require_points("stereo cloud", 1)?;
+    if cameras.is_empty() {
+        return Err(crate::Error::invalid("stereo report", "no cameras"));
+    }
     let mut rep = Report::new("camreg reconstruct: multi-view stereo");
     for n in notes {
         rep.text(n.clone());
@@ -548,8 +556,7 @@ pub fn stereo_page(
     for (k, b) in bounds.iter_mut().enumerate() {
         let mut v: Vec<f64> = cloud.points.iter().map(|p| p[k]).collect();
         v.sort_by(f64::total_cmp);
-        let at = |q: f64| v[((v.len() - 1) as f64 * q) as usize];
-        *b = [at(0.02), at(0.98)];
+        *b = [at_fraction(&v, 0.02), at_fraction(&v, 0.98)];
     }
     let frame: Vec<Point3> = cloud
         .points

@@ -97,6 +97,15 @@ pub struct MvsStats {
     pub suspect_views: Vec<usize>,
 }
 
+impl MvsStats {
+    /// The median of `view_consistency` (0 with no views).
+    pub fn median_consistency(&self) -> f64 {
+        let mut sorted = self.view_consistency.clone();
+        sorted.sort_by(f64::total_cmp);
+        sorted.get(sorted.len() / 2).copied().unwrap_or(0.0)
+    }
+}
+
 /// Per view, a grid of cells holding the patches projected into them.
 struct Cells {
     cell: usize,
@@ -385,12 +394,16 @@ fn expand(
 /// The three PMVS filters: weaker than the patches it conflicts with in its cells; seen
 /// unoccluded by too few views; too few neighbours around it in its reference view. Besides
 /// them, free space (a patch is dropped when a view it faces sees through it) and shape (its
-/// normal far from the surface its neighbours in space lie on).
-fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &MvsParams) {
+/// normal far from the surface its neighbours in space lie on). Returns the dropped patches.
+fn filter(
+    views: &[View],
+    patches: &mut [Option<Patch>],
+    cells: &mut Cells,
+    p: &MvsParams,
+) -> Vec<Patch> {
+    let mut dropped = Vec::new();
     let cell = cells.cell;
     let cos_max = p.max_angle_deg.to_radians().cos();
-    let count = |patches: &[Option<Patch>]| patches.iter().flatten().count();
-    let before = count(patches);
     // 1 and 2: visibility consistency
     let drop: Vec<bool> = (0..patches.len())
         .into_par_iter()
@@ -456,11 +469,11 @@ fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &
         .collect();
     for (id, d) in drop.into_iter().enumerate() {
         if d {
-            patches[id] = None;
+            dropped.extend(patches[id].take());
         }
     }
     cells.rebuild(views, patches);
-    let after_visibility = count(patches);
+    let by_visibility = dropped.len();
     // 3: neighbours in the 3×3 cells around it in its reference view
     let drop: Vec<bool> = (0..patches.len())
         .into_par_iter()
@@ -498,10 +511,10 @@ fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &
         .collect();
     for (id, d) in drop.into_iter().enumerate() {
         if d {
-            patches[id] = None;
+            dropped.extend(patches[id].take());
         }
     }
-    let after_neighbours = count(patches);
+    let by_neighbours = dropped.len() - by_visibility;
     // 4: shape — a patch must face as the surface its neighbours in space sketch does; the
     // visual-hull fringes stereo grows along silhouettes are sheets edge-on to the cameras
     // whose patches face the cameras, square to the sheet
@@ -520,18 +533,18 @@ fn filter(views: &[View], patches: &mut [Option<Patch>], cells: &mut Cells, p: &
             for (&i, n) in alive.iter().zip(shape) {
                 let a = patches[i].as_ref().expect("alive");
                 if a.normal.dot(&n).abs() < cos_shape {
-                    patches[i] = None;
+                    dropped.extend(patches[i].take());
                 }
             }
         }
     }
     cells.rebuild(views, patches);
     tracing::debug!(
-        "mvs: filters dropped {} (visibility and free space), {} (neighbours), {} (shape) of {before}",
-        before - after_visibility,
-        after_visibility - after_neighbours,
-        after_neighbours - count(patches)
+        "mvs: filters dropped {by_visibility} (visibility and free space), {by_neighbours} \
+         (neighbours), {} (shape)",
+        dropped.len() - by_visibility - by_neighbours
     );
+    dropped
 }
 
 /// Runs the whole stereo on loaded views. Deterministic for any thread count.
@@ -606,14 +619,10 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
         st.expanded.push(patches.iter().flatten().count());
         st.seconds_expansion += t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let before = patches.clone();
-        filter(views, &mut patches, &mut cells, p);
-        for (was, now) in before.iter().zip(&patches) {
-            if let (Some(a), None) = (was, now) {
-                for &i in &a.views {
-                    if let Some(k) = cells.index(views, i, &a.centre) {
-                        blocked[i][k] |= cells.grid[i][k].is_empty();
-                    }
+        for a in filter(views, &mut patches, &mut cells, p) {
+            for &i in &a.views {
+                if let Some(k) = cells.index(views, i, &a.centre) {
+                    blocked[i][k] |= cells.grid[i][k].is_empty();
                 }
             }
         }
@@ -657,9 +666,7 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
             }
         })
         .collect();
-    let mut sorted = st.view_consistency.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
+    let median = st.median_consistency();
     st.suspect_views = (0..views.len())
         .filter(|&i| st.view_consistency[i] < 0.5 * median)
         .collect();

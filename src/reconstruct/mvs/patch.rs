@@ -85,8 +85,6 @@ fn texture(
     {
         return false;
     }
-    // the grid in f32 with one bounds check per sample: this loop is most of the stereo's time
-    let (w, g) = (view.width, view.gray.as_slice());
     let (dxu, dxv, dyu, dyv) = (dxu as f32, dxv as f32, dyu as f32, dyv as f32);
     let half = half as f32;
     out.resize(mu * mu, 0.0);
@@ -95,15 +93,8 @@ fn texture(
         let (u0, v0) = (c.0 as f32 + b * dyu, c.1 as f32 + b * dyv);
         for (i, o) in row.iter_mut().enumerate() {
             let a = i as f32 - half;
-            let (u, v) = (u0 + a * dxu, v0 + a * dxv);
-            // inside by the test above, so truncation is a floor and the 2×2 block exists
-            let (x0, y0) = (u as usize, v as usize);
-            let (fx, fy) = (u - x0 as f32, v - y0 as f32);
-            let k = y0 * w + x0;
-            let q = &g[k..k + w + 2];
-            let top = q[0] + (q[1] - q[0]) * fx;
-            let bottom = q[w] + (q[w + 1] - q[w]) * fx;
-            *o = top + (bottom - top) * fy;
+            // inside by the test above
+            *o = view.sample(u0 + a * dxu, v0 + a * dxv);
         }
     }
     true

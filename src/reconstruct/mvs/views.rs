@@ -92,16 +92,16 @@ impl View {
     }
 
     /// Bilinear grey value; the caller keeps `(u, v)` inside (`inside(u, v, 1.0)`), so the
-    /// truncation is a floor and the 2×2 neighbourhood exists.
+    /// truncation is a floor and the 2×2 neighbourhood exists. In f32 with one bounds check:
+    /// the patch sampling that calls it is most of the stereo's time.
     #[inline]
-    pub fn sample(&self, u: f64, v: f64) -> f32 {
-        let (u, v) = (u as f32, v as f32);
+    pub fn sample(&self, u: f32, v: f32) -> f32 {
         let (x0, y0) = (u as usize, v as usize);
         let (fx, fy) = (u - x0 as f32, v - y0 as f32);
-        let i = y0 * self.width + x0;
-        let g = &self.gray;
-        let top = g[i] + (g[i + 1] - g[i]) * fx;
-        let bottom = g[i + self.width] + (g[i + self.width + 1] - g[i + self.width]) * fx;
+        let (w, k) = (self.width, y0 * self.width + x0);
+        let q = &self.gray[k..k + w + 2];
+        let top = q[0] + (q[1] - q[0]) * fx;
+        let bottom = q[w] + (q[w + 1] - q[w]) * fx;
         top + (bottom - top) * fy
     }
 
