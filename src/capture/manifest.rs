@@ -64,6 +64,10 @@ pub struct Manifest {
     pub flange_from_cam: Option<[[f64; 4]; 4]>,
     pub frames: Vec<Frame>,
     pub provenance: Provenance,
+    /// What the robot, hand-eye, intrinsics and depth are known to within (see
+    /// [`crate::uncertainty`]); a missing part is assumed by the registration and named.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<crate::uncertainty::CaptureUncertainty>,
 }
 
 /// A validated capture: the manifest with its poses parsed, rooted at its folder.
@@ -86,6 +90,7 @@ impl Manifest {
             flange_from_cam: None,
             frames: Vec::new(),
             provenance,
+            uncertainty: None,
         }
     }
 
@@ -101,46 +106,10 @@ impl Capture {
     /// with a positive unit. Errors name the frame and the file at fault.
     pub fn open(dir: &Path) -> Result<Capture> {
         let path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let manifest: Manifest =
-            serde_json::from_str(&text).map_err(|e| Error::format(&path, e.to_string()))?;
-        if manifest.format != FORMAT {
-            return Err(Error::format(
-                &path,
-                format!("format is `{}`, expected `{FORMAT}`", manifest.format),
-            ));
-        }
-        if manifest.version != FORMAT_VERSION {
-            return Err(Error::format(
-                &path,
-                format!(
-                    "version {} is not one this camreg reads (it reads {FORMAT_VERSION})",
-                    manifest.version
-                ),
-            ));
-        }
-        if manifest.camera_model != "pinhole-brown-conrady" {
-            return Err(Error::format(
-                &path,
-                format!("camera model `{}` is unknown", manifest.camera_model),
-            ));
-        }
-        manifest
-            .intrinsics
-            .validate(&format!("{} intrinsics", path.display()))?;
-        if manifest.frames.is_empty() {
-            return Err(Error::format(&path, "no frames"));
-        }
-        let flange_from_cam = manifest
-            .flange_from_cam
-            .as_ref()
-            .map(|m| Pose::from_rows(m, &format!("{} T_flange_cam", path.display())))
-            .transpose()?;
+        let (manifest, flange_from_cam, poses) = read_checked(&path)?;
         let (w, h) = (manifest.intrinsics.width, manifest.intrinsics.height);
-        let mut poses = Vec::with_capacity(manifest.frames.len());
         for (i, f) in manifest.frames.iter().enumerate() {
             let at = |what: &str| format!("{} frame {i} {what}", path.display());
-            poses.push(Pose::from_rows(&f.base_from_flange, &at("T_base_flange"))?);
             if f.rgb.is_none() && f.depth.is_none() {
                 return Err(Error::invalid(
                     at(""),
@@ -192,6 +161,37 @@ impl Capture {
         })
     }
 
+    /// The geometry and uncertainty of a manifest file alone (its images need not be there):
+    /// what `register --cloud … --uncertainty manifest.json` propagates.
+    pub fn geometry(
+        path: &Path,
+    ) -> Result<(
+        crate::register::budget::Views,
+        Option<crate::uncertainty::CaptureUncertainty>,
+    )> {
+        let (manifest, flange_from_cam, poses) = read_checked(path)?;
+        let cap = Capture {
+            dir: path.parent().unwrap_or(Path::new(".")).to_path_buf(),
+            manifest,
+            flange_from_cam,
+            base_from_flange: poses,
+        };
+        let views = cap.views()?;
+        Ok((views, cap.manifest.uncertainty))
+    }
+
+    /// The cameras as the reconstruction places them, for the error budget; errors when the
+    /// capture has no hand-eye calibration.
+    pub fn views(&self) -> Result<crate::register::budget::Views> {
+        self.base_from_cam(0)?;
+        Ok(crate::register::budget::Views {
+            base_from_flange: self.base_from_flange.iter().map(|p| *p.iso()).collect(),
+            flange_from_cam: *self.flange_from_cam.expect("checked").iso(),
+            intrinsics: self.manifest.intrinsics,
+            depth: self.manifest.is_rgbd(),
+        })
+    }
+
     /// `T_base_cam` of frame `i`; errors when the capture has no hand-eye calibration.
     pub fn base_from_cam(&self, i: usize) -> Result<Pose<Base, Cam>> {
         let x = self.flange_from_cam.ok_or_else(|| {
@@ -202,6 +202,64 @@ impl Capture {
         })?;
         Ok(self.base_from_flange[i] * x)
     }
+}
+
+/// Reads a manifest and checks all but its images: format and version, camera, uncertainty,
+/// every pose (orthonormal rotation).
+#[allow(clippy::type_complexity)]
+fn read_checked(
+    path: &Path,
+) -> Result<(Manifest, Option<Pose<Flange, Cam>>, Vec<Pose<Base, Flange>>)> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let manifest: Manifest =
+        serde_json::from_str(&text).map_err(|e| Error::format(path, e.to_string()))?;
+    if manifest.format != FORMAT {
+        return Err(Error::format(
+            path,
+            format!("format is `{}`, expected `{FORMAT}`", manifest.format),
+        ));
+    }
+    if manifest.version != FORMAT_VERSION {
+        return Err(Error::format(
+            path,
+            format!(
+                "version {} is not one this camreg reads (it reads {FORMAT_VERSION})",
+                manifest.version
+            ),
+        ));
+    }
+    if manifest.camera_model != "pinhole-brown-conrady" {
+        return Err(Error::format(
+            path,
+            format!("camera model `{}` is unknown", manifest.camera_model),
+        ));
+    }
+    manifest
+        .intrinsics
+        .validate(&format!("{} intrinsics", path.display()))?;
+    if manifest.frames.is_empty() {
+        return Err(Error::format(path, "no frames"));
+    }
+    if let Some(u) = &manifest.uncertainty {
+        u.validate(&path.display().to_string())?;
+    }
+    let flange_from_cam = manifest
+        .flange_from_cam
+        .as_ref()
+        .map(|m| Pose::from_rows(m, &format!("{} T_flange_cam", path.display())))
+        .transpose()?;
+    let poses = manifest
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            Pose::from_rows(
+                &f.base_from_flange,
+                &format!("{} frame {i} T_base_flange", path.display()),
+            )
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok((manifest, flange_from_cam, poses))
 }
 
 /// Writes a manifest atomically into `dir` (refusing to replace one unless `force`).

@@ -17,7 +17,7 @@ use camreg::geometry::Point3;
 use camreg::io::{self, WriteOptions};
 use camreg::metrics::tre;
 use camreg::reconstruct::{fuse_rgbd, FusionParams};
-use camreg::register::pipeline::{register_head, PipelineParams};
+use camreg::register::pipeline::{register_head_at, PipelineParams};
 use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
 
 use super::Global;
@@ -79,16 +79,24 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     let t = Instant::now();
     let skin = super::register::ct_skin(&a.out.join("ct.nii.gz"), -500.0)?;
     rows.push(("CT skin", t.elapsed().as_secs_f64()));
+    let named: Vec<(String, Point3)> = io::points::read_csv(&a.out.join("targets_ct.csv"))?
+        .into_iter()
+        .map(|p| (p.name, p.position))
+        .collect();
+    let targets_ct: Vec<Point3> = named.iter().map(|n| n.1).collect();
     let t = Instant::now();
-    let reg = register_head(
+    let mut reg = register_head_at(
         &cloud,
         &skin,
+        &targets_ct,
         &PipelineParams {
             seed: a.seed,
             position: Some(params.scene.placement.position),
             ..Default::default()
         },
     )?;
+    let geometry = (capture.views()?, capture.manifest.uncertainty.clone());
+    let budget = super::register::apply_budget(&mut reg, Some(&geometry), &named, 2.0);
     rows.push(("register", t.elapsed().as_secs_f64()));
     pb.inc(1);
 
@@ -103,10 +111,6 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
                 .collect()
         })
         .unwrap_or_default();
-    let targets_ct: Vec<Point3> = io::points::read_csv(&a.out.join("targets_ct.csv"))?
-        .into_iter()
-        .map(|p| p.position)
-        .collect();
     let base_from_ct = reg.ct_from_base.inverse();
     let tre = tre(&targets_ct, &targets_base, &base_from_ct)?;
     let extra = serde_json::json!({
@@ -122,7 +126,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     )?;
     io::json::write_json(
         &a.out.join("result.json"),
-        &super::register::result_json(&reg, reg.sre_mm, extra),
+        &super::register::result_json(&reg, budget.as_ref(), reg.sre_mm, extra),
         a.force,
     )?;
     let cx = camreg::eval::pages::Context {
@@ -167,10 +171,11 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         "  TRE (13 internal targets, vs truth.json): {:.3} mm RMS, {:.3} mm max",
         tre.rms_mm, tre.stats.max_mm
     );
-    if let Some(p) = &reg.predicted {
+    if let Some(b) = &budget {
+        let s = &b.budget_mm;
         println!(
-            "  predicted by the fit: {:.3} mm RMS (surface noise and shape only; calibration errors move the whole cloud and are not in it)",
-            p.tre_mm
+            "  predicted TRE: {:.3} mm RMS, 95 % bound {:.3} mm (fit {:.3}, hand-eye {:.3}, robot {:.3}, intrinsics {:.3}, depth {:.3} mm)",
+            b.total_tre_mm, b.bound95_mm, s.fit, s.hand_eye, s.robot, s.intrinsics, s.depth
         );
     }
     println!(

@@ -12,10 +12,12 @@ use camreg::ct::skin::{skin_surface, SkinParams};
 use camreg::io::{self, json::iso_rows, Unit};
 use camreg::mesh::TriangleMesh;
 use camreg::reconstruct::{fuse_rgbd, FusionParams};
+use camreg::register::budget::{self, Budget, Views};
 use camreg::register::coarse::CoarseMethod;
 use camreg::register::mark::{MarkColour, MarkParams};
-use camreg::register::pipeline::{register_head, HeadRegistration, PipelineParams};
+use camreg::register::pipeline::{register_head_at, HeadRegistration, PipelineParams};
 use camreg::register::template::PatientPosition;
+use camreg::uncertainty::CaptureUncertainty;
 
 use super::Global;
 
@@ -77,6 +79,15 @@ pub struct RegisterArgs {
     /// Also write an HTML report (pictures, plots, tables) as DIR/index.html.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// With --cloud: the capture manifest the cloud came from (its poses, T_flange_cam,
+    /// intrinsics and "uncertainty"; the images need not be there), so the error budget can
+    /// propagate the calibration, robot and camera errors. Without it they are assumed.
+    #[arg(long, conflicts_with = "capture")]
+    uncertainty: Option<PathBuf>,
+    /// Tolerance on the 95 % error bound at any target (mm): above it the verdict is
+    /// `exceeds_tolerance` (exit code 1).
+    #[arg(long, default_value_t = 2.0)]
+    max_tre_mm: f64,
     /// A simulation's truth.json ("T_base_ct"): with --targets, the report scores TRE.
     #[arg(long, requires = "targets")]
     truth: Option<PathBuf>,
@@ -116,9 +127,55 @@ pub fn ct_skin(path: &Path, threshold: f32) -> Result<TriangleMesh> {
     }
 }
 
+/// The error budget of `r` at the named targets (its verdict updated against `max_tre_mm`),
+/// from the capture's geometry and stated uncertainty when known; `None` with a warning when it
+/// cannot be computed (the verdict is then not left `ok`).
+pub fn apply_budget(
+    r: &mut HeadRegistration,
+    geometry: Option<&(Views, Option<CaptureUncertainty>)>,
+    targets: &[(String, camreg::geometry::Point3)],
+    max_tre_mm: f64,
+) -> Option<Budget> {
+    let (views, u) = match geometry {
+        Some((v, u)) => (Some(v), u.as_ref()),
+        None => (None, None),
+    };
+    match budget::of_registration(r, views, u, targets) {
+        Ok(b) => {
+            let (v, w) = budget::verdict_with_budget(&r.verdict, &b, max_tre_mm);
+            r.verdict = v;
+            r.warnings.extend(w);
+            for a in &b.assumed {
+                tracing::info!("error budget assumed: {a}");
+            }
+            Some(b)
+        }
+        Err(e) => {
+            r.warnings.push(format!("no error budget: {e}"));
+            if r.verdict == "ok" {
+                r.verdict = "unverified".into();
+            }
+            None
+        }
+    }
+}
+
+/// Prints the budget's lines of the summary.
+pub fn print_budget(b: &Budget) {
+    let s = &b.budget_mm;
+    println!(
+        "  predicted   TRE {:.3} mm RMS, 95 % bound {:.3} mm (fit {:.3}, hand-eye {:.3}, robot {:.3}, intrinsics {:.3}, depth {:.3})",
+        b.total_tre_mm, b.bound95_mm, s.fit, s.hand_eye, s.robot, s.intrinsics, s.depth
+    );
+    for a in &b.assumed {
+        println!("  assumed     {a}");
+    }
+}
+
 /// The result file's content.
 pub fn result_json(
     r: &HeadRegistration,
+    budget: Option<&Budget>,
     sre_mm: f64,
     extra: serde_json::Value,
 ) -> serde_json::Value {
@@ -132,7 +189,16 @@ pub fn result_json(
         "coarse_method": r.method.name(),
         "template": r.template,
         "mark": r.mark,
-        "predicted_error": r.predicted,
+        "predicted_error": budget.map(|b| json!({
+            "total_tre_mm": b.total_tre_mm,
+            "bound95_mm": b.bound95_mm,
+            "per_target": b.per_target,
+            "budget_mm": b.budget_mm,
+            "assumed": b.assumed,
+            "points_with_views": b.points_with_views,
+            "pairs": b.pairs,
+            "fit": r.predicted,
+        })),
         "fine": {
             "fitness": r.fine.fitness, "inlier_rmse_mm": r.fine.inlier_rmse_mm, "sre_mm": sre_mm,
             "iterations": r.fine.iterations, "converged": r.fine.converged, "verdict": r.fine.verdict,
@@ -169,13 +235,27 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         .as_ref()
         .map(|p| io::points::read_csv(p))
         .transpose()?;
+    if !(a.max_tre_mm.is_finite() && a.max_tre_mm > 0.0) {
+        anyhow::bail!(
+            "--max-tre-mm must be a positive number of mm, got {}",
+            a.max_tre_mm
+        );
+    }
     let t = Instant::now();
     let mut cameras = Vec::new();
+    let mut geometry: Option<(Views, Option<CaptureUncertainty>)> = a
+        .uncertainty
+        .as_ref()
+        .map(|p| {
+            Capture::geometry(p).with_context(|| format!("reading --uncertainty {}", p.display()))
+        })
+        .transpose()?;
     let cloud = match (&a.cloud, &a.capture) {
         (Some(c), _) => super::read_cloud(c, a.unit)?,
         (None, Some(dir)) => {
             let cap =
                 Capture::open(dir).with_context(|| format!("opening capture {}", dir.display()))?;
+            geometry = Some((cap.views()?, cap.manifest.uncertainty.clone()));
             for i in 0..cap.base_from_flange.len() {
                 if let Ok(c) = cap.base_from_cam(i) {
                     cameras.push(camreg::geometry::Point3::from(c.iso().translation.vector));
@@ -205,9 +285,19 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
     let colour = MarkColour::parse(&a.mark_colour)?;
     let skin = ct_skin(&a.ct, a.skin_threshold)?;
     let pb = camreg::progress::spinner("registering", g.quiet);
-    let r = register_head(
+    let named: Vec<(String, camreg::geometry::Point3)> = match &targets {
+        Some(ts) => ts.iter().map(|p| (p.name.clone(), p.position)).collect(),
+        None => camreg::mesh::interior_points(&skin, 13)
+            .into_iter()
+            .enumerate()
+            .map(|(i, p)| (format!("interior {}", i + 1), p))
+            .collect(),
+    };
+    let positions: Vec<camreg::geometry::Point3> = named.iter().map(|n| n.1).collect();
+    let mut r = register_head_at(
         &cloud,
         &skin,
+        &positions,
         &PipelineParams {
             seed: a.seed,
             coarse: a.coarse,
@@ -220,6 +310,10 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
             ..Default::default()
         },
     )?;
+    let t_budget = Instant::now();
+    let budget = apply_budget(&mut r, geometry.as_ref(), &named, a.max_tre_mm);
+    let budget_s = t_budget.elapsed().as_secs_f64();
+    r.timings_s.push(("error_budget".into(), budget_s));
     pb.finish_and_clear();
     let sre_mm = r.sre_mm;
     let mut extra = json!({"reconstruct_s": reconstruct_s, "ct": a.ct.display().to_string()});
@@ -235,7 +329,11 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         io::points::write_csv(&targets_out, &mapped, a.force)?;
         extra["targets_base"] = json!(targets_out.display().to_string());
     }
-    io::json::write_json(&a.out, &result_json(&r, sre_mm, extra), a.force)?;
+    io::json::write_json(
+        &a.out,
+        &result_json(&r, budget.as_ref(), sre_mm, extra),
+        a.force,
+    )?;
     println!("registration  {}", a.out.display());
     if let Some(dir) = &a.report {
         let targets_ct: Vec<camreg::geometry::Point3> =
@@ -285,5 +383,8 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         r.fine.convergence(),
         r.candidates.len()
     );
+    if let Some(b) = &budget {
+        print_budget(b);
+    }
     Ok(if r.verdict == "ok" { 0 } else { 1 })
 }

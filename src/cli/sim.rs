@@ -74,6 +74,27 @@ pub struct SimSceneArgs {
     robot_noise_mm: f64,
     #[arg(long, default_value_t = 0.02)]
     robot_noise_deg: f64,
+    /// The robot accuracy the manifest states (sd per axis, mm and degrees); by default the
+    /// noise put in (--robot-noise-mm/deg).
+    #[arg(long)]
+    robot_accuracy_mm: Option<f64>,
+    #[arg(long)]
+    robot_accuracy_deg: Option<f64>,
+    /// Hand-eye error of the T_flange_cam written to the manifest (a fixed offset of this size,
+    /// mm and degrees; recorded as its covariance, size/√3 per axis).
+    #[arg(long, default_value_t = 0.3)]
+    hand_eye_error_mm: f64,
+    #[arg(long, default_value_t = 0.05)]
+    hand_eye_error_deg: f64,
+    /// Intrinsics error of the camera written to the manifest: focal lengths too long by this
+    /// fraction (e.g. 0.002), principal point off by this many pixels; recorded as their sd.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    focal_error: f64,
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    principal_point_error_px: f64,
+    /// Depth-scale bias of the depth images (relative, e.g. 0.002; recorded as its sd).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    depth_scale_error: f64,
 }
 
 impl SimSceneArgs {
@@ -89,9 +110,15 @@ impl SimSceneArgs {
                 self.ct_spacing
             );
         }
+        let robot_accuracy_mm = self.robot_accuracy_mm.unwrap_or(self.robot_noise_mm);
+        let robot_accuracy_deg = self.robot_accuracy_deg.unwrap_or(self.robot_noise_deg);
         for (name, v) in [
             ("--robot-noise-mm", self.robot_noise_mm),
             ("--robot-noise-deg", self.robot_noise_deg),
+            ("--robot-accuracy-mm", robot_accuracy_mm),
+            ("--robot-accuracy-deg", robot_accuracy_deg),
+            ("--hand-eye-error-mm", self.hand_eye_error_mm),
+            ("--hand-eye-error-deg", self.hand_eye_error_deg),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 anyhow::bail!("{name} must be a non-negative number, got {v}");
@@ -100,6 +127,13 @@ impl SimSceneArgs {
         Ok(RgbdParams {
             robot_noise_mm: self.robot_noise_mm,
             robot_noise_deg: self.robot_noise_deg,
+            robot_accuracy_mm,
+            robot_accuracy_deg,
+            hand_eye_error_mm: self.hand_eye_error_mm,
+            hand_eye_error_deg: self.hand_eye_error_deg,
+            focal_error_rel: self.focal_error,
+            principal_point_error_px: self.principal_point_error_px,
+            depth_scale_error: self.depth_scale_error,
             views: self.views,
             width: self.width,
             height: self.height,

@@ -479,6 +479,8 @@ pub fn representation(
             hand_eye_error_deg: l.hand_eye_error_deg,
             robot_noise_mm: l.robot_noise_mm,
             robot_noise_deg: l.robot_noise_deg,
+            robot_accuracy_mm: l.robot_noise_mm,
+            robot_accuracy_deg: l.robot_noise_deg,
             seed,
             ..*capture
         };

@@ -140,6 +140,10 @@ pub struct HeadRegistration {
     pub predicted: Option<PredictedError>,
     /// Surface registration error of the head points (seed `002` eq. 4), mm.
     pub sre_mm: f64,
+    /// The fine fit's final point-to-plane pairs (source points moved into CT, the CT normal,
+    /// the signed residual): what the error budget linearises about.
+    #[serde(skip)]
+    pub residuals: Vec<crate::metrics::PlaneResidual>,
     pub points_in: usize,
     pub points_head: usize,
     /// Input points within the table threshold of the table plane (0 when none was found).
@@ -746,6 +750,7 @@ pub fn register_prepared(
     timings.push(("report".to_string(), t.elapsed().as_secs_f64()));
     Ok(HeadRegistration {
         sre_mm,
+        residuals,
         ct_from_base: fine.target_from_source,
         coarse: best.coarse,
         method: best.method,

@@ -8,8 +8,8 @@
 //! `A = [−[t − c]×, I]`. This is the part of the target error the surface fit itself can see:
 //! noise, and how well the surface's shape pins each direction (a sliding direction shows as a
 //! small eigenvalue and a large prediction). Errors that move the whole cloud rigidly — a wrong
-//! hand-eye calibration, robot pose errors — leave the fit unchanged and are not in it; they
-//! belong to the calibration's own report.
+//! hand-eye calibration, robot pose errors — leave the fit unchanged and are not in it:
+//! [`super::budget`] adds them from the capture's sources.
 
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector6};
 use serde::Serialize;
@@ -36,6 +36,20 @@ pub struct PredictedError {
     /// Ratio of the largest to the smallest eigenvalue of the normal equations (scaled to
     /// the cloud's size): large means a direction the surface barely constrains.
     pub condition: f64,
+    /// The point the pose perturbation turns about (CT frame, the residual points' centroid),
+    /// the normal matrix `Σ JᵀJ` and the fit's pose covariance `k σ² (Σ JᵀJ)⁻¹` in that
+    /// parametrisation: what [`super::budget`] adds the other sources to.
+    #[serde(skip)]
+    pub centre: Point3,
+    #[serde(skip)]
+    pub normal_matrix: Matrix6<f64>,
+    #[serde(skip)]
+    pub covariance: Matrix6<f64>,
+}
+
+/// The 3×6 map from the pose perturbation about `c` to the motion of the target `t`.
+pub fn target_map(t: &Point3, c: &Point3) -> nalgebra::Matrix3x6<f64> {
+    crate::uncertainty::point_jacobian(&t.coords, &c.coords)
 }
 
 /// Predicts the target error at `targets` (frame of the surface, e.g. CT) of a registration
@@ -103,16 +117,11 @@ pub fn predict_error(
             .fold(0.0f64, f64::max)
             .sqrt()
     };
+    let centre = Point3::from(c);
     let per_target_mm: Vec<f64> = targets
         .iter()
         .map(|t| {
-            let d = t.coords - c;
-            // A = [−[d]×, I]
-            let mut a = nalgebra::Matrix3x6::<f64>::zeros();
-            a.fixed_view_mut::<3, 3>(0, 0)
-                .copy_from(&(-d.cross_matrix()));
-            a.fixed_view_mut::<3, 3>(0, 3)
-                .copy_from(&Matrix3::identity());
+            let a = target_map(t, &centre);
             (a * cov * a.transpose()).trace().max(0.0).sqrt()
         })
         .collect();
@@ -130,5 +139,8 @@ pub fn predict_error(
         pairs: pairs.len(),
         patch_points,
         condition: hi / lo.max(1e-300),
+        centre,
+        normal_matrix: h,
+        covariance: cov,
     })
 }

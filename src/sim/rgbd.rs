@@ -39,9 +39,20 @@ pub struct RgbdParams {
     /// its rotation vector (degrees); the images are rendered from the true poses.
     pub robot_noise_mm: f64,
     pub robot_noise_deg: f64,
-    /// Error of the hand-eye transform written to the manifest: a fixed offset of this size.
+    /// The robot accuracy the manifest states (mm, degrees per axis); the noise above by default.
+    pub robot_accuracy_mm: f64,
+    pub robot_accuracy_deg: f64,
+    /// Error of the hand-eye transform written to the manifest: a fixed offset of this size
+    /// (the manifest's hand-eye covariance holds it as `size/√3` per axis).
     pub hand_eye_error_mm: f64,
     pub hand_eye_error_deg: f64,
+    /// Error of the intrinsics written to the manifest: both focal lengths too long by this
+    /// fraction, the principal point off by this many pixels in x and y (the manifest's
+    /// covariance holds each as one standard deviation).
+    pub focal_error_rel: f64,
+    pub principal_point_error_px: f64,
+    /// Depth-scale bias of the written depth images (relative; recorded as its sd).
+    pub depth_scale_error: f64,
     /// Voxel size of the synthesised CT volume (mm), and how far the scanner's axes are turned
     /// off the patient's (rotation vector, degrees; an oblique affine, as real headers have).
     pub ct_spacing_mm: [f64; 3],
@@ -65,8 +76,13 @@ impl Default for RgbdParams {
             distance_mm: 350.0,
             robot_noise_mm: 0.1,
             robot_noise_deg: 0.02,
+            robot_accuracy_mm: 0.1,
+            robot_accuracy_deg: 0.02,
             hand_eye_error_mm: 0.3,
             hand_eye_error_deg: 0.05,
+            focal_error_rel: 0.0,
+            principal_point_error_px: 0.0,
+            depth_scale_error: 0.0,
             ct_spacing_mm: [1.0, 1.0, 1.5],
             ct_tilt_deg: [1.5, -1.0, 2.0],
             depth: true,
@@ -85,7 +101,7 @@ pub struct RgbdTruth {
     /// The head surface in CT.
     pub head_ct: TriangleMesh,
     pub targets_ct: Vec<Point3>,
-    /// The true camera (the manifest holds the same).
+    /// The true camera (the manifest holds it with the simulated intrinsics error).
     pub intrinsics: Intrinsics,
     /// Everything the cameras saw (head, table, frame), base frame: what occludes what.
     pub scene_mesh: TriangleMesh,
@@ -217,6 +233,27 @@ pub fn simulate_rgbd_with(
             "need at least one view of at least 16×16 pixels",
         ));
     }
+    for (name, v, hi) in [
+        ("robot_accuracy_mm", p.robot_accuracy_mm, 100.0),
+        ("robot_accuracy_deg", p.robot_accuracy_deg, 10.0),
+        ("hand_eye_error_mm", p.hand_eye_error_mm, 100.0),
+        ("hand_eye_error_deg", p.hand_eye_error_deg, 10.0),
+        ("focal_error_rel", p.focal_error_rel.abs(), 0.2),
+        (
+            "principal_point_error_px",
+            p.principal_point_error_px.abs(),
+            100.0,
+        ),
+        ("depth_scale_error", p.depth_scale_error.abs(), 0.2),
+    ] {
+        if !(v.is_finite() && (0.0..=hi).contains(&v)) {
+            return Err(Error::param(
+                name,
+                v,
+                format!("must be finite, within ±{hi}"),
+            ));
+        }
+    }
     let scene = Scene::build(&p.scene)?;
     let bvh = Bvh::new(&scene.mesh)?;
     let base_from_ct = scene.base_from_ct;
@@ -298,6 +335,14 @@ pub fn simulate_rgbd_with(
         },
     );
     manifest.flange_from_cam = Some(believed.to_rows());
+    // the intrinsics the robot side believes in, and what every source is known to within
+    let mut believed_intr = intr;
+    believed_intr.fx *= 1.0 + p.focal_error_rel;
+    believed_intr.fy *= 1.0 + p.focal_error_rel;
+    believed_intr.cx += p.principal_point_error_px;
+    believed_intr.cy += p.principal_point_error_px;
+    manifest.intrinsics = believed_intr;
+    manifest.uncertainty = Some(simulated_uncertainty(p, &intr));
     for (k, base_from_cam) in views.iter().enumerate() {
         let mut rng =
             ChaCha8Rng::seed_from_u64(p.seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
@@ -325,7 +370,8 @@ pub fn simulate_rgbd_with(
             let (x, y) = ((i % w) as u32, (i / w) as u32);
             if let Some((z, col)) = hit {
                 let sd = p.depth_noise_base_mm + p.depth_noise_per_m2_mm * (z / 1000.0).powi(2);
-                let mut zn = z + Normal::new(0.0, sd).expect("sd").sample(&mut rng);
+                let mut zn = z * (1.0 + p.depth_scale_error)
+                    + Normal::new(0.0, sd).expect("sd").sample(&mut rng);
                 if rng.random::<f64>() < p.flying_pixel_fraction {
                     zn = z * rng.random_range(1.02..1.6);
                 }
@@ -393,6 +439,40 @@ pub fn simulate_rgbd_with(
     })
 }
 
+/// What a simulated capture's manifest states its sources are known to within: the sizes of
+/// the errors the simulator injected, as one standard deviation (a hand-eye offset of size `e`
+/// as `e/√3` per axis, so that the expected squared size is `e²`).
+fn simulated_uncertainty(
+    p: &RgbdParams,
+    intr: &Intrinsics,
+) -> crate::uncertainty::CaptureUncertainty {
+    use crate::uncertainty as u;
+    let s3 = 3f64.sqrt();
+    let mut k = [[0.0; 9]; 9];
+    k[0][0] = (p.focal_error_rel * intr.fx).powi(2);
+    k[1][1] = (p.focal_error_rel * intr.fy).powi(2);
+    k[2][2] = p.principal_point_error_px.powi(2);
+    k[3][3] = p.principal_point_error_px.powi(2);
+    u::CaptureUncertainty {
+        robot: Some(u::RobotAccuracy {
+            translation_mm: p.robot_accuracy_mm,
+            rotation_deg: p.robot_accuracy_deg,
+        }),
+        hand_eye: Some(u::PoseCovariance {
+            covariance: u::to_rows6(&u::isotropic_pose(
+                p.hand_eye_error_mm / s3,
+                p.hand_eye_error_deg / s3,
+            )),
+            convention: u::POSE_CONVENTION.into(),
+        }),
+        intrinsics: Some(u::IntrinsicsCovariance {
+            covariance: k,
+            parameters: u::INTRINSICS_ORDER.iter().map(|s| s.to_string()).collect(),
+        }),
+        depth_scale_sd: p.depth.then_some(p.depth_scale_error.abs()),
+    }
+}
+
 impl RgbdTruth {
     /// Writes `truth.json` (`T_base_ct`, `T_flange_cam`, `targets_base`, the noise settings),
     /// `targets_ct.csv` (LPS), `ct_skin.ply` (the true head surface in CT) and `ct.nii.gz` (a CT
@@ -419,6 +499,9 @@ impl RgbdTruth {
                 "robot_noise_deg": p.robot_noise_deg,
                 "hand_eye_error_mm": p.hand_eye_error_mm,
                 "hand_eye_error_deg": p.hand_eye_error_deg,
+                "focal_error_rel": p.focal_error_rel,
+                "principal_point_error_px": p.principal_point_error_px,
+                "depth_scale_error": p.depth_scale_error,
             },
             "ct_spacing_mm": p.ct_spacing_mm,
             "ct_tilt_deg": p.ct_tilt_deg,
