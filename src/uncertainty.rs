@@ -88,9 +88,9 @@ impl CaptureUncertainty {
     /// `what` names the file.
     pub fn validate(&self, what: &str) -> Result<()> {
         if let Some(r) = &self.robot {
-            if !(r.translation_mm.is_finite() && r.translation_mm >= 0.0 && r.translation_mm < 1e3)
-                || !(r.rotation_deg.is_finite() && r.rotation_deg >= 0.0 && r.rotation_deg < 90.0)
-            {
+            let ok =
+                (0.0..1e3).contains(&r.translation_mm) && (0.0..90.0).contains(&r.rotation_deg);
+            if !ok {
                 return Err(Error::invalid(
                     format!("{what} uncertainty.robot"),
                     format!(

@@ -172,6 +172,7 @@ fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
         robot_sigma_mm: 0.0,
         robot_sigma_deg: 0.0,
         intrinsics: true,
+        ..Default::default()
     };
     let r = handeye::calibrate(&robot_poses(&dir), &refs, &cam.camera, &exact).unwrap();
     assert_eq!(r.recommended, "refined");

@@ -494,6 +494,9 @@ pub struct RefineOptions {
     /// poses as exact (simulated or rendered data).
     pub robot_sigma_mm: f64,
     pub robot_sigma_deg: f64,
+    /// The largest 95 % error bound (mm) at the working distance that is still `ok`; above
+    /// it the verdict is `uncertain`.
+    pub tolerance_mm: f64,
     /// Refine the intrinsics too (a full robot–world–hand–eye bundle). Only with accurate robot
     /// poses: otherwise the focal length soaks up the robot's errors.
     pub intrinsics: bool,
@@ -504,6 +507,7 @@ impl Default for RefineOptions {
         RefineOptions {
             robot_sigma_mm: 0.2,
             robot_sigma_deg: 0.03,
+            tolerance_mm: 2.0,
             intrinsics: false,
         }
     }
@@ -572,6 +576,42 @@ impl Refine<'_> {
             d[3] * d[3] + d[4] * d[4] + d[5] * d[5],
         );
         self.w_r * self.w_r * r + self.w_t * self.w_t * t
+    }
+}
+
+impl Refine<'_> {
+    /// The covariance of every estimated parameter at `s` (whitened residuals, so `(JᵀJ)⁻¹`),
+    /// with the intrinsics' own covariance `camera_cov` propagated when they were held fixed
+    /// (`H_pp⁻¹ + G Σ_K Gᵀ`, `G = −H_pp⁻¹ H_pK`); and the cost and the residual count.
+    fn covariance(
+        &self,
+        s: &RefineState,
+        camera_cov: Option<&[[f64; 9]; 9]>,
+    ) -> Option<(DMatrix<f64>, f64, usize)> {
+        let full = Refine {
+            intrinsics: true,
+            ..*self
+        };
+        let (cost, h, _) = full.normal_equations(s);
+        let np = self.intrinsics_offset();
+        let corners: usize = self.views.iter().map(|v| v.image_px.len()).sum();
+        let residuals = 2 * corners + s.delta.len() * 6;
+        let cov = if self.intrinsics {
+            h.try_inverse()?.view((0, 0), (np, np)).into_owned()
+        } else {
+            let hpp = h.view((0, 0), (np, np)).into_owned();
+            let inv = hpp.try_inverse()?;
+            match camera_cov {
+                Some(k) => {
+                    let hpk = h.view((0, np), (np, 9)).into_owned();
+                    let g = -&inv * hpk;
+                    let sk = DMatrix::from_fn(9, 9, |i, j| k[i][j]);
+                    &inv + &g * sk * g.transpose()
+                }
+                None => inv,
+            }
+        };
+        Some((cov, cost, residuals))
     }
 }
 
@@ -721,6 +761,51 @@ pub struct RefinementReport {
     pub solver: lm::LmReport,
 }
 
+/// How well `T_flange_cam` is known: its covariance and 95 % bounds, grown by whatever misfit
+/// the data show beyond their noise model.
+#[derive(Debug, Clone, Serialize)]
+pub struct HandEyeUncertainty {
+    /// 6×6, in [`crate::uncertainty::POSE_CONVENTION`] (rotation about the flange axes through
+    /// the camera origin, rad; translation of the camera origin along the flange axes, mm).
+    pub covariance: [[f64; 6]; 6],
+    pub convention: String,
+    /// 95 % bounds of the camera origin's position error (mm) and of the rotation error
+    /// (degrees), and of the error of a point `working_distance_mm` in front of the camera.
+    pub translation_95_mm: f64,
+    pub rotation_95_deg: f64,
+    pub working_distance_mm: f64,
+    pub at_working_distance_95_mm: f64,
+    /// The factor the variances were grown by (1: the data fit their noise model), and why.
+    pub inflation: f64,
+    pub reasons: Vec<String>,
+    /// The intrinsics' covariance was propagated (fixed intrinsics with a stated covariance, or
+    /// intrinsics refined with X).
+    pub intrinsics_included: bool,
+}
+
+impl HandEyeUncertainty {
+    /// Bounds of a covariance `c` (this struct's convention) for `x`, at `distance` mm in front
+    /// of the camera.
+    pub fn new(c: &nalgebra::Matrix6<f64>, x: &Iso3, distance: f64) -> Self {
+        use crate::uncertainty::{norm_quantile95, point_jacobian};
+        let rot: Matrix3<f64> = c.fixed_view::<3, 3>(0, 0).into();
+        let tra: Matrix3<f64> = c.fixed_view::<3, 3>(3, 3).into();
+        let q = x * nalgebra::Point3::new(0.0, 0.0, distance);
+        let a = point_jacobian(&q.coords, &x.translation.vector);
+        HandEyeUncertainty {
+            covariance: crate::uncertainty::to_rows6(c),
+            convention: crate::uncertainty::POSE_CONVENTION.into(),
+            translation_95_mm: norm_quantile95(&tra),
+            rotation_95_deg: norm_quantile95(&rot).to_degrees(),
+            working_distance_mm: distance,
+            at_working_distance_95_mm: norm_quantile95(&(a * c * a.transpose())),
+            inflation: 1.0,
+            reasons: Vec::new(),
+            intrinsics_included: false,
+        }
+    }
+}
+
 /// The outcome of a hand-eye calibration.
 #[derive(Debug, Clone, Serialize)]
 pub struct HandEyeResult {
@@ -737,6 +822,9 @@ pub struct HandEyeResult {
     /// How the refinement went, when it ran (board images given).
     pub refinement: Option<RefinementReport>,
     pub diagnosis: super::plan::Diagnosis,
+    /// How well the recommended `T_flange_cam` is known (from the refinement; `None` without
+    /// board images).
+    pub uncertainty: Option<HandEyeUncertainty>,
     pub verdict: String,
     pub warnings: Vec<String>,
 }
@@ -746,6 +834,18 @@ pub fn calibrate(
     base_from_flange: &[Iso3],
     views: &[&BoardView],
     camera: &Intrinsics,
+    opts: &RefineOptions,
+) -> Result<HandEyeResult> {
+    calibrate_with(base_from_flange, views, camera, None, opts)
+}
+
+/// [`calibrate`] with the camera's covariance (`fx fy cx cy k1 k2 p1 p2 k3`, as
+/// `calibrate intrinsics` writes it), propagated into the hand-eye uncertainty.
+pub fn calibrate_with(
+    base_from_flange: &[Iso3],
+    views: &[&BoardView],
+    camera: &Intrinsics,
+    camera_cov: Option<&[[f64; 9]; 9]>,
     opts: &RefineOptions,
 ) -> Result<HandEyeResult> {
     if base_from_flange.len() != views.len() {
@@ -776,6 +876,7 @@ pub fn calibrate(
         base_from_flange,
         &cam_from_target,
         Some(Images { views, camera }),
+        camera_cov,
         opts,
     )
 }
@@ -800,6 +901,7 @@ pub fn calibrate_poses(
         base_from_flange,
         cam_from_target,
         None,
+        None,
         &RefineOptions::default(),
     )
 }
@@ -808,6 +910,7 @@ fn solve_stations(
     base_from_flange: &[Iso3],
     cam_from_target: &[Iso3],
     images: Option<Images>,
+    camera_cov: Option<&[[f64; 9]; 9]>,
     opts: &RefineOptions,
 ) -> Result<HandEyeResult> {
     if base_from_flange.len() < 3 {
@@ -863,6 +966,7 @@ fn solve_stations(
     let z0 = mean_pose(&base_from_target(base_from_flange, cam_from_target, &x0));
     let exact_robot = opts.robot_sigma_mm <= 0.0 && opts.robot_sigma_deg <= 0.0;
     let mut refinement = None;
+    let mut raw_cov: Option<(DMatrix<f64>, f64, usize, f64, f64)> = None;
     let (recommended, x_rec, z_rec, rec_res) = match images {
         None => (best.0.clone(), x0, z0, best.1.residuals),
         Some(im) => {
@@ -939,6 +1043,11 @@ fn solve_stations(
                 ));
             }
             let refined_ok = report.converged && model_px <= best.1.residuals.reprojection_px;
+            if refined_ok {
+                raw_cov = problem
+                    .covariance(&fit, camera_cov)
+                    .map(|(c, cost, n)| (c, cost, n, corr_mm, corr_deg));
+            }
             methods.push((
                 "refined".into(),
                 Ok(MethodResult {
@@ -979,12 +1088,44 @@ fn solve_stations(
         .collect();
     dist.sort_by(f64::total_cmp);
     let spread_limit = (0.005 * dist[dist.len() / 2]).max(2.0);
+    let uncertainty = raw_cov.and_then(|(cov, cost, n, corr_mm, corr_deg)| {
+        hand_eye_uncertainty(
+            &cov,
+            cost,
+            n,
+            (corr_mm, corr_deg),
+            &x_rec,
+            &methods,
+            dist[dist.len() / 2],
+            opts,
+            camera_cov.is_some() || opts.intrinsics,
+            exact_robot,
+        )
+    });
+    if uncertainty.is_none() && images.is_some() {
+        warnings.push("no covariance of T_flange_cam: the refinement's normal equations are singular or it was not used".into());
+    }
+    let too_uncertain = uncertainty
+        .as_ref()
+        .filter(|u| u.at_working_distance_95_mm > opts.tolerance_mm);
     let verdict = if rec_res.reprojection_px > 2.0 || rec_res.base_target_spread_mm > spread_limit {
-        "poor: the data do not agree with one rigid camera mount (check pose pairing, units and the camera model)"
+        "poor: the data do not agree with one rigid camera mount (check pose pairing, units and the camera model)".to_string()
+    } else if let Some(u) = too_uncertain {
+        format!(
+            "uncertain: the 95 % error bound {:.2} mm at {:.0} mm in front of the camera exceeds the {} mm tolerance{}",
+            u.at_working_distance_95_mm,
+            u.working_distance_mm,
+            opts.tolerance_mm,
+            if u.reasons.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", u.reasons.join("; "))
+            }
+        )
     } else if !warnings.is_empty() {
-        "ok with warnings"
+        "ok with warnings".to_string()
     } else {
-        "ok"
+        "ok".to_string()
     };
     for w in &warnings {
         tracing::warn!("{w}");
@@ -997,9 +1138,88 @@ fn solve_stations(
         stations: base_from_flange.len(),
         refinement,
         diagnosis,
-        verdict: verdict.into(),
+        uncertainty,
+        verdict,
         warnings,
     })
+}
+
+/// The uncertainty of the recommended X from the refinement's covariance `cov` (cost `cost`
+/// over `n` whitened residuals), grown by the misfit the data show: the residual variance over
+/// its degrees of freedom, robot-pose corrections larger than the prior allows, and classic
+/// solvers further from X than the covariance explains.
+#[allow(clippy::too_many_arguments)]
+fn hand_eye_uncertainty(
+    cov: &DMatrix<f64>,
+    cost: f64,
+    n: usize,
+    (corr_mm, corr_deg): (f64, f64),
+    x: &Iso3,
+    methods: &[(String, std::result::Result<MethodResult, String>)],
+    distance: f64,
+    opts: &RefineOptions,
+    intrinsics_included: bool,
+    exact_robot: bool,
+) -> Option<HandEyeUncertainty> {
+    use crate::uncertainty::{pose_delta, pose_map_jacobian};
+    // the refinement estimates Y = X⁻¹: map its 6×6 block to X's convention
+    let cy = nalgebra::Matrix6::from_fn(|i, j| cov[(i, j)]);
+    let j = pose_map_jacobian(&x.inverse(), |y| y.inverse());
+    let cx = j * cy * j.transpose();
+    if cx.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let mut reasons = Vec::new();
+    let dof = n.saturating_sub(cov.nrows()).max(1) as f64;
+    let chi = cost / dof;
+    let mut factor: f64 = 1.0;
+    if chi > 1.0 {
+        factor = chi;
+        reasons.push(format!(
+            "residuals {:.2}× their noise model (χ²/dof {chi:.2})",
+            chi.sqrt()
+        ));
+    }
+    if !exact_robot {
+        let per_axis = |rms: f64, sd: f64| (rms / 3f64.sqrt()) / sd.max(1e-12);
+        let r =
+            per_axis(corr_mm, opts.robot_sigma_mm).max(per_axis(corr_deg, opts.robot_sigma_deg));
+        if r > 1.0 && r * r > factor {
+            factor = r * r;
+            reasons.push(format!(
+                "robot-pose corrections {corr_mm:.2} mm / {corr_deg:.3}° RMS, {r:.1}× the {} mm / {}° prior",
+                opts.robot_sigma_mm, opts.robot_sigma_deg
+            ));
+        }
+    }
+    // classic solvers that disagree with X by more than the covariance explains: when the
+    // median solver lies beyond the 95 % radius of six dimensions (Mahalanobis 3.55), the
+    // covariance grows to hold it (the median, so one weak solver alone does not count)
+    if let Some(inv) = (cx * factor).try_inverse() {
+        let mut d: Vec<f64> = methods
+            .iter()
+            .filter(|(name, _)| name != "refined")
+            .filter_map(|(_, r)| r.as_ref().ok().map(|r| pose_delta(x, &r.flange_from_cam)))
+            .map(|d| (d.transpose() * inv * d)[(0, 0)].max(0.0).sqrt())
+            .collect();
+        d.sort_by(f64::total_cmp);
+        if let Some(&m) = d.get(d.len() / 2) {
+            tracing::debug!("classic solvers' Mahalanobis distances from X: {d:?}");
+            if m > 3.55 {
+                let g = (m / 3.55).powi(2);
+                factor *= g;
+                reasons.push(format!(
+                    "the classic solvers lie {m:.1} standard radii from X (median), beyond the 95 % radius 3.55"
+                ));
+            }
+        }
+    }
+    let grown = cx * factor;
+    let mut u = HandEyeUncertainty::new(&grown, x, distance);
+    u.inflation = factor;
+    u.reasons = reasons;
+    u.intrinsics_included = intrinsics_included;
+    Some(u)
 }
 
 #[cfg(test)]
@@ -1026,6 +1246,93 @@ mod tests {
                 &s.flange_from_cam,
             ));
             assert!((z.translation.vector - s.base_from_target.translation.vector).norm() < 1e-9);
+        }
+    }
+
+    /// Board corners with pixel noise and robot poses with the noise the refinement assumes:
+    /// the spread of the calibrated X over noise draws is what its stated covariance says.
+    #[test]
+    fn the_stated_covariance_matches_the_spread_over_noise_draws() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let camera = crate::sim::rgbd::default_intrinsics(640, 480);
+        let k = projection::to_vector(&camera);
+        let set = crate::sim::handeye::handeye_set(4, 15, 0.0, 0.0);
+        let board: Vec<nalgebra::Point3<f64>> = (0..6)
+            .flat_map(|j| {
+                (0..9).map(move |i| {
+                    nalgebra::Point3::new(25.0 * i as f64 - 100.0, 25.0 * j as f64 - 60.0, 0.0)
+                })
+            })
+            .collect();
+        let opts = RefineOptions::default();
+        let (px, mm, deg) = (
+            Normal::new(0.0, 0.3).unwrap(),
+            Normal::new(0.0, opts.robot_sigma_mm).unwrap(),
+            Normal::new(0.0, opts.robot_sigma_deg.to_radians()).unwrap(),
+        );
+        let (mut err_t, mut err_r, mut stated_t, mut stated_r) = (0.0, 0.0, 0.0, 0.0);
+        let draws = 40;
+        for draw in 0..draws {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100 + draw);
+            let views: Vec<BoardView> = set
+                .cam_from_target
+                .iter()
+                .map(|c| {
+                    let (mut image_px, mut board_mm) = (Vec::new(), Vec::new());
+                    for b in &board {
+                        let Some(p) = projection::project(&k, &(c * b)) else {
+                            continue;
+                        };
+                        if (0.0..640.0).contains(&p.pixel.x) && (0.0..480.0).contains(&p.pixel.y) {
+                            image_px.push([
+                                p.pixel.x + px.sample(&mut rng),
+                                p.pixel.y + px.sample(&mut rng),
+                            ]);
+                            board_mm.push(*b);
+                        }
+                    }
+                    BoardView {
+                        image_px,
+                        board_mm,
+                        width: 640,
+                        height: 480,
+                        origin_ambiguous: false,
+                        note: None,
+                    }
+                })
+                .collect();
+            let robot: Vec<Iso3> = set
+                .base_from_flange
+                .iter()
+                .map(|f| {
+                    let d: [f64; 6] = std::array::from_fn(|i| {
+                        if i < 3 {
+                            deg.sample(&mut rng)
+                        } else {
+                            mm.sample(&mut rng)
+                        }
+                    });
+                    f * correction(&d)
+                })
+                .collect();
+            let refs: Vec<&BoardView> = views.iter().collect();
+            let r = calibrate(&robot, &refs, &camera, &opts).unwrap();
+            assert_eq!(r.recommended, "refined");
+            let u = r.uncertainty.expect("an uncertainty");
+            let d = crate::uncertainty::pose_delta(&set.flange_from_cam, &r.flange_from_cam);
+            err_r += d.fixed_rows::<3>(0).norm_squared();
+            err_t += d.fixed_rows::<3>(3).norm_squared();
+            stated_r += (0..3).map(|i| u.covariance[i][i]).sum::<f64>();
+            stated_t += (3..6).map(|i| u.covariance[i][i]).sum::<f64>();
+        }
+        for (what, e, s) in [
+            ("translation", err_t, stated_t),
+            ("rotation", err_r, stated_r),
+        ] {
+            let ratio = (e / s).sqrt();
+            eprintln!("{what}: RMS error / stated sd = {ratio:.3}");
+            assert!((0.7..1.4).contains(&ratio), "{what}: ratio {ratio}");
         }
     }
 }

@@ -65,6 +65,10 @@ pub struct IntrinsicsResult {
     pub coverage: f64,
     pub warnings: Vec<String>,
     pub solver: LmReport,
+    /// Covariance of `fx fy cx cy k1 k2 p1 p2 k3` from the bundle's normal equations, scaled by
+    /// the residual variance (parameters held fixed have none); see [`crate::uncertainty`].
+    #[serde(skip)]
+    pub covariance: [[f64; 9]; 9],
 }
 
 /// A homography `H` with `pixel ~ H · (X, Y, 1)` from board points (z = 0) by the normalised
@@ -263,6 +267,50 @@ impl Bundle<'_> {
             out.push(pr.pixel.y - px[1]);
         }
         Some(out)
+    }
+}
+
+impl Bundle<'_> {
+    /// The intrinsics' covariance at the solution `s` from `residuals` pixel residuals:
+    /// `σ² [(JᵀJ)⁻¹]_K` with `σ²` the residual variance over the degrees of freedom. With the
+    /// aspect ratio fixed, `fy` follows `fx`.
+    fn covariance(&self, s: &BundleState, residuals: usize) -> [[f64; 9]; 9] {
+        let (cost, mut jtj, _) = self.normal_equations(s);
+        let mut fixed = self.free.map(|f| !f);
+        if self.aspect.is_some() {
+            fixed[1] = true;
+        }
+        for c in 0..9 {
+            if fixed[c] {
+                for k in 0..jtj.nrows() {
+                    jtj[(c, k)] = 0.0;
+                    jtj[(k, c)] = 0.0;
+                }
+                jtj[(c, c)] = 1.0;
+            }
+        }
+        let n_free = jtj.nrows() - fixed.iter().filter(|f| **f).count();
+        let sigma2 = cost / (residuals.saturating_sub(n_free)).max(1) as f64;
+        let Some(inv) = jtj.try_inverse() else {
+            return [[f64::NAN; 9]; 9];
+        };
+        let mut out: [[f64; 9]; 9] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                if fixed[i] || fixed[j] {
+                    0.0
+                } else {
+                    sigma2 * inv[(i, j)]
+                }
+            })
+        });
+        if let Some(a) = self.aspect {
+            let fx_row = out[0];
+            out[1] = fx_row.map(|v| a * v);
+            for row in out.iter_mut() {
+                row[1] = a * row[0];
+            }
+        }
+        out
     }
 }
 
@@ -518,6 +566,7 @@ pub fn calibrate(
         for w in &warnings {
             tracing::warn!("{w}");
         }
+        let covariance = bundle.covariance(&s, 2 * n_used);
         return Ok(IntrinsicsResult {
             camera,
             rms_px,
@@ -525,6 +574,7 @@ pub fn calibrate(
             coverage,
             warnings,
             solver: report,
+            covariance,
         });
     }
 }
@@ -553,4 +603,78 @@ fn coverage(views: &[BoardView], used: &[bool]) -> f64 {
         }
     }
     cells.iter().flatten().filter(|c| **c).count() as f64 / 100.0
+}
+
+#[cfg(test)]
+mod covariance_tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    /// Board corners seen from the stations of a synthetic hand-eye set, with Gaussian pixel
+    /// noise: the spread of the calibrated fx and cx over noise draws is what the bundle's
+    /// covariance says.
+    #[test]
+    fn the_stated_covariance_matches_the_spread_over_noise_draws() {
+        let truth = crate::sim::rgbd::default_intrinsics(640, 480);
+        let set = crate::sim::handeye::handeye_set(4, 15, 0.0, 0.0);
+        let k = projection::to_vector(&truth);
+        let board: Vec<Point3> = (0..6)
+            .flat_map(|j| {
+                (0..9)
+                    .map(move |i| Point3::new(25.0 * i as f64 - 100.0, 25.0 * j as f64 - 60.0, 0.0))
+            })
+            .collect();
+        let noise = Normal::new(0.0, 0.3).unwrap();
+        let (mut fx, mut cx, mut sd_fx, mut sd_cx) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for draw in 0..40 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(draw);
+            let views: Vec<BoardView> = set
+                .cam_from_target
+                .iter()
+                .map(|c| {
+                    let (mut px, mut mm) = (Vec::new(), Vec::new());
+                    for b in &board {
+                        let Some(p) = projection::project(&k, &(c * b)) else {
+                            continue;
+                        };
+                        let (u, v) = (p.pixel.x, p.pixel.y);
+                        if (0.0..640.0).contains(&u) && (0.0..480.0).contains(&v) {
+                            px.push([u + noise.sample(&mut rng), v + noise.sample(&mut rng)]);
+                            mm.push(*b);
+                        }
+                    }
+                    BoardView {
+                        image_px: px,
+                        board_mm: mm,
+                        width: 640,
+                        height: 480,
+                        origin_ambiguous: false,
+                        note: None,
+                    }
+                })
+                .collect();
+            let names: Vec<String> = (0..views.len()).map(|i| format!("view {i}")).collect();
+            let r = calibrate(&views, &names, &IntrinsicsOptions::default()).unwrap();
+            fx.push(r.camera.fx);
+            cx.push(r.camera.cx);
+            sd_fx.push(r.covariance[0][0].sqrt());
+            sd_cx.push(r.covariance[2][2].sqrt());
+        }
+        let sd = |v: &[f64]| {
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+        };
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        for (what, spread, stated) in [("fx", sd(&fx), mean(&sd_fx)), ("cx", sd(&cx), mean(&sd_cx))]
+        {
+            // 40 draws give the spread to about ±11 % (1 sd)
+            eprintln!("{what}: spread {spread:.4} px, stated {stated:.4} px");
+            assert!(
+                (0.7..1.4).contains(&(spread / stated)),
+                "{what}: spread {spread:.4} px over the draws, stated sd {stated:.4} px"
+            );
+        }
+    }
 }

@@ -106,6 +106,10 @@ pub struct HandEyeArgs {
     /// Refine the intrinsics with X and T_base_target (only with accurate robot poses).
     #[arg(long)]
     refine_intrinsics: bool,
+    /// Tolerance on the 95 % error bound of T_flange_cam at the working distance (the median
+    /// board distance, mm): above it the verdict is `uncertain` (exit code 1).
+    #[arg(long, default_value_t = 2.0)]
+    max_error_mm: f64,
     #[arg(long, short)]
     out: PathBuf,
     #[arg(long)]
@@ -284,6 +288,7 @@ fn intrinsics(a: IntrinsicsArgs, g: &Global) -> Result<i32> {
         "width": c.width, "height": c.height,
         "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy,
         "dist": c.distortion,
+        "uncertainty": intrinsics_uncertainty(&r.covariance),
         "rms_px": r.rms_px,
         "images": r.images,
         "coverage": r.coverage,
@@ -310,6 +315,45 @@ fn intrinsics(a: IntrinsicsArgs, g: &Global) -> Result<i32> {
         a.out.display()
     );
     Ok(0)
+}
+
+/// The `"uncertainty"` block of a camera file: the covariance and each parameter's sd.
+fn intrinsics_uncertainty(cov: &[[f64; 9]; 9]) -> serde_json::Value {
+    let order = camreg::uncertainty::INTRINSICS_ORDER;
+    json!({
+        "parameters": order,
+        "covariance": cov,
+        "sd": order.iter().enumerate().map(|(i, n)| (n.to_string(), json!(cov[i][i].max(0.0).sqrt()))).collect::<serde_json::Map<_, _>>(),
+        "note": "from the bundle adjustment's normal equations, scaled by the residual variance; parameters held fixed have 0",
+    })
+}
+
+/// The covariance a camera file states, when it has one.
+pub fn read_camera_covariance(
+    path: &Path,
+) -> Result<Option<camreg::uncertainty::IntrinsicsCovariance>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    match v.get("uncertainty") {
+        None | Some(serde_json::Value::Null) => Ok(None),
+        Some(u) => {
+            let k: camreg::uncertainty::IntrinsicsCovariance = serde_json::from_value(u.clone())
+                .with_context(|| {
+                    format!(
+                        "{}: \"uncertainty\" is not a 9×9 covariance",
+                        path.display()
+                    )
+                })?;
+            let check = camreg::uncertainty::CaptureUncertainty {
+                intrinsics: Some(k.clone()),
+                ..Default::default()
+            };
+            check.validate(&path.display().to_string())?;
+            Ok(Some(k))
+        }
+    }
 }
 
 fn read_camera(path: &Path) -> Result<Intrinsics> {
@@ -353,9 +397,16 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
         return report_hand_eye(&a.out, a.force, &r, json!(null), None, 0.0);
     }
     let board_path = a.board.clone().context("--board is needed")?;
+    let mut capture_cov = None;
     let (paths, poses, camera) = match &a.capture {
         Some(dir) => {
             let cap = Capture::open(dir)?;
+            capture_cov = cap
+                .manifest
+                .uncertainty
+                .as_ref()
+                .and_then(|u| u.intrinsics.as_ref())
+                .map(|k| k.covariance);
             let paths: Vec<PathBuf> = cap
                 .manifest
                 .frames
@@ -397,9 +448,12 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
     };
     let (_, views) = detect_all(&board_path, &paths, g)?;
     let names: Vec<String> = paths.iter().map(|p| name(p)).collect();
-    let camera = match (&a.camera, camera) {
-        (Some(p), _) => read_camera(p)?,
-        (None, Some(c)) => c,
+    let (camera, camera_cov) = match (&a.camera, camera) {
+        (Some(p), _) => (
+            read_camera(p)?,
+            read_camera_covariance(p)?.map(|k| k.covariance),
+        ),
+        (None, Some(c)) => (c, capture_cov),
         (None, None) => {
             tracing::info!("no --camera: calibrating the intrinsics from the same images");
             let (n, v): (Vec<String>, Vec<BoardView>) = names
@@ -407,9 +461,15 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
                 .zip(&views)
                 .filter_map(|(n, v)| v.clone().map(|v| (n.clone(), v)))
                 .unzip();
-            calib::calibrate(&v, &n, &IntrinsicsOptions::default())?.camera
+            let r = calib::calibrate(&v, &n, &IntrinsicsOptions::default())?;
+            (r.camera, Some(r.covariance))
         }
     };
+    if camera_cov.is_none() {
+        tracing::warn!(
+            "the camera states no covariance: the hand-eye uncertainty leaves the intrinsics' out"
+        );
+    }
     let kept: Vec<usize> = (0..views.len()).filter(|&i| views[i].is_some()).collect();
     let station_poses: Vec<Iso3> = kept.iter().map(|&i| poses[i]).collect();
     let station_views: Vec<&BoardView> = kept
@@ -420,9 +480,16 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
     let opts = handeye::RefineOptions {
         robot_sigma_mm: a.robot_sigma_mm,
         robot_sigma_deg: a.robot_sigma_deg,
+        tolerance_mm: a.max_error_mm,
         intrinsics: a.refine_intrinsics,
     };
-    let r = handeye::calibrate(&station_poses, &station_views, &camera, &opts)?;
+    let r = handeye::calibrate_with(
+        &station_poses,
+        &station_views,
+        &camera,
+        camera_cov.as_ref(),
+        &opts,
+    )?;
     let elapsed = t.elapsed().as_secs_f64();
     let images = json!(names
         .iter()
@@ -460,6 +527,7 @@ fn report_hand_eye(
         "refinement": r.refinement,
         "images": images,
         "diagnosis": r.diagnosis,
+        "uncertainty": r.uncertainty,
         "verdict": r.verdict,
         "warnings": r.warnings,
         "camera": camera,
@@ -492,6 +560,20 @@ fn report_hand_eye(
             f.model_reprojection_px, f.robot_correction_rms_mm, f.robot_correction_rms_deg, f.pixel_sigma_px
         );
     }
+    if let Some(u) = &r.uncertainty {
+        println!(
+            "uncertainty (95 %): {:.3} mm / {:.4}° at the camera, {:.3} mm at {:.0} mm in front of it{}",
+            u.translation_95_mm,
+            u.rotation_95_deg,
+            u.at_working_distance_95_mm,
+            u.working_distance_mm,
+            if u.inflation > 1.0 {
+                format!(" (grown ×{:.1} in variance: {})", u.inflation, u.reasons.join("; "))
+            } else {
+                String::new()
+            }
+        );
+    }
     let tv = r.flange_from_cam.translation.vector;
     println!(
         "recommended: {} — T_flange_cam t = ({:.2}, {:.2}, {:.2}) mm, {} stations; verdict: {} -> {}",
@@ -503,7 +585,13 @@ fn report_hand_eye(
         r.verdict,
         out_path.display()
     );
-    Ok(if r.verdict.starts_with("poor") { 1 } else { 0 })
+    Ok(
+        if r.verdict.starts_with("poor") || r.verdict.starts_with("uncertain") {
+            1
+        } else {
+            0
+        },
+    )
 }
 
 fn plan(a: PlanArgs) -> Result<i32> {
