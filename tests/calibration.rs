@@ -193,6 +193,49 @@ fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
     assert!(mm < cv_mm, "ours {mm:.2} mm, OpenCV Park {cv_mm:.2} mm");
 }
 
+/// CS_synthetic_1 with the default options (robot poses not taken as exact, intrinsics fixed at
+/// what the images alone give, 0.1 % short): X lands 16 mm from the truth, so the stated 95 %
+/// bound must hold the truth, and the verdict must not be ok.
+#[test]
+fn hand_eye_on_cs_synthetic_with_defaults_states_its_error() {
+    let Some(data) = common::shared_data() else {
+        return;
+    };
+    let dir = data.join("handeye-cs-synthetic1-gt");
+    let b = board("chessboard-9x6-200mm.toml");
+    let (names, v) = views(&dir.join("images"), "im_", &b);
+    let cam = calib::calibrate(&v, &names, &IntrinsicsOptions::default()).unwrap();
+    let refs: Vec<&BoardView> = v.iter().collect();
+    let r = handeye::calibrate_with(
+        &robot_poses(&dir),
+        &refs,
+        &cam.camera,
+        Some(&cam.covariance),
+        &Default::default(),
+    )
+    .unwrap();
+    let truth = Iso3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::x_axis(),
+            std::f64::consts::PI,
+        ),
+    );
+    let (mm, deg) = distance(&r.flange_from_cam, &truth);
+    let u = r.uncertainty.as_ref().unwrap();
+    eprintln!(
+        "{mm:.2} mm / {deg:.4}° from the truth; 95 % bound {:.2} mm / {:.4}°; verdict {}",
+        u.translation_95_mm, u.rotation_95_deg, r.verdict
+    );
+    assert!(
+        mm > 5.0,
+        "the default options are expected to miss here: {mm}"
+    );
+    assert!(mm <= u.translation_95_mm && deg <= u.rotation_95_deg);
+    assert!(!r.verdict.starts_with("ok"), "{}", r.verdict);
+    assert!(u.intrinsics_included && u.inflation > 1.0);
+}
+
 /// The peer script's recipe for synthetic sets (20 stations, 0.5 mm / 0.1° per axis on robot
 /// and board poses, 50 sets), run by OpenCV on the very same sets
 /// (`tests/data/opencv_handeye_synthetic.json`, written by `tools/opencv_handeye_sets.py`):

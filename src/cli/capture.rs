@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 
 use camreg::camera::Intrinsics;
+use camreg::capture::manifest::{self, Manifest};
 use camreg::capture::robot::{drive, IgtlRobot, Settle};
 use camreg::capture::timing::PairingOptions;
 use camreg::capture::{import, plan};
@@ -118,6 +119,12 @@ pub struct CaptureArgs {
     /// Flange poses farther than this from the base origin are not planned (sim, mm).
     #[arg(long, default_value_t = 850.0)]
     reach_mm: f64,
+    /// Depth-scale uncertainty recorded in the manifest (relative sd; RGB-D backends, default
+    /// 0.005). The robot's stated accuracy is --robot-accuracy-mm/deg (default 0.2 mm / 0.03°
+    /// for a real robot); the hand-eye and camera covariances come from the --hand-eye and
+    /// --camera files' "uncertainty".
+    #[arg(long)]
+    depth_scale_sd: Option<f64>,
     #[command(flatten, next_help_heading = "Simulator (--backend sim)")]
     sim: super::sim::SimSceneArgs,
     #[arg(long, short)]
@@ -173,9 +180,9 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
             return Ok(0);
         }
         Backend::Files => (
-            a.images.expect("clap requires it"),
-            a.poses.expect("clap requires it"),
-            a.camera.expect("clap requires it"),
+            a.images.clone().expect("clap requires it"),
+            a.poses.clone().expect("clap requires it"),
+            a.camera.clone().expect("clap requires it"),
         ),
     };
     let text = std::fs::read_to_string(&camera)
@@ -184,7 +191,9 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         .with_context(|| format!("{}: not a camera file", camera.display()))?;
     let x = hand_eye_rows(a.hand_eye.as_ref())?;
     let unit = a.pose_unit.unwrap_or(Unit::Mm);
+    let stated = stated_uncertainty(&a, Some(&camera), false)?;
     let m = import::import(&images, &poses, unit, intr, x, &a.out, a.force)?;
+    record_uncertainty(&a.out, stated)?;
     println!(
         "capture {}: {} frames, poses taken as {}{}",
         a.out.display(),
@@ -197,6 +206,67 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         }
     );
     Ok(0)
+}
+
+/// What a real capture states its sources are known to within: the robot accuracy flags, the
+/// hand-eye file's and the camera file's covariances, the depth-scale sd (RGB-D).
+fn stated_uncertainty(
+    a: &CaptureArgs,
+    camera: Option<&std::path::Path>,
+    depth: bool,
+) -> Result<camreg::uncertainty::CaptureUncertainty> {
+    use camreg::uncertainty::{defaults, CaptureUncertainty, PoseCovariance, RobotAccuracy};
+    let hand_eye = match &a.hand_eye {
+        Some(p) => {
+            let v: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            )
+            .with_context(|| format!("{}: not JSON", p.display()))?;
+            match v.get("uncertainty").filter(|u| !u.is_null()) {
+                Some(u) => Some(
+                    serde_json::from_value::<PoseCovariance>(u.clone()).with_context(|| {
+                        format!("{}: \"uncertainty\" has no 6×6 \"covariance\"", p.display())
+                    })?,
+                ),
+                None => {
+                    tracing::warn!(
+                        "{}: no \"uncertainty\": the registration will assume the hand-eye's",
+                        p.display()
+                    );
+                    None
+                }
+            }
+        }
+        None => None,
+    };
+    let intrinsics = match camera {
+        Some(p) => super::calibrate::read_camera_covariance(p)?,
+        None => None,
+    };
+    let u = CaptureUncertainty {
+        robot: Some(RobotAccuracy {
+            translation_mm: a.sim.robot_accuracy_mm.unwrap_or(defaults::ROBOT_MM),
+            rotation_deg: a.sim.robot_accuracy_deg.unwrap_or(defaults::ROBOT_DEG),
+        }),
+        hand_eye,
+        intrinsics,
+        depth_scale_sd: depth.then(|| a.depth_scale_sd.unwrap_or(defaults::DEPTH_SCALE)),
+    };
+    u.validate("capture flags")?;
+    Ok(u)
+}
+
+/// Adds the stated uncertainty to the manifest this command has just written.
+fn record_uncertainty(
+    out: &std::path::Path,
+    u: camreg::uncertainty::CaptureUncertainty,
+) -> Result<()> {
+    let path = out.join("manifest.json");
+    let mut m: Manifest = serde_json::from_str(&std::fs::read_to_string(&path)?)
+        .with_context(|| format!("re-reading {}", path.display()))?;
+    m.uncertainty = Some(u);
+    manifest::write(out, &m, true)?;
+    Ok(())
 }
 
 fn hand_eye_rows(path: Option<&PathBuf>) -> Result<Option<[[f64; 4]; 4]>> {
@@ -242,7 +312,19 @@ fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         ..Default::default()
     };
     let x = hand_eye_rows(a.hand_eye.as_ref())?;
+    let stated = stated_uncertainty(&a, None, true)?;
     let (m, summary) = import_bag(bag, &poses, &opts, x, &a.out, a.force, g.quiet)?;
+    record_uncertainty(
+        &a.out,
+        if m.is_rgbd() {
+            stated
+        } else {
+            camreg::uncertainty::CaptureUncertainty {
+                depth_scale_sd: None,
+                ..stated
+            }
+        },
+    )?;
     tracing::info!("bag import: {}", serde_json::to_string(&summary)?);
     println!(
         "capture {}: {} frames ({} stations) of {} on {}{}; dropped {} while the robot moved, {} \
@@ -343,6 +425,7 @@ fn capture_realsense(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         },
     );
     m.flange_from_cam = x;
+    m.uncertainty = Some(stated_uncertainty(&a, None, true)?);
     for (station, (rn, dn, unit)) in shots {
         m.frames.push(Frame {
             rgb: Some(rn),

@@ -130,7 +130,49 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         current.as_ref(),
         &reach,
     )?;
+    // the registration's error budget carried to the plan's own points
+    let predicted = match reg
+        .get("predicted_error")
+        .and_then(|p| p.get("pose_covariance"))
+    {
+        Some(c) => {
+            let c: camreg::register::budget::StoredCovariance = serde_json::from_value(c.clone())
+                .with_context(|| {
+                format!(
+                    "{}: predicted_error.pose_covariance is malformed",
+                    a.registration.display()
+                )
+            })?;
+            let points = match &plan {
+                camreg::position::Plan::Trajectory { entry, target, .. } => {
+                    vec![("entry", *entry), ("target", *target)]
+                }
+                camreg::position::Plan::ToolPose(p) => {
+                    vec![(
+                        "tool",
+                        camreg::geometry::Point3::from(p.iso().translation.vector),
+                    )]
+                }
+            };
+            let at: Vec<_> = points.iter().map(|(n, p)| c.at(n, p)).collect();
+            for t in &at {
+                println!(
+                    "predicted error at the {}: {:.3} mm RMS, 95 % bound {:.3} mm",
+                    t.name, t.predicted_mm, t.bound95_mm
+                );
+            }
+            Some(at)
+        }
+        None => {
+            tracing::warn!(
+                "{}: no error budget (predicted_error.pose_covariance); the goal carries no predicted error",
+                a.registration.display()
+            );
+            None
+        }
+    };
     let out = json!({
+        "predicted_error": predicted,
         "T_base_flange_goal": g.base_from_flange.to_rows(),
         "T_base_tool_goal": g.base_from_tool.to_rows(),
         "T_ct_tool": g.ct_from_tool.to_rows(),

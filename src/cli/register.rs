@@ -198,6 +198,7 @@ pub fn result_json(
             "points_with_views": b.points_with_views,
             "pairs": b.pairs,
             "fit": r.predicted,
+            "pose_covariance": b.stored(),
         })),
         "fine": {
             "fitness": r.fine.fitness, "inlier_rmse_mm": r.fine.inlier_rmse_mm, "sre_mm": sre_mm,

@@ -75,11 +75,12 @@ pub struct SimSceneArgs {
     #[arg(long, default_value_t = 0.02)]
     robot_noise_deg: f64,
     /// The robot accuracy the manifest states (sd per axis, mm and degrees); by default the
-    /// noise put in (--robot-noise-mm/deg).
+    /// noise put in (--robot-noise-mm/deg), for a real robot (capture --backend files, bag,
+    /// realsense) 0.2 mm / 0.03°.
     #[arg(long)]
-    robot_accuracy_mm: Option<f64>,
+    pub robot_accuracy_mm: Option<f64>,
     #[arg(long)]
-    robot_accuracy_deg: Option<f64>,
+    pub robot_accuracy_deg: Option<f64>,
     /// Hand-eye error of the T_flange_cam written to the manifest (a fixed offset of this size,
     /// mm and degrees; recorded as its covariance, size/√3 per axis).
     #[arg(long, default_value_t = 0.3)]

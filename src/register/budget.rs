@@ -177,10 +177,56 @@ pub struct Budget {
     pub centre: Point3,
 }
 
+/// The pose covariance of `T_ct_base` by source as a file holds it (in `result.json`'s
+/// `predicted_error`), so that later steps (`camreg position`) predict the error at their own
+/// points.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct StoredCovariance {
+    pub convention: String,
+    pub centre_ct: [f64; 3],
+    pub by_source: Vec<(String, [[f64; 6]; 6])>,
+}
+
+impl StoredCovariance {
+    /// The prediction at `t` (CT frame).
+    pub fn at(&self, name: &str, t: &Point3) -> TargetPrediction {
+        let parts: Vec<(&'static str, Matrix6<f64>)> = self
+            .by_source
+            .iter()
+            .map(|(n, c)| (source_name(n), rows6(c)))
+            .collect();
+        let c = Point3::from(self.centre_ct);
+        predict_at(name, t, &c, &parts)
+    }
+}
+
+fn source_name(n: &str) -> &'static str {
+    match n {
+        "fit" => "fit",
+        "hand_eye" => "hand_eye",
+        "robot" => "robot",
+        "intrinsics" => "intrinsics",
+        _ => "depth",
+    }
+}
+
 impl Budget {
     /// The prediction at a point of the CT frame (e.g. a plan's entry and target).
     pub fn at(&self, name: &str, t: &Point3) -> TargetPrediction {
         predict_at(name, t, &self.centre, &self.covariance)
+    }
+
+    /// The covariances as a file stores them.
+    pub fn stored(&self) -> StoredCovariance {
+        StoredCovariance {
+            convention: "perturbation of T_ct_base acting on CT points: δx = ω × (x − centre_ct) + v; ω (rad) then v (mm), CT (LPS) axes".into(),
+            centre_ct: [self.centre.x, self.centre.y, self.centre.z],
+            by_source: self
+                .covariance
+                .iter()
+                .map(|(n, c)| (n.to_string(), crate::uncertainty::to_rows6(c)))
+                .collect(),
+        }
     }
 
     /// The total pose covariance.
