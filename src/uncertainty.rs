@@ -267,10 +267,23 @@ mod tests {
             nalgebra::Vector3::new(0.3, -0.2, 1.1),
         );
         let j = pose_map_jacobian(&a, |x| x.inverse());
-        // ξ' = [[−Rᵀ, 0], [[t']× (−Rᵀ)... ]]: checked against a finite perturbation instead
+        // against the analytic form ω' = −Rᵀω, v' = ω' × t' − Rᵀ v (t' the inverse's
+        // translation) and a finite perturbation (second-order terms ~ |ω|² |t| ≈ 1e-5)
+        let r = a.rotation.to_rotation_matrix().into_inner();
+        let ti = a.inverse().translation.vector;
         let xi = nalgebra::Vector6::new(1e-4, -2e-4, 3e-4, 0.01, 0.02, -0.03);
+        let w = nalgebra::Vector3::new(xi[0], xi[1], xi[2]);
+        let v = nalgebra::Vector3::new(xi[3], xi[4], xi[5]);
+        let wi = -(r.transpose() * w);
+        let vi = wi.cross(&ti) - r.transpose() * v;
+        let analytic = nalgebra::Vector6::new(wi.x, wi.y, wi.z, vi.x, vi.y, vi.z);
+        assert!(
+            (j * xi - analytic).norm() < 1e-7,
+            "{}",
+            (j * xi - analytic).norm()
+        );
         let got = pose_delta(&a.inverse(), &pose_perturb(&a, &xi).inverse());
-        assert!((got - j * xi).norm() < 1e-8, "{}", (got - j * xi).norm());
+        assert!((got - j * xi).norm() < 1e-4, "{}", (got - j * xi).norm());
     }
 
     #[test]
