@@ -153,6 +153,26 @@ fn hand_eye_on_kuka2_agrees_with_opencv() {
     assert!(r.verdict.starts_with("ok"), "{}", r.verdict);
 }
 
+/// CS_synthetic_1's folder, its board views and the intrinsics from them alone.
+fn cs_synthetic() -> Option<(PathBuf, Vec<BoardView>, calib::IntrinsicsResult)> {
+    let dir = common::shared_data()?.join("handeye-cs-synthetic1-gt");
+    let b = board("chessboard-9x6-200mm.toml");
+    let (names, v) = views(&dir.join("images"), "im_", &b);
+    let cam = calib::calibrate(&v, &names, &IntrinsicsOptions::default()).unwrap();
+    Some((dir, v, cam))
+}
+
+/// CS_synthetic_1's true X: diag(1, −1, −1), t = 0.
+fn cs_truth() -> Iso3 {
+    Iso3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::x_axis(),
+            std::f64::consts::PI,
+        ),
+    )
+}
+
 /// CS_synthetic_1: the truth is X = diag(1, −1, −1), t = 0; the robot poses are exact, so the
 /// refinement takes them as exact and refines the intrinsics with X and T_base_target. From the
 /// images alone the focal length comes out 0.1 % short (the boards are 2–8 m away), which puts
@@ -160,13 +180,9 @@ fn hand_eye_on_kuka2_agrees_with_opencv() {
 /// renderer's camera (f = 1080, principal point at the centre) and X.
 #[test]
 fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
-    let Some(data) = common::shared_data() else {
+    let Some((dir, v, cam)) = cs_synthetic() else {
         return;
     };
-    let dir = data.join("handeye-cs-synthetic1-gt");
-    let b = board("chessboard-9x6-200mm.toml");
-    let (names, v) = views(&dir.join("images"), "im_", &b);
-    let cam = calib::calibrate(&v, &names, &IntrinsicsOptions::default()).unwrap();
     let refs: Vec<&BoardView> = v.iter().collect();
     let exact = handeye::RefineOptions {
         robot_sigma_mm: 0.0,
@@ -176,13 +192,7 @@ fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
     };
     let r = handeye::calibrate(&robot_poses(&dir), &refs, &cam.camera, &exact).unwrap();
     assert_eq!(r.recommended, "refined");
-    let truth = Iso3::from_parts(
-        nalgebra::Translation3::identity(),
-        nalgebra::UnitQuaternion::from_axis_angle(
-            &nalgebra::Vector3::x_axis(),
-            std::f64::consts::PI,
-        ),
-    );
+    let truth = cs_truth();
     let (mm, deg) = distance(&r.flange_from_cam, &truth);
     assert!(
         mm < 6.0 && deg < 0.05,
@@ -198,13 +208,9 @@ fn hand_eye_on_cs_synthetic_is_near_the_ground_truth() {
 /// bound must hold the truth, and the verdict must not be ok.
 #[test]
 fn hand_eye_on_cs_synthetic_with_defaults_states_its_error() {
-    let Some(data) = common::shared_data() else {
+    let Some((dir, v, cam)) = cs_synthetic() else {
         return;
     };
-    let dir = data.join("handeye-cs-synthetic1-gt");
-    let b = board("chessboard-9x6-200mm.toml");
-    let (names, v) = views(&dir.join("images"), "im_", &b);
-    let cam = calib::calibrate(&v, &names, &IntrinsicsOptions::default()).unwrap();
     let refs: Vec<&BoardView> = v.iter().collect();
     let r = handeye::calibrate_with(
         &robot_poses(&dir),
@@ -214,13 +220,7 @@ fn hand_eye_on_cs_synthetic_with_defaults_states_its_error() {
         &Default::default(),
     )
     .unwrap();
-    let truth = Iso3::from_parts(
-        nalgebra::Translation3::identity(),
-        nalgebra::UnitQuaternion::from_axis_angle(
-            &nalgebra::Vector3::x_axis(),
-            std::f64::consts::PI,
-        ),
-    );
+    let truth = cs_truth();
     let (mm, deg) = distance(&r.flange_from_cam, &truth);
     let u = r.uncertainty.as_ref().unwrap();
     eprintln!(

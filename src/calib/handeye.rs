@@ -587,7 +587,7 @@ impl Refine<'_> {
         &self,
         s: &RefineState,
         camera_cov: Option<&[[f64; 9]; 9]>,
-    ) -> Option<(DMatrix<f64>, f64, usize)> {
+    ) -> Option<RefineCovariance> {
         let full = Refine {
             intrinsics: true,
             ..*self
@@ -611,8 +611,20 @@ impl Refine<'_> {
                 None => inv,
             }
         };
-        Some((cov, cost, residuals))
+        Some(RefineCovariance {
+            cov,
+            cost,
+            residuals,
+        })
     }
+}
+
+/// The refinement's parameter covariance at its solution, with the whitened cost and the number
+/// of residuals it came from.
+struct RefineCovariance {
+    cov: DMatrix<f64>,
+    cost: f64,
+    residuals: usize,
 }
 
 impl Problem for Refine<'_> {
@@ -966,7 +978,7 @@ fn solve_stations(
     let z0 = mean_pose(&base_from_target(base_from_flange, cam_from_target, &x0));
     let exact_robot = opts.robot_sigma_mm <= 0.0 && opts.robot_sigma_deg <= 0.0;
     let mut refinement = None;
-    let mut raw_cov: Option<(DMatrix<f64>, f64, usize, f64, f64)> = None;
+    let mut raw_cov: Option<RefineCovariance> = None;
     let (recommended, x_rec, z_rec, rec_res) = match images {
         None => (best.0.clone(), x0, z0, best.1.residuals),
         Some(im) => {
@@ -1044,9 +1056,7 @@ fn solve_stations(
             }
             let refined_ok = report.converged && model_px <= best.1.residuals.reprojection_px;
             if refined_ok {
-                raw_cov = problem
-                    .covariance(&fit, camera_cov)
-                    .map(|(c, cost, n)| (c, cost, n, corr_mm, corr_deg));
+                raw_cov = problem.covariance(&fit, camera_cov);
             }
             methods.push((
                 "refined".into(),
@@ -1088,18 +1098,14 @@ fn solve_stations(
         .collect();
     dist.sort_by(f64::total_cmp);
     let spread_limit = (0.005 * dist[dist.len() / 2]).max(2.0);
-    let uncertainty = raw_cov.and_then(|(cov, cost, n, corr_mm, corr_deg)| {
+    let uncertainty = raw_cov.zip(refinement.as_ref()).and_then(|(fit, report)| {
         hand_eye_uncertainty(
-            &cov,
-            cost,
-            n,
-            (corr_mm, corr_deg),
+            &fit,
+            report,
             &x_rec,
             &methods,
             dist[dist.len() / 2],
-            opts,
             camera_cov.is_some() || opts.intrinsics,
-            exact_robot,
         )
     });
     if uncertainty.is_none() && images.is_some() {
@@ -1144,23 +1150,24 @@ fn solve_stations(
     })
 }
 
-/// The uncertainty of the recommended X from the refinement's covariance `cov` (cost `cost`
-/// over `n` whitened residuals), grown by the misfit the data show: the residual variance over
-/// its degrees of freedom, robot-pose corrections larger than the prior allows, and classic
-/// solvers further from X than the covariance explains.
-#[allow(clippy::too_many_arguments)]
+/// The uncertainty of the recommended X from the refinement's covariance, grown by the misfit
+/// the data show: the residual variance over its degrees of freedom, robot-pose corrections
+/// larger than the prior allows (`report`), and classic solvers further from X than the
+/// covariance explains.
 fn hand_eye_uncertainty(
-    cov: &DMatrix<f64>,
-    cost: f64,
-    n: usize,
-    (corr_mm, corr_deg): (f64, f64),
+    fit: &RefineCovariance,
+    report: &RefinementReport,
     x: &Iso3,
     methods: &[(String, std::result::Result<MethodResult, String>)],
     distance: f64,
-    opts: &RefineOptions,
     intrinsics_included: bool,
-    exact_robot: bool,
 ) -> Option<HandEyeUncertainty> {
+    let (cov, opts) = (&fit.cov, &report.options);
+    let (corr_mm, corr_deg) = (
+        report.robot_correction_rms_mm,
+        report.robot_correction_rms_deg,
+    );
+    let exact_robot = opts.robot_sigma_mm <= 0.0 && opts.robot_sigma_deg <= 0.0;
     use crate::uncertainty::{pose_delta, pose_map_jacobian};
     // the refinement estimates Y = X⁻¹: map its 6×6 block to X's convention
     let cy = nalgebra::Matrix6::from_fn(|i, j| cov[(i, j)]);
@@ -1170,8 +1177,8 @@ fn hand_eye_uncertainty(
         return None;
     }
     let mut reasons = Vec::new();
-    let dof = n.saturating_sub(cov.nrows()).max(1) as f64;
-    let chi = cost / dof;
+    let dof = fit.residuals.saturating_sub(cov.nrows()).max(1) as f64;
+    let chi = fit.cost / dof;
     let mut factor: f64 = 1.0;
     if chi > 1.0 {
         factor = chi;
@@ -1256,18 +1263,9 @@ mod tests {
         use rand::SeedableRng;
         use rand_distr::{Distribution, Normal};
         let camera = crate::sim::rgbd::default_intrinsics(640, 480);
-        let k = projection::to_vector(&camera);
         let set = crate::sim::handeye::handeye_set(4, 15, 0.0, 0.0);
-        let board: Vec<nalgebra::Point3<f64>> = (0..6)
-            .flat_map(|j| {
-                (0..9).map(move |i| {
-                    nalgebra::Point3::new(25.0 * i as f64 - 100.0, 25.0 * j as f64 - 60.0, 0.0)
-                })
-            })
-            .collect();
         let opts = RefineOptions::default();
-        let (px, mm, deg) = (
-            Normal::new(0.0, 0.3).unwrap(),
+        let (mm, deg) = (
             Normal::new(0.0, opts.robot_sigma_mm).unwrap(),
             Normal::new(0.0, opts.robot_sigma_deg.to_radians()).unwrap(),
         );
@@ -1275,33 +1273,12 @@ mod tests {
         let draws = 40;
         for draw in 0..draws {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100 + draw);
-            let views: Vec<BoardView> = set
-                .cam_from_target
-                .iter()
-                .map(|c| {
-                    let (mut image_px, mut board_mm) = (Vec::new(), Vec::new());
-                    for b in &board {
-                        let Some(p) = projection::project(&k, &(c * b)) else {
-                            continue;
-                        };
-                        if (0.0..640.0).contains(&p.pixel.x) && (0.0..480.0).contains(&p.pixel.y) {
-                            image_px.push([
-                                p.pixel.x + px.sample(&mut rng),
-                                p.pixel.y + px.sample(&mut rng),
-                            ]);
-                            board_mm.push(*b);
-                        }
-                    }
-                    BoardView {
-                        image_px,
-                        board_mm,
-                        width: 640,
-                        height: 480,
-                        origin_ambiguous: false,
-                        note: None,
-                    }
-                })
-                .collect();
+            let views = crate::sim::handeye::projected_board_views(
+                &camera,
+                &set.cam_from_target,
+                0.3,
+                &mut rng,
+            );
             let robot: Vec<Iso3> = set
                 .base_from_flange
                 .iter()

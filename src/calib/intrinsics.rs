@@ -609,7 +609,6 @@ fn coverage(views: &[BoardView], used: &[bool]) -> f64 {
 mod covariance_tests {
     use super::*;
     use rand::SeedableRng;
-    use rand_distr::{Distribution, Normal};
 
     /// Board corners seen from the stations of a synthetic hand-eye set, with Gaussian pixel
     /// noise: the spread of the calibrated fx and cx over noise draws is what the bundle's
@@ -618,43 +617,16 @@ mod covariance_tests {
     fn the_stated_covariance_matches_the_spread_over_noise_draws() {
         let truth = crate::sim::rgbd::default_intrinsics(640, 480);
         let set = crate::sim::handeye::handeye_set(4, 15, 0.0, 0.0);
-        let k = projection::to_vector(&truth);
-        let board: Vec<Point3> = (0..6)
-            .flat_map(|j| {
-                (0..9)
-                    .map(move |i| Point3::new(25.0 * i as f64 - 100.0, 25.0 * j as f64 - 60.0, 0.0))
-            })
-            .collect();
-        let noise = Normal::new(0.0, 0.3).unwrap();
         let (mut fx, mut cx, mut sd_fx, mut sd_cx) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for draw in 0..40 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(draw);
-            let views: Vec<BoardView> = set
-                .cam_from_target
-                .iter()
-                .map(|c| {
-                    let (mut px, mut mm) = (Vec::new(), Vec::new());
-                    for b in &board {
-                        let Some(p) = projection::project(&k, &(c * b)) else {
-                            continue;
-                        };
-                        let (u, v) = (p.pixel.x, p.pixel.y);
-                        if (0.0..640.0).contains(&u) && (0.0..480.0).contains(&v) {
-                            px.push([u + noise.sample(&mut rng), v + noise.sample(&mut rng)]);
-                            mm.push(*b);
-                        }
-                    }
-                    BoardView {
-                        image_px: px,
-                        board_mm: mm,
-                        width: 640,
-                        height: 480,
-                        origin_ambiguous: false,
-                        note: None,
-                    }
-                })
-                .collect();
+            let views = crate::sim::handeye::projected_board_views(
+                &truth,
+                &set.cam_from_target,
+                0.3,
+                &mut rng,
+            );
             let names: Vec<String> = (0..views.len()).map(|i| format!("view {i}")).collect();
             let r = calibrate(&views, &names, &IntrinsicsOptions::default()).unwrap();
             fx.push(r.camera.fx);

@@ -20,7 +20,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::align::align_depth;
-use super::manifest::{self, Frame, Manifest, Provenance};
+use super::manifest::{self, Calibration, Frame, Manifest, Provenance};
 use super::timing::{motion_within, nearest_sample_ns, pose_at, PairingOptions, TimedPose};
 use crate::camera::Intrinsics;
 use crate::geometry::pose::{Base, Flange};
@@ -267,13 +267,13 @@ struct Chosen {
     pose: Pose<Base, Flange>,
 }
 
-/// Writes a capture folder at `out` from a bag recording. `flange_from_cam` (hand-eye) goes
-/// into the manifest when known. Existing outputs are refused unless `force`.
+/// Writes a capture folder at `out` from a bag recording, with the hand-eye and uncertainty of
+/// `calibration`. Existing outputs are refused unless `force`.
 pub fn import_bag(
     bag: &Path,
     poses: &PoseSource,
     opts: &BagOptions,
-    flange_from_cam: Option<[[f64; 4]; 4]>,
+    calibration: &Calibration,
     out: &Path,
     force: bool,
     quiet: bool,
@@ -584,7 +584,6 @@ pub fn import_bag(
             ),
         },
     );
-    m.flange_from_cam = flange_from_cam;
     for (k, c) in chosen.iter().enumerate() {
         m.frames.push(Frame {
             rgb: Some(name("rgb", k)),
@@ -594,6 +593,7 @@ pub fn import_bag(
             t_ns: c.t_ns,
         });
     }
+    calibration.apply(&mut m);
     manifest::write(out, &m, force)?;
     Ok((m, summary))
 }

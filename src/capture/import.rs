@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::manifest::{self, Frame, Manifest, Provenance};
+use super::manifest::{self, Calibration, Frame, Manifest, Provenance};
 use crate::camera::Intrinsics;
 use crate::geometry::pose::{Base, Flange};
 use crate::geometry::Pose;
@@ -122,13 +122,14 @@ pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// Builds a capture folder at `out` from images and poses (copied in, names kept in order).
+/// Builds a capture folder at `out` from images and poses (copied in, names kept in order),
+/// with the hand-eye and uncertainty of `calibration`.
 pub fn import(
     images: &Path,
     poses: &Path,
     pose_unit: Unit,
     intrinsics: Intrinsics,
-    flange_from_cam: Option<[[f64; 4]; 4]>,
+    calibration: &Calibration,
     out: &Path,
     force: bool,
 ) -> Result<Manifest> {
@@ -167,7 +168,6 @@ pub fn import(
             ),
         },
     );
-    m.flange_from_cam = flange_from_cam;
     for (k, (f, pose)) in files.iter().zip(&poses).enumerate() {
         let name = format!("rgb/{}", f.file_name().expect("a file").to_string_lossy());
         let dest = out.join(&name);
@@ -181,6 +181,7 @@ pub fn import(
             t_ns: k as u64,
         });
     }
+    calibration.apply(&mut m);
     manifest::write(out, &m, force)?;
     Ok(m)
 }

@@ -70,6 +70,29 @@ pub struct Manifest {
     pub uncertainty: Option<crate::uncertainty::CaptureUncertainty>,
 }
 
+/// What an imported capture is calibrated with: the hand-eye (when known) and what its sources
+/// are known to within.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Calibration {
+    /// `T_flange_cam` (row-major 4×4, mm).
+    pub flange_from_cam: Option<[[f64; 4]; 4]>,
+    pub uncertainty: Option<crate::uncertainty::CaptureUncertainty>,
+}
+
+impl Calibration {
+    /// Writes it into a manifest whose frames are in; a depth-scale sd is kept only for an
+    /// RGB-D capture.
+    pub fn apply(&self, m: &mut Manifest) {
+        m.flange_from_cam = self.flange_from_cam;
+        m.uncertainty = self.uncertainty.clone().map(|mut u| {
+            if !m.is_rgbd() {
+                u.depth_scale_sd = None;
+            }
+            u
+        });
+    }
+}
+
 /// A validated capture: the manifest with its poses parsed, rooted at its folder.
 #[derive(Debug, Clone)]
 pub struct Capture {
@@ -170,6 +193,12 @@ impl Capture {
         Option<crate::uncertainty::CaptureUncertainty>,
     )> {
         let (manifest, flange_from_cam, poses) = read_checked(path)?;
+        if flange_from_cam.is_none() {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                "has no T_flange_cam: the error budget needs the hand-eye the cloud was made with",
+            ));
+        }
         let cap = Capture {
             dir: path.parent().unwrap_or(Path::new(".")).to_path_buf(),
             manifest,
@@ -183,10 +212,9 @@ impl Capture {
     /// The cameras as the reconstruction places them, for the error budget; errors when the
     /// capture has no hand-eye calibration.
     pub fn views(&self) -> Result<crate::register::budget::Views> {
-        self.base_from_cam(0)?;
         Ok(crate::register::budget::Views {
             base_from_flange: self.base_from_flange.iter().map(|p| *p.iso()).collect(),
-            flange_from_cam: *self.flange_from_cam.expect("checked").iso(),
+            flange_from_cam: *self.hand_eye()?.iso(),
             intrinsics: self.manifest.intrinsics,
             depth: self.manifest.is_rgbd(),
         })
@@ -194,13 +222,17 @@ impl Capture {
 
     /// `T_base_cam` of frame `i`; errors when the capture has no hand-eye calibration.
     pub fn base_from_cam(&self, i: usize) -> Result<Pose<Base, Cam>> {
-        let x = self.flange_from_cam.ok_or_else(|| {
+        Ok(self.base_from_flange[i] * self.hand_eye()?)
+    }
+
+    /// `T_flange_cam`; errors when the capture has no hand-eye calibration.
+    fn hand_eye(&self) -> Result<Pose<Flange, Cam>> {
+        self.flange_from_cam.ok_or_else(|| {
             Error::invalid(
                 self.dir.join("manifest.json").display().to_string(),
                 "has no T_flange_cam: calibrate hand-eye first",
             )
-        })?;
-        Ok(self.base_from_flange[i] * x)
+        })
     }
 }
 

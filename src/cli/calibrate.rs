@@ -328,16 +328,24 @@ fn intrinsics_uncertainty(cov: &[[f64; 9]; 9]) -> serde_json::Value {
     })
 }
 
-/// The covariance a camera file states, when it has one.
-pub fn read_camera_covariance(
+/// A camera file (from `calibrate intrinsics`, or written by hand) and the covariance it
+/// states, when it has one.
+pub fn read_camera(
     path: &Path,
-) -> Result<Option<camreg::uncertainty::IntrinsicsCovariance>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    match v.get("uncertainty") {
-        None | Some(serde_json::Value::Null) => Ok(None),
+) -> Result<(
+    Intrinsics,
+    Option<camreg::uncertainty::IntrinsicsCovariance>,
+)> {
+    let v = cjson::read_value(path)?;
+    let c: Intrinsics = serde_json::from_value(v.clone()).with_context(|| {
+        format!(
+            "{}: not a camera file (fx, fy, cx, cy, dist, width, height)",
+            path.display()
+        )
+    })?;
+    c.validate(&path.display().to_string())?;
+    let cov = match v.get("uncertainty").filter(|u| !u.is_null()) {
+        None => None,
         Some(u) => {
             let k: camreg::uncertainty::IntrinsicsCovariance = serde_json::from_value(u.clone())
                 .with_context(|| {
@@ -346,27 +354,15 @@ pub fn read_camera_covariance(
                         path.display()
                     )
                 })?;
-            let check = camreg::uncertainty::CaptureUncertainty {
+            camreg::uncertainty::CaptureUncertainty {
                 intrinsics: Some(k.clone()),
                 ..Default::default()
-            };
-            check.validate(&path.display().to_string())?;
-            Ok(Some(k))
+            }
+            .validate(&path.display().to_string())?;
+            Some(k)
         }
-    }
-}
-
-fn read_camera(path: &Path) -> Result<Intrinsics> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let c: Intrinsics = serde_json::from_str(&text).with_context(|| {
-        format!(
-            "{}: not a camera file (fx, fy, cx, cy, dist, width, height)",
-            path.display()
-        )
-    })?;
-    c.validate(&path.display().to_string())?;
-    Ok(c)
+    };
+    Ok((c, cov))
 }
 
 fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
@@ -449,10 +445,10 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
     let (_, views) = detect_all(&board_path, &paths, g)?;
     let names: Vec<String> = paths.iter().map(|p| name(p)).collect();
     let (camera, camera_cov) = match (&a.camera, camera) {
-        (Some(p), _) => (
-            read_camera(p)?,
-            read_camera_covariance(p)?.map(|k| k.covariance),
-        ),
+        (Some(p), _) => {
+            let (c, k) = read_camera(p)?;
+            (c, k.map(|k| k.covariance))
+        }
         (None, Some(c)) => (c, capture_cov),
         (None, None) => {
             tracing::info!("no --camera: calibrating the intrinsics from the same images");

@@ -5,8 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 
-use camreg::camera::Intrinsics;
-use camreg::capture::manifest::{self, Manifest};
+use camreg::capture::manifest::Calibration;
 use camreg::capture::robot::{drive, IgtlRobot, Settle};
 use camreg::capture::timing::PairingOptions;
 use camreg::capture::{import, plan};
@@ -185,15 +184,11 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
             a.camera.clone().expect("clap requires it"),
         ),
     };
-    let text = std::fs::read_to_string(&camera)
-        .with_context(|| format!("reading {}", camera.display()))?;
-    let intr: Intrinsics = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a camera file", camera.display()))?;
-    let x = hand_eye_rows(a.hand_eye.as_ref())?;
+    let (intr, camera_cov) = super::calibrate::read_camera(&camera)?;
+    let cal = calibration(&a, camera_cov)?;
+    let x = cal.flange_from_cam;
     let unit = a.pose_unit.unwrap_or(Unit::Mm);
-    let stated = stated_uncertainty(&a, Some(&camera), false)?;
-    let m = import::import(&images, &poses, unit, intr, x, &a.out, a.force)?;
-    record_uncertainty(&a.out, stated)?;
+    let m = import::import(&images, &poses, unit, intr, &cal, &a.out, a.force)?;
     println!(
         "capture {}: {} frames, poses taken as {}{}",
         a.out.display(),
@@ -208,21 +203,19 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
     Ok(0)
 }
 
-/// What a real capture states its sources are known to within: the robot accuracy flags, the
-/// hand-eye file's and the camera file's covariances, the depth-scale sd (RGB-D).
-fn stated_uncertainty(
+/// The hand-eye (the --hand-eye file's "T_flange_cam") and what a real capture states its
+/// sources are known to within: the robot accuracy flags, the hand-eye file's and the camera's
+/// covariances (`camera_cov`), the depth-scale sd (kept for RGB-D captures only).
+fn calibration(
     a: &CaptureArgs,
-    camera: Option<&std::path::Path>,
-    depth: bool,
-) -> Result<camreg::uncertainty::CaptureUncertainty> {
+    camera_cov: Option<camreg::uncertainty::IntrinsicsCovariance>,
+) -> Result<Calibration> {
     use camreg::uncertainty::{defaults, CaptureUncertainty, PoseCovariance, RobotAccuracy};
-    let hand_eye = match &a.hand_eye {
+    let (flange_from_cam, hand_eye) = match &a.hand_eye {
         Some(p) => {
-            let v: serde_json::Value = serde_json::from_str(
-                &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            )
-            .with_context(|| format!("{}: not JSON", p.display()))?;
-            match v.get("uncertainty").filter(|u| !u.is_null()) {
+            let v = json::read_value(p)?;
+            let x = Pose::<Flange, Cam>::from_iso(json::transform_of(&v, p, "T_flange_cam")?);
+            let cov = match v.get("uncertainty").filter(|u| !u.is_null()) {
                 Some(u) => Some(
                     serde_json::from_value::<PoseCovariance>(u.clone()).with_context(|| {
                         format!("{}: \"uncertainty\" has no 6×6 \"covariance\"", p.display())
@@ -235,13 +228,10 @@ fn stated_uncertainty(
                     );
                     None
                 }
-            }
+            };
+            (Some(x.to_rows()), cov)
         }
-        None => None,
-    };
-    let intrinsics = match camera {
-        Some(p) => super::calibrate::read_camera_covariance(p)?,
-        None => None,
+        None => (None, None),
     };
     let u = CaptureUncertainty {
         robot: Some(RobotAccuracy {
@@ -249,33 +239,14 @@ fn stated_uncertainty(
             rotation_deg: a.sim.robot_accuracy_deg.unwrap_or(defaults::ROBOT_DEG),
         }),
         hand_eye,
-        intrinsics,
-        depth_scale_sd: depth.then(|| a.depth_scale_sd.unwrap_or(defaults::DEPTH_SCALE)),
+        intrinsics: camera_cov,
+        depth_scale_sd: Some(a.depth_scale_sd.unwrap_or(defaults::DEPTH_SCALE)),
     };
     u.validate("capture flags")?;
-    Ok(u)
-}
-
-/// Adds the stated uncertainty to the manifest this command has just written.
-fn record_uncertainty(
-    out: &std::path::Path,
-    u: camreg::uncertainty::CaptureUncertainty,
-) -> Result<()> {
-    let path = out.join("manifest.json");
-    let mut m: Manifest = serde_json::from_str(&std::fs::read_to_string(&path)?)
-        .with_context(|| format!("re-reading {}", path.display()))?;
-    m.uncertainty = Some(u);
-    manifest::write(out, &m, true)?;
-    Ok(())
-}
-
-fn hand_eye_rows(path: Option<&PathBuf>) -> Result<Option<[[f64; 4]; 4]>> {
-    Ok(path
-        .map(|p| {
-            json::read_transform(p, "T_flange_cam")
-                .map(|iso| Pose::<Flange, Cam>::from_iso(iso).to_rows())
-        })
-        .transpose()?)
+    Ok(Calibration {
+        flange_from_cam,
+        uncertainty: Some(u),
+    })
 }
 
 fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
@@ -311,20 +282,9 @@ fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         },
         ..Default::default()
     };
-    let x = hand_eye_rows(a.hand_eye.as_ref())?;
-    let stated = stated_uncertainty(&a, None, true)?;
-    let (m, summary) = import_bag(bag, &poses, &opts, x, &a.out, a.force, g.quiet)?;
-    record_uncertainty(
-        &a.out,
-        if m.is_rgbd() {
-            stated
-        } else {
-            camreg::uncertainty::CaptureUncertainty {
-                depth_scale_sd: None,
-                ..stated
-            }
-        },
-    )?;
+    let cal = calibration(&a, None)?;
+    let x = cal.flange_from_cam;
+    let (m, summary) = import_bag(bag, &poses, &opts, &cal, &a.out, a.force, g.quiet)?;
     tracing::info!("bag import: {}", serde_json::to_string(&summary)?);
     println!(
         "capture {}: {} frames ({} stations) of {} on {}{}; dropped {} while the robot moved, {} \
@@ -387,7 +347,7 @@ fn capture_realsense(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         );
     };
     camreg::io::check_output(&a.out.join("manifest.json"), a.force)?;
-    let x = hand_eye_rows(a.hand_eye.as_ref())?;
+    let cal = calibration(&a, None)?;
     let mut camera = RealSense::open(a.serial.as_deref(), w, h, fps)?;
     let (host, port) = super::parse_host_port(addr, "--robot")?;
     let mut robot = IgtlRobot::connect(host, port, &a.robot_device)?;
@@ -424,8 +384,6 @@ fn capture_realsense(a: CaptureArgs, g: &super::Global) -> Result<i32> {
             notes: format!("firmware {}, robot {addr}", camera.device.firmware),
         },
     );
-    m.flange_from_cam = x;
-    m.uncertainty = Some(stated_uncertainty(&a, None, true)?);
     for (station, (rn, dn, unit)) in shots {
         m.frames.push(Frame {
             rgb: Some(rn),
@@ -435,6 +393,7 @@ fn capture_realsense(a: CaptureArgs, g: &super::Global) -> Result<i32> {
             t_ns: station.t_ns.max(0) as u64,
         });
     }
+    cal.apply(&mut m);
     manifest::write(&a.out, &m, a.force)?;
     println!(
         "capture {}: {} RGB-D frames from {}",

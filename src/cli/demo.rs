@@ -172,11 +172,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         tre.rms_mm, tre.stats.max_mm
     );
     if let Some(b) = &budget {
-        let s = &b.budget_mm;
-        println!(
-            "  predicted TRE: {:.3} mm RMS, 95 % bound {:.3} mm (fit {:.3}, hand-eye {:.3}, robot {:.3}, intrinsics {:.3}, depth {:.3} mm)",
-            b.total_tre_mm, b.bound95_mm, s.fit, s.hand_eye, s.robot, s.intrinsics, s.depth
-        );
+        println!("  predicted TRE: {}", b.summary());
     }
     println!(
         "  coarse: {}{}",

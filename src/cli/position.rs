@@ -154,7 +154,11 @@ pub fn run(a: PositionArgs) -> Result<i32> {
                     )]
                 }
             };
-            let at: Vec<_> = points.iter().map(|(n, p)| c.at(n, p)).collect();
+            let at = points
+                .iter()
+                .map(|(n, p)| c.at(n, p))
+                .collect::<camreg::Result<Vec<_>>>()
+                .with_context(|| format!("{}: predicted_error", a.registration.display()))?;
             for t in &at {
                 println!(
                     "predicted error at the {}: {:.3} mm RMS, 95 % bound {:.3} mm",

@@ -160,18 +160,6 @@ pub fn apply_budget(
     }
 }
 
-/// Prints the budget's lines of the summary.
-pub fn print_budget(b: &Budget) {
-    let s = &b.budget_mm;
-    println!(
-        "  predicted   TRE {:.3} mm RMS, 95 % bound {:.3} mm (fit {:.3}, hand-eye {:.3}, robot {:.3}, intrinsics {:.3}, depth {:.3})",
-        b.total_tre_mm, b.bound95_mm, s.fit, s.hand_eye, s.robot, s.intrinsics, s.depth
-    );
-    for a in &b.assumed {
-        println!("  assumed     {a}");
-    }
-}
-
 /// The result file's content.
 pub fn result_json(
     r: &HeadRegistration,
@@ -385,7 +373,10 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         r.candidates.len()
     );
     if let Some(b) = &budget {
-        print_budget(b);
+        println!("  predicted   TRE {}", b.summary());
+        for a in &b.assumed {
+            println!("  assumed     {a}");
+        }
     }
     Ok(if r.verdict == "ok" { 0 } else { 1 })
 }

@@ -116,10 +116,6 @@ impl SimSceneArgs {
         for (name, v) in [
             ("--robot-noise-mm", self.robot_noise_mm),
             ("--robot-noise-deg", self.robot_noise_deg),
-            ("--robot-accuracy-mm", robot_accuracy_mm),
-            ("--robot-accuracy-deg", robot_accuracy_deg),
-            ("--hand-eye-error-mm", self.hand_eye_error_mm),
-            ("--hand-eye-error-deg", self.hand_eye_error_deg),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 anyhow::bail!("{name} must be a non-negative number, got {v}");

@@ -58,9 +58,17 @@ pub fn iso_from_value(v: &serde_json::Value, what: &str) -> Result<Iso3> {
 
 /// Reads the transform stored under `key` in a JSON file (or, failing that, under `"matrix"`).
 pub fn read_transform(path: &Path, key: &str) -> Result<Iso3> {
+    transform_of(&read_value(path)?, path, key)
+}
+
+/// A JSON file as a value; errors name the file.
+pub fn read_value(path: &Path) -> Result<serde_json::Value> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| Error::format(path, e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| Error::format(path, e.to_string()))
+}
+
+/// [`read_transform`] on a value already read from `path`.
+pub fn transform_of(v: &serde_json::Value, path: &Path, key: &str) -> Result<Iso3> {
     let found = v.get(key).or_else(|| v.get("matrix")).ok_or_else(|| {
         Error::format(
             path,

@@ -15,11 +15,11 @@
 //! sees a point that projects into its image and faces it, weighted by the point's pixel density
 //! in that view (`cos θ / z²`), as leaf averaging weighs the pixels it averages.
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
+use nalgebra::{Matrix3, Matrix6, SMatrix};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::predict::{target_map, PredictedError};
+use super::predict::{residual_jacobian, target_map, PredictedError};
 use crate::camera::Intrinsics;
 use crate::geometry::{Iso3, Point3};
 use crate::metrics::PlaneResidual;
@@ -121,6 +121,9 @@ impl Sources {
     }
 }
 
+/// The error sources, in the order of [`SourceSplit::parts`] and [`Budget::covariance`].
+pub const SOURCES: [&str; 5] = ["fit", "hand_eye", "robot", "intrinsics", "depth"];
+
 /// The predicted error split by source (mm, RMS at the targets).
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct SourceSplit {
@@ -132,15 +135,27 @@ pub struct SourceSplit {
 }
 
 impl SourceSplit {
-    /// The sources as (name, value) in a fixed order.
+    /// The sources as (name, value) in the order of [`SOURCES`].
     pub fn parts(&self) -> [(&'static str, f64); 5] {
-        [
-            ("fit", self.fit),
-            ("hand_eye", self.hand_eye),
-            ("robot", self.robot),
-            ("intrinsics", self.intrinsics),
-            ("depth", self.depth),
-        ]
+        let v = [
+            self.fit,
+            self.hand_eye,
+            self.robot,
+            self.intrinsics,
+            self.depth,
+        ];
+        std::array::from_fn(|k| (SOURCES[k], v[k]))
+    }
+
+    fn from_values(v: [f64; 5]) -> Self {
+        let [fit, hand_eye, robot, intrinsics, depth] = v;
+        SourceSplit {
+            fit,
+            hand_eye,
+            robot,
+            intrinsics,
+            depth,
+        }
     }
 }
 
@@ -169,10 +184,10 @@ pub struct Budget {
     /// How many cloud points were seen by at least one view, of the fit's pairs.
     pub points_with_views: usize,
     pub pairs: usize,
-    /// The pose covariance of `T_ct_base` by source, about `centre` (CT frame), in the
-    /// perturbation of [`super::predict`]: what [`Budget::at`] maps to other points.
+    /// The pose covariance of `T_ct_base` by source (in the order of [`SOURCES`]), about
+    /// `centre` (CT frame), in the perturbation of [`super::predict`].
     #[serde(skip)]
-    pub covariance: Vec<(&'static str, Matrix6<f64>)>,
+    pub covariance: [Matrix6<f64>; 5],
     #[serde(skip)]
     pub centre: Point3,
 }
@@ -188,34 +203,23 @@ pub struct StoredCovariance {
 }
 
 impl StoredCovariance {
-    /// The prediction at `t` (CT frame).
-    pub fn at(&self, name: &str, t: &Point3) -> TargetPrediction {
-        let parts: Vec<(&'static str, Matrix6<f64>)> = self
-            .by_source
-            .iter()
-            .map(|(n, c)| (source_name(n), rows6(c)))
-            .collect();
-        let c = Point3::from(self.centre_ct);
-        predict_at(name, t, &c, &parts)
-    }
-}
-
-fn source_name(n: &str) -> &'static str {
-    match n {
-        "fit" => "fit",
-        "hand_eye" => "hand_eye",
-        "robot" => "robot",
-        "intrinsics" => "intrinsics",
-        _ => "depth",
+    /// The prediction at `t` (CT frame); errors on a source name camreg does not know.
+    pub fn at(&self, name: &str, t: &Point3) -> Result<TargetPrediction> {
+        let mut parts = [Matrix6::zeros(); 5];
+        for (n, c) in &self.by_source {
+            let k = SOURCES.iter().position(|s| s == n).ok_or_else(|| {
+                Error::invalid(
+                    "pose_covariance",
+                    format!("unknown source `{n}` (known: {})", SOURCES.join(", ")),
+                )
+            })?;
+            parts[k] = rows6(c);
+        }
+        Ok(predict_at(name, t, &Point3::from(self.centre_ct), &parts))
     }
 }
 
 impl Budget {
-    /// The prediction at a point of the CT frame (e.g. a plan's entry and target).
-    pub fn at(&self, name: &str, t: &Point3) -> TargetPrediction {
-        predict_at(name, t, &self.centre, &self.covariance)
-    }
-
     /// The covariances as a file stores them.
     pub fn stored(&self) -> StoredCovariance {
         StoredCovariance {
@@ -224,14 +228,19 @@ impl Budget {
             by_source: self
                 .covariance
                 .iter()
-                .map(|(n, c)| (n.to_string(), crate::uncertainty::to_rows6(c)))
+                .zip(SOURCES)
+                .map(|(c, n)| (n.to_string(), crate::uncertainty::to_rows6(c)))
                 .collect(),
         }
     }
 
-    /// The total pose covariance.
-    pub fn total_covariance(&self) -> Matrix6<f64> {
-        self.covariance.iter().map(|(_, c)| c).sum()
+    /// One line for a summary: the total, the bound and the split.
+    pub fn summary(&self) -> String {
+        let s = &self.budget_mm;
+        format!(
+            "{:.3} mm RMS, 95 % bound {:.3} mm (fit {:.3}, hand-eye {:.3}, robot {:.3}, intrinsics {:.3}, depth {:.3} mm)",
+            self.total_tre_mm, self.bound95_mm, s.fit, s.hand_eye, s.robot, s.intrinsics, s.depth
+        )
     }
 }
 
@@ -239,28 +248,16 @@ fn predict_at(
     name: &str,
     t: &Point3,
     centre: &Point3,
-    parts: &[(&'static str, Matrix6<f64>)],
+    parts: &[Matrix6<f64>; 5],
 ) -> TargetPrediction {
     let a = target_map(t, centre);
-    let mut split = SourceSplit::default();
-    let mut total = Matrix3::zeros();
-    for (k, c) in parts {
-        let m = a * c * a.transpose();
-        total += m;
-        let v = m.trace().max(0.0).sqrt();
-        match *k {
-            "fit" => split.fit = v,
-            "hand_eye" => split.hand_eye = v,
-            "robot" => split.robot = v,
-            "intrinsics" => split.intrinsics = v,
-            _ => split.depth = v,
-        }
-    }
+    let by_source = parts.map(|c| a * c * a.transpose());
+    let total: Matrix3<f64> = by_source.iter().sum();
     TargetPrediction {
         name: name.to_string(),
         predicted_mm: total.trace().max(0.0).sqrt(),
         bound95_mm: norm_quantile95(&total),
-        budget_mm: split,
+        budget_mm: SourceSplit::from_values(by_source.map(|m| m.trace().max(0.0).sqrt())),
     }
 }
 
@@ -349,77 +346,70 @@ pub fn budget(
     // right-hand side of the normal equations
     let rows: Vec<SMatrix<f64, 6, 3>> = residuals
         .par_iter()
-        .map(|(tp, n, _)| {
-            let j = nalgebra::Vector6::from_iterator(
-                (tp.coords - c.coords)
-                    .cross(n)
-                    .iter()
-                    .chain(n.iter())
-                    .cloned(),
-            );
-            j * (n.transpose() * r_ct_base)
-        })
+        .map(|(tp, n, _)| residual_jacobian(tp, n, &c) * (n.transpose() * r_ct_base))
         .collect();
-    let mut parts: Vec<(&'static str, Matrix6<f64>)> = vec![("fit", fit.covariance)];
+    // in the order of SOURCES
+    let mut parts = [
+        fit.covariance,
+        Matrix6::zeros(),
+        Matrix6::zeros(),
+        Matrix6::zeros(),
+        Matrix6::zeros(),
+    ];
     let mut assumed = sources.assumed.clone();
     let mut with_views = 0;
     match views {
         Some(v) => {
             let n_frames = v.base_from_flange.len();
-            let seen = visibility(residuals, &base_from_ct, v);
+            // the pairs' points and normals in the base frame, where the views are
+            let base: Vec<(Point3, nalgebra::Vector3<f64>)> = residuals
+                .par_iter()
+                .map(|(tp, n, _)| (base_from_ct * tp, base_from_ct * n))
+                .collect();
+            let seen = visibility(&base, v);
             with_views = seen.iter().filter(|s| !s.is_empty()).count();
             // accumulate Σ_j rows_j D_j per source
-            let x = &v.flange_from_cam;
-            let tx = x.translation.vector;
-            let k = &v.intrinsics;
+            let tx = v.flange_from_cam.translation.vector;
+            let frames: Vec<Frame> = v
+                .base_from_flange
+                .iter()
+                .map(|bf| Frame::new(bf, &v.flange_from_cam))
+                .collect();
             let acc = (0..residuals.len())
                 .into_par_iter()
                 .fold(
                     || Acc::new(n_frames),
                     |mut a, j| {
-                        let p = base_from_ct * residuals[j].0;
+                        let p = base[j].0;
                         for &(i, w) in &seen[j] {
-                            let bf = &v.base_from_flange[i];
-                            let rbf = bf.rotation.to_rotation_matrix().into_inner();
-                            let q_f = bf.inverse_transform_point(&p);
+                            let f = &frames[i];
+                            let wr = w * rows[j];
                             // hand-eye: δp = R_bf (ω × (q_f − t_x) + v)
-                            let d_he = rbf * point_jacobian(&q_f.coords, &tx);
-                            a.hand_eye += w * rows[j] * d_he;
+                            let q_f = f.base_from_flange.inverse_transform_point(&p);
+                            a.hand_eye += wr * f.r_base_flange * point_jacobian(&q_f.coords, &tx);
                             // robot pose i: δp = ω × (p − o_i) + v
-                            let d_rb = point_jacobian(&p.coords, &bf.translation.vector);
-                            a.robot[i] += w * rows[j] * d_rb;
+                            let o = f.base_from_flange.translation.vector;
+                            a.robot[i] += wr * point_jacobian(&p.coords, &o);
                             // camera: intrinsics and depth scale
-                            let bc = bf * x;
-                            let rbc = bc.rotation.to_rotation_matrix().into_inner();
-                            let pc = bc.inverse_transform_point(&p);
-                            a.intrinsics += w * rows[j] * rbc * intrinsics_jacobian(k, &pc);
+                            let pc = f.base_from_cam.inverse_transform_point(&p);
+                            let wrc = wr * f.r_base_cam;
+                            a.intrinsics += wrc * intrinsics_jacobian(&v.intrinsics, &pc);
                             if v.depth {
-                                a.depth += w * rows[j] * rbc * pc.coords;
+                                a.depth += wrc * pc.coords;
                             }
                         }
                         a
                     },
                 )
                 .reduce(|| Acc::new(n_frames), Acc::add);
-            let g_he = -hinv * acc.hand_eye;
-            parts.push(("hand_eye", g_he * sources.hand_eye * g_he.transpose()));
+            let share = |g: &SMatrix<f64, 6, 6>, cov: &Matrix6<f64>| g * cov * g.transpose();
+            parts[1] = share(&(-hinv * acc.hand_eye), &sources.hand_eye);
             let sr = isotropic_pose(sources.robot.translation_mm, sources.robot.rotation_deg);
-            let robot: Matrix6<f64> = acc
-                .robot
-                .iter()
-                .map(|m| {
-                    let g = -hinv * m;
-                    g * sr * g.transpose()
-                })
-                .sum();
-            parts.push(("robot", robot));
+            parts[2] = acc.robot.iter().map(|m| share(&(-hinv * m), &sr)).sum();
             let g_k = -hinv * acc.intrinsics;
-            parts.push(("intrinsics", g_k * sources.intrinsics * g_k.transpose()));
+            parts[3] = g_k * sources.intrinsics * g_k.transpose();
             let g_d = -hinv * acc.depth;
-            parts.push((
-                "depth",
-                g_d * g_d.transpose() * sources.depth_scale_sd.powi(2),
-            ));
+            parts[4] = g_d * g_d.transpose() * sources.depth_scale_sd.powi(2);
             if !v.depth {
                 assumed.push(
                     "stereo: the intrinsics' effect taken as a change of each ray at fixed depth"
@@ -434,35 +424,18 @@ pub fn budget(
             }
         }
         None => {
-            // the whole cloud moves with the camera mount and one robot pose
-            let centroid = residuals
-                .iter()
-                .fold(Vector3::zeros(), |a, (p, _, _)| a + p.coords)
-                / residuals.len() as f64;
-            let rigid = |cov: &Matrix6<f64>| {
-                // a rigid motion of the cloud about its centroid (base axes) is the same motion
-                // of the registration, mapped into CT axes
-                let mut m = Matrix6::zeros();
-                m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r_ct_base);
-                m.fixed_view_mut::<3, 3>(3, 3).copy_from(&r_ct_base);
-                // move the rotation centre from the centroid to c
-                let shift = point_jacobian(&c.coords, &centroid);
-                let mut s = Matrix6::identity();
-                s.fixed_view_mut::<3, 3>(3, 0)
-                    .copy_from(&shift.fixed_view::<3, 3>(0, 0));
-                let g = s * m;
-                g * cov * g.transpose()
-            };
-            parts.push(("hand_eye", rigid(&sources.hand_eye)));
-            parts.push((
-                "robot",
-                rigid(&isotropic_pose(
-                    sources.robot.translation_mm,
-                    sources.robot.rotation_deg,
-                )),
+            // the whole cloud moves with the camera mount and one robot pose: a rigid motion of
+            // the cloud about its centroid (base axes) is the same motion of the registration
+            // in CT axes, about `c`, the pairs' centroid
+            let mut g = Matrix6::zeros();
+            g.fixed_view_mut::<3, 3>(0, 0).copy_from(&r_ct_base);
+            g.fixed_view_mut::<3, 3>(3, 3).copy_from(&r_ct_base);
+            let rigid = |cov: &Matrix6<f64>| g * cov * g.transpose();
+            parts[1] = rigid(&sources.hand_eye);
+            parts[2] = rigid(&isotropic_pose(
+                sources.robot.translation_mm,
+                sources.robot.rotation_deg,
             ));
-            parts.push(("intrinsics", Matrix6::zeros()));
-            parts.push(("depth", Matrix6::zeros()));
             assumed.push(
                 "no capture geometry (a cloud without its manifest): hand-eye and robot taken as one rigid error of the whole cloud, intrinsics and depth scale not propagated"
                     .into(),
@@ -480,13 +453,8 @@ pub fn budget(
             (per_target.iter().map(|t| f(t).powi(2)).sum::<f64>() / per_target.len() as f64).sqrt()
         }
     };
-    let budget_mm = SourceSplit {
-        fit: rms(&|t| t.budget_mm.fit),
-        hand_eye: rms(&|t| t.budget_mm.hand_eye),
-        robot: rms(&|t| t.budget_mm.robot),
-        intrinsics: rms(&|t| t.budget_mm.intrinsics),
-        depth: rms(&|t| t.budget_mm.depth),
-    };
+    let budget_mm =
+        SourceSplit::from_values(std::array::from_fn(|k| rms(&|t| t.budget_mm.parts()[k].1)));
     Ok(Budget {
         total_tre_mm: rms(&|t| t.predicted_mm),
         bound95_mm: per_target.iter().map(|t| t.bound95_mm).fold(0.0, f64::max),
@@ -498,6 +466,26 @@ pub fn budget(
         covariance: parts,
         centre: c,
     })
+}
+
+/// A frame's poses, with their rotation matrices computed once.
+struct Frame {
+    base_from_flange: Iso3,
+    base_from_cam: Iso3,
+    r_base_flange: Matrix3<f64>,
+    r_base_cam: Matrix3<f64>,
+}
+
+impl Frame {
+    fn new(base_from_flange: &Iso3, flange_from_cam: &Iso3) -> Self {
+        let base_from_cam = base_from_flange * flange_from_cam;
+        Frame {
+            base_from_flange: *base_from_flange,
+            base_from_cam,
+            r_base_flange: base_from_flange.rotation.to_rotation_matrix().into_inner(),
+            r_base_cam: base_from_cam.rotation.to_rotation_matrix().into_inner(),
+        }
+    }
 }
 
 /// Running sums of `Σ_j rows_j D_j` per source.
@@ -529,12 +517,9 @@ impl Acc {
     }
 }
 
-/// For each pair's point, the views that saw it with their normalised weights.
-fn visibility(
-    residuals: &[PlaneResidual],
-    base_from_ct: &Iso3,
-    v: &Views,
-) -> Vec<Vec<(usize, f64)>> {
+/// For each point (with its surface normal, base frame), the views that saw it with their
+/// normalised weights.
+fn visibility(points: &[(Point3, nalgebra::Vector3<f64>)], v: &Views) -> Vec<Vec<(usize, f64)>> {
     let cams: Vec<Iso3> = v
         .base_from_flange
         .iter()
@@ -546,11 +531,10 @@ fn visibility(
     // the surface more (summed cosines: a point on the side of a head has cameras on both
     // sides of its tangent plane, but more and more squarely on the outside)
     let facing = |sign: f64| -> f64 {
-        residuals
+        points
             .par_iter()
-            .map(|(tp, n, _)| {
-                let p = base_from_ct * tp;
-                let nb = base_from_ct * (n * sign);
+            .map(|(p, n)| {
+                let nb = n * sign;
                 cams.iter()
                     .map(|c| {
                         (c.translation.vector - p.coords)
@@ -567,11 +551,10 @@ fn visibility(
     } else {
         -1.0
     };
-    residuals
+    points
         .par_iter()
-        .map(|(tp, n, _)| {
-            let p = base_from_ct * tp;
-            let nb = base_from_ct * (n * sign);
+        .map(|(p, n)| {
+            let nb = n * sign;
             let mut seen: Vec<(usize, f64)> = cams
                 .iter()
                 .enumerate()
@@ -582,7 +565,7 @@ fn visibility(
                     if cos < 0.17 {
                         return None;
                     }
-                    let pc = c.inverse_transform_point(&p);
+                    let pc = c.inverse_transform_point(p);
                     let (u, vv) = k.project(&pc)?;
                     ((0.0..w).contains(&u) && (0.0..h).contains(&vv))
                         .then(|| (i, cos / (pc.z * pc.z)))

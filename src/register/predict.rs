@@ -47,6 +47,13 @@ pub struct PredictedError {
     pub covariance: Matrix6<f64>,
 }
 
+/// `J = [(p − c) × n, n]`: how the point-to-plane residual of the moved point `p` with normal
+/// `n` changes with a small rotation about `c` and a translation.
+pub fn residual_jacobian(p: &Point3, n: &nalgebra::Vector3<f64>, c: &Point3) -> Vector6<f64> {
+    let a = (p - c).cross(n);
+    Vector6::new(a.x, a.y, a.z, n.x, n.y, n.z)
+}
+
 /// The 3×6 map from the pose perturbation about `c` to the motion of the target `t`.
 pub fn target_map(t: &Point3, c: &Point3) -> nalgebra::Matrix3x6<f64> {
     crate::uncertainty::point_jacobian(&t.coords, &c.coords)
@@ -75,7 +82,7 @@ pub fn predict_error(
     let mut h = Matrix6::<f64>::zeros();
     let mut ss = 0.0;
     for (p, n, r) in pairs {
-        let j = Vector6::from_iterator((p.coords - c).cross(n).iter().chain(n.iter()).cloned());
+        let j = residual_jacobian(p, n, &Point3::from(c));
         h += j * j.transpose();
         ss += r * r;
     }

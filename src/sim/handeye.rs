@@ -32,6 +32,48 @@ fn perturb(p: &Iso3, rng: &mut ChaCha8Rng, mm: f64, deg: f64) -> Iso3 {
     p * d
 }
 
+/// The corners of a 9×6 board of 25 mm squares seen from `cam_from_target` by `camera`, those
+/// inside the image, with Gaussian pixel noise of `pixel_sd` (no rendering: for tests of the
+/// solvers' statistics).
+pub fn projected_board_views(
+    camera: &crate::camera::Intrinsics,
+    cam_from_target: &[Iso3],
+    pixel_sd: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<crate::calib::BoardView> {
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    cam_from_target
+        .iter()
+        .map(|c| {
+            let (mut image_px, mut board_mm) = (Vec::new(), Vec::new());
+            for j in 0..6 {
+                for i in 0..9 {
+                    let b = Point3::new(25.0 * i as f64 - 100.0, 25.0 * j as f64 - 60.0, 0.0);
+                    let Some((u, v)) = camera.project(&(c * b)) else {
+                        continue;
+                    };
+                    if (0.0..w).contains(&u) && (0.0..h).contains(&v) {
+                        let n: [f64; 2] = std::array::from_fn(|_| {
+                            let z: f64 = StandardNormal.sample(&mut *rng);
+                            pixel_sd * z
+                        });
+                        image_px.push([u + n[0], v + n[1]]);
+                        board_mm.push(b);
+                    }
+                }
+            }
+            crate::calib::BoardView {
+                image_px,
+                board_mm,
+                width: camera.width,
+                height: camera.height,
+                origin_ambiguous: false,
+                note: None,
+            }
+        })
+        .collect()
+}
+
 /// `n` stations with `noise_mm` / `noise_deg` per axis on robot and board poses.
 pub fn handeye_set(seed: u64, n: usize, noise_mm: f64, noise_deg: f64) -> HandEyeSet {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
