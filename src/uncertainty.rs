@@ -166,9 +166,21 @@ pub fn isotropic_pose(sd_mm: f64, sd_deg: f64) -> Matrix6<f64> {
 }
 
 /// The 95 % quantile of the length of a zero-mean Gaussian 3-vector with covariance `c`
-/// (Patnaik's two-moment χ² match to the weighted sum of χ²₁, Wilson–Hilferty quantile; within
-/// 1 % of the exact value for an isotropic covariance, 2.796 σ).
+/// (within 1 % of the exact value for an isotropic covariance, 2.796 σ); see [`norm_quantile`].
 pub fn norm_quantile95(c: &Matrix3<f64>) -> f64 {
+    norm_quantile(c, 1.644_853_626_951_472)
+}
+
+/// The median length of a zero-mean Gaussian 3-vector with covariance `c`: between 0.67 (one
+/// dominant axis) and 0.89 (isotropic) of its RMS length.
+pub fn norm_median(c: &Matrix3<f64>) -> f64 {
+    norm_quantile(c, 0.0)
+}
+
+/// The quantile at the standard normal score `z` of the length of a zero-mean Gaussian
+/// 3-vector with covariance `c`: Patnaik's two-moment χ² match to the weighted sum of χ²₁, and
+/// the Wilson–Hilferty quantile of that χ².
+pub fn norm_quantile(c: &Matrix3<f64>, z: f64) -> f64 {
     let ev = SymmetricEigen::new(*c).eigenvalues.map(|e| e.max(0.0));
     let m: f64 = ev.iter().sum();
     let v: f64 = 2.0 * ev.iter().map(|e| e * e).sum::<f64>();
@@ -176,7 +188,6 @@ pub fn norm_quantile95(c: &Matrix3<f64>) -> f64 {
         return 0.0;
     }
     let (a, nu) = (v / (2.0 * m), 2.0 * m * m / v);
-    let z = 1.644_853_626_951_472;
     let k = 2.0 / (9.0 * nu);
     (a * nu * (1.0 - k + z * k.sqrt()).powi(3)).max(0.0).sqrt()
 }
@@ -256,6 +267,11 @@ mod tests {
             let sampled = l[(0.95 * l.len() as f64) as usize];
             let q = norm_quantile95(&c);
             assert!((q / sampled - 1.0).abs() < 0.03, "{sd:?}: {q} vs {sampled}");
+            let (m, sampled) = (norm_median(&c), l[l.len() / 2]);
+            assert!(
+                (m / sampled - 1.0).abs() < 0.05,
+                "{sd:?}: median {m} vs {sampled}"
+            );
         }
         assert_eq!(norm_quantile95(&Matrix3::zeros()), 0.0);
     }

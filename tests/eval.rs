@@ -128,3 +128,64 @@ fn calibration_errors_move_the_reconstruction_more_than_they_deform_it() {
     assert!(off.localisation.rms_mm - off.representation.rms_mm > 0.1);
     assert!(representation(&[], &capture, 3, || {}).is_err());
 }
+
+/// `camreg eval error-budget` run short (24 runs at 240×180): its files, and the prediction
+/// judged as the full experiment judges it, with bounds loosened for the small sample (the
+/// 200-run figures are in BENCHMARKS.md).
+#[test]
+fn error_budget_predictions_track_the_truth_over_simulated_calibrations() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("budget");
+    let o = camreg(&[
+        "eval",
+        "error-budget",
+        "--runs",
+        "24",
+        "--width",
+        "240",
+        "--height",
+        "180",
+        "--seed",
+        "3",
+        "--out",
+        s(&out),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("run,target,predicted_mm,bound95_mm,true_mm,median_mm")
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').skip(2).map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let s = &read_json(&out.join("summary.json"))["summary"];
+    eprintln!("{s}");
+    assert_eq!(s["failed"], 0);
+    assert_eq!(s["flagged"], 0, "a registration rejected by its verdict");
+    assert_eq!(rows.len(), 24 * 13);
+    assert_eq!(s["targets"].as_u64().unwrap() as usize, rows.len());
+    // the summary follows from the rows
+    let covered = rows.iter().filter(|r| r[2] <= r[1]).count() as f64 / rows.len() as f64;
+    assert!((covered - s["coverage95"].as_f64().unwrap()).abs() < 1e-12);
+    // a right RMS prediction: true/predicted RMS near 1, true/predicted median near 1
+    for key in ["rms_ratio", "median_ratio_to_median"] {
+        let v = s[key].as_f64().unwrap();
+        assert!((0.7..1.4).contains(&v), "{key} {v}");
+    }
+    assert!((0.85..=1.0).contains(&covered), "coverage {covered}");
+    assert!(s["spearman"].as_f64().unwrap() >= 0.6, "{}", s["spearman"]);
+    // the calibrations vary enough that the true error spans a decade
+    let (lo, hi) = (
+        s["true_rms_min_mm"].as_f64().unwrap(),
+        s["true_rms_max_mm"].as_f64().unwrap(),
+    );
+    assert!(hi > 5.0 * lo, "{lo}–{hi} mm");
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(
+        html.contains("<svg") && html.contains("predicted against true"),
+        "page lacks its plot"
+    );
+}

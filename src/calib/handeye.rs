@@ -982,12 +982,18 @@ fn solve_stations(
     let (recommended, x_rec, z_rec, rec_res) = match images {
         None => (best.0.clone(), x0, z0, best.1.residuals),
         Some(im) => {
-            // Pixel noise: what the board poses leave over in each view on its own.
+            // Pixel noise per coordinate: what the board poses leave over in each view on its
+            // own (the RMS corner distance holds two coordinates, and the pose took six
+            // degrees of freedom of its 2N)
             let mut pnp: Vec<f64> = im
                 .views
                 .iter()
                 .zip(cam_from_target)
-                .map(|(v, c)| super::intrinsics::reprojection_rms(v, im.camera, c))
+                .map(|(v, c)| {
+                    let n = v.image_px.len() as f64;
+                    let dof = (2.0 * n - 6.0).max(1.0);
+                    super::intrinsics::reprojection_rms(v, im.camera, c) * (n / dof).sqrt()
+                })
                 .collect();
             pnp.sort_by(f64::total_cmp);
             let sigma_px = pnp[pnp.len() / 2].max(0.02);
@@ -1103,7 +1109,6 @@ fn solve_stations(
             &fit,
             report,
             &x_rec,
-            &methods,
             dist[dist.len() / 2],
             camera_cov.is_some() || opts.intrinsics,
         )
@@ -1152,13 +1157,11 @@ fn solve_stations(
 
 /// The uncertainty of the recommended X from the refinement's covariance, grown by the misfit
 /// the data show: the residual variance over its degrees of freedom, robot-pose corrections
-/// larger than the prior allows (`report`), and classic solvers further from X than the
-/// covariance explains.
+/// larger than the prior allows (`report`).
 fn hand_eye_uncertainty(
     fit: &RefineCovariance,
     report: &RefinementReport,
     x: &Iso3,
-    methods: &[(String, std::result::Result<MethodResult, String>)],
     distance: f64,
     intrinsics_included: bool,
 ) -> Option<HandEyeUncertainty> {
@@ -1168,7 +1171,7 @@ fn hand_eye_uncertainty(
         report.robot_correction_rms_deg,
     );
     let exact_robot = opts.robot_sigma_mm <= 0.0 && opts.robot_sigma_deg <= 0.0;
-    use crate::uncertainty::{pose_delta, pose_map_jacobian};
+    use crate::uncertainty::pose_map_jacobian;
     // the refinement estimates Y = X⁻¹: map its 6×6 block to X's convention
     let cy = nalgebra::Matrix6::from_fn(|i, j| cov[(i, j)]);
     let j = pose_map_jacobian(&x.inverse(), |y| y.inverse());
@@ -1199,28 +1202,10 @@ fn hand_eye_uncertainty(
             ));
         }
     }
-    // classic solvers that disagree with X by more than the covariance explains: when the
-    // median solver lies beyond the 95 % radius of six dimensions (Mahalanobis 3.55), the
-    // covariance grows to hold it (the median, so one weak solver alone does not count)
-    if let Some(inv) = (cx * factor).try_inverse() {
-        let mut d: Vec<f64> = methods
-            .iter()
-            .filter(|(name, _)| name != "refined")
-            .filter_map(|(_, r)| r.as_ref().ok().map(|r| pose_delta(x, &r.flange_from_cam)))
-            .map(|d| (d.transpose() * inv * d)[(0, 0)].max(0.0).sqrt())
-            .collect();
-        d.sort_by(f64::total_cmp);
-        if let Some(&m) = d.get(d.len() / 2) {
-            tracing::debug!("classic solvers' Mahalanobis distances from X: {d:?}");
-            if m > 3.55 {
-                let g = (m / 3.55).powi(2);
-                factor *= g;
-                reasons.push(format!(
-                    "the classic solvers lie {m:.1} standard radii from X (median), beyond the 95 % radius 3.55"
-                ));
-            }
-        }
-    }
+    // The classic solvers' distance from X is no evidence of misfit: they are the noisier
+    // estimators (on simulated stations whose noise the model matches exactly they lie 2–20
+    // standard radii from the refined X), so their disagreement is only reported as a warning
+    // (see `solve_stations`).
     let grown = cx * factor;
     let mut u = HandEyeUncertainty::new(&grown, x, distance);
     u.inflation = factor;

@@ -136,6 +136,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
             .iter()
             .map(|c| Point3::from(c.iso().translation.vector))
             .collect(),
+        budget: budget.as_ref(),
         notes: vec![format!(
             "camreg demo, seed {}: a simulated RGB-D capture of a supine head, 20 views",
             a.seed

@@ -35,6 +35,24 @@ pub enum EvalCommand {
     /// Seed 003: geometric representation error against 3D localisation error of RGB-D
     /// reconstructions, per calibration error level. Writes representation.json and .csv.
     Representation(RepresentationArgs),
+    /// Is the predicted error worth trusting? Each run calibrates the hand-eye from simulated
+    /// board stations, captures the head with the true mount while camreg uses the calibrated
+    /// one, registers and scores the predicted error and its 95 % bound against the truth.
+    /// Writes runs.csv (a row per run and target), summary.json and index.html.
+    ErrorBudget(ErrorBudgetArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ErrorBudgetArgs {
+    #[command(flatten)]
+    out: ExperimentOut,
+    #[arg(long, default_value_t = 200)]
+    runs: usize,
+    /// Size of the rendered capture images.
+    #[arg(long, default_value_t = 320)]
+    width: u32,
+    #[arg(long, default_value_t = 240)]
+    height: u32,
 }
 
 #[derive(Debug, Args)]
@@ -129,6 +147,7 @@ pub fn run(c: EvalCommand, g: &super::Global) -> Result<i32> {
         EvalCommand::Stability(a) => stability(a, g),
         EvalCommand::Images(a) => images(a, g),
         EvalCommand::Representation(a) => representation(a, g),
+        EvalCommand::ErrorBudget(a) => error_budget(a, g),
     }
 }
 
@@ -501,6 +520,65 @@ fn representation(a: RepresentationArgs, g: &super::Global) -> Result<i32> {
             r.localisation.rms_mm
         );
     }
+    println!("-> {} (index.html: the report)", a.out.out.display());
+    Ok(0)
+}
+
+fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
+    use camreg::eval::error_budget as eb;
+    prepare(&a.out, &["runs.csv", "summary.json", "index.html"])?;
+    let p = eb::BudgetParams {
+        runs: a.runs,
+        seed: a.out.seed,
+        width: a.width,
+        height: a.height,
+    };
+    let pb = camreg::progress::bar(a.runs as u64, "runs", g.quiet);
+    let runs = eb::error_budget(&p, || pb.inc(1))?;
+    pb.finish_and_clear();
+    let summary = eb::summarise(&runs)?;
+    let lines: Vec<String> = runs
+        .iter()
+        .flat_map(|r| {
+            r.targets.iter().map(move |t| {
+                format!(
+                    "{},{},{},{},{},{}",
+                    r.run,
+                    t.target,
+                    f(t.predicted_mm),
+                    f(t.bound95_mm),
+                    f(t.true_mm),
+                    f(t.median_mm)
+                )
+            })
+        })
+        .collect();
+    write_csv(
+        &a.out.out.join("runs.csv"),
+        "run,target,predicted_mm,bound95_mm,true_mm,median_mm",
+        &lines,
+        a.out.force,
+    )?;
+    write_json(
+        &a.out.out.join("summary.json"),
+        &json!({ "summary": summary, "params": p, "runs": runs }),
+        a.out.force,
+    )?;
+    camreg::eval::pages::error_budget_page(&runs, &summary)?.write(&a.out.out, a.out.force)?;
+    println!(
+        "{} runs ({} failed, {} rejected by their verdict), {} targets: median true/predicted {:.3} (true/predicted median {:.3}, RMS ratio {:.3}), 95 % bound covers {:.1} %, Spearman {:.3}; true RMS TRE {:.2}–{:.2} mm",
+        summary.runs,
+        summary.failed,
+        summary.flagged,
+        summary.targets,
+        summary.median_ratio,
+        summary.median_ratio_to_median,
+        summary.rms_ratio,
+        100.0 * summary.coverage95,
+        summary.spearman,
+        summary.true_rms_min_mm,
+        summary.true_rms_max_mm
+    );
     println!("-> {} (index.html: the report)", a.out.out.display());
     Ok(0)
 }

@@ -330,6 +330,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         let cx = camreg::eval::pages::Context {
             truth: truth.map(|t| (targets_ct.as_slice(), t)),
             cameras,
+            budget: budget.as_ref(),
             notes: vec![format!(
                 "cloud {}, CT {}",
                 a.cloud

@@ -4,6 +4,7 @@
 //! geometric representation and 3D localisation errors of a reconstruction. Each returns rows
 //! that `camreg eval` writes as JSON, CSV and an HTML report; the tests assert on the same rows.
 
+pub mod error_budget;
 pub mod experiments;
 pub mod pages;
 pub mod render;

@@ -26,6 +26,8 @@ pub struct Context<'a> {
     pub cameras: Vec<Point3>,
     /// Free lines shown under the title (inputs, command).
     pub notes: Vec<String>,
+    /// The registration's error budget, when it has one: shown per target.
+    pub budget: Option<&'a crate::register::budget::Budget>,
 }
 
 fn f3(v: f64) -> String {
@@ -70,7 +72,11 @@ pub fn registration_page(
         vec!["converged".into(), fine.converged.to_string()],
         vec![
             "predicted TRE (mm)".into(),
-            r.predicted.as_ref().map_or("-".into(), |p| f3(p.tre_mm)),
+            match (cx.budget, &r.predicted) {
+                (Some(b), _) => format!("{} (95 % bound {})", f3(b.total_tre_mm), f3(b.bound95_mm)),
+                (None, Some(p)) => format!("{} (the fit alone)", f3(p.tre_mm)),
+                (None, None) => "-".into(),
+            },
         ],
         vec![
             "points in / on the head".into(),
@@ -197,7 +203,7 @@ pub fn registration_page(
         }
     }
 
-    if let Some(t) = targets_tre {
+    if let Some(t) = &targets_tre {
         let labels: Vec<String> = (1..=t.per_target_mm.len())
             .map(|i| format!("T{i:02}"))
             .collect();
@@ -211,6 +217,10 @@ pub fn registration_page(
             .map(|(l, d)| vec![l.clone(), f3(*d)])
             .collect();
         rep.table(&["target", "TRE (mm)"], rows);
+    }
+
+    if let Some(b) = cx.budget {
+        error_budget_section(&mut rep, b, targets_tre.as_ref())?;
     }
 
     rep.heading("Candidates");
@@ -664,6 +674,165 @@ pub fn stereo_page(
                 f3(stats.seconds_filtering),
             ],
         ],
+    );
+    Ok(rep)
+}
+
+/// The budget per target: stacked bars (height the predicted RMS error, each source's segment
+/// its share of the variance), the 95 % bound and, when known, the true TRE beside it.
+fn error_budget_section(
+    rep: &mut Report,
+    b: &crate::register::budget::Budget,
+    truth: Option<&crate::metrics::Tre>,
+) -> Result<()> {
+    use super::report::stacked_bars_svg;
+    let labels: Vec<String> = b.per_target.iter().map(|t| t.name.clone()).collect();
+    let series: Vec<(&str, Vec<f64>)> = crate::register::budget::SOURCES
+        .iter()
+        .enumerate()
+        .map(|(k, name)| {
+            let v = b
+                .per_target
+                .iter()
+                .map(|t| {
+                    let share =
+                        t.budget_mm.parts()[k].1.powi(2) / t.predicted_mm.powi(2).max(1e-300);
+                    t.predicted_mm * share
+                })
+                .collect();
+            (*name, v)
+        })
+        .collect();
+    let mut marks = vec![(
+        "95 % bound",
+        b.per_target
+            .iter()
+            .map(|t| t.bound95_mm)
+            .collect::<Vec<_>>(),
+    )];
+    let true_mm = truth
+        .filter(|t| t.per_target_mm.len() == b.per_target.len())
+        .map(|t| t.per_target_mm.clone());
+    if let Some(t) = &true_mm {
+        marks.push(("true TRE", t.clone()));
+    }
+    rep.heading("Error budget").text(format!(
+        "Predicted target error from every source (fit, hand-eye, robot poses, intrinsics, depth scale), \
+         {:.3} mm RMS over the targets, 95 % bound up to {:.3} mm. Each bar is a target's predicted \
+         RMS error, split by each source's share of its variance.{}",
+        b.total_tre_mm,
+        b.bound95_mm,
+        if b.assumed.is_empty() {
+            String::new()
+        } else {
+            format!(" Assumed: {}.", b.assumed.join("; "))
+        }
+    ));
+    rep.svg(
+        "predicted error per target by source, its 95 % bound and the true TRE (mm)",
+        stacked_bars_svg(&labels, &series, &marks, "mm")?,
+    );
+    let rows = b
+        .per_target
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            let mut row = vec![
+                t.name.clone(),
+                f3(t.predicted_mm),
+                f3(t.bound95_mm),
+                true_mm.as_ref().map_or("-".into(), |v| f3(v[i])),
+            ];
+            row.extend(t.budget_mm.parts().iter().map(|(_, v)| f3(*v)));
+            row
+        })
+        .collect();
+    rep.table(
+        &[
+            "target",
+            "predicted mm",
+            "95 % bound mm",
+            "true mm",
+            "fit",
+            "hand-eye",
+            "robot",
+            "intrinsics",
+            "depth",
+        ],
+        rows,
+    );
+    Ok(())
+}
+
+/// The page of `camreg eval error-budget`: predicted against true error per target, the
+/// figures the prediction is judged by, and every run.
+pub fn error_budget_page(
+    runs: &[super::error_budget::BudgetRun],
+    s: &super::error_budget::BudgetSummary,
+) -> Result<Report> {
+    use super::report::scatter_svg;
+    let mut rep = Report::new("camreg eval error-budget: predicted against true target error");
+    rep.text(
+        "Each run calibrates the hand-eye from simulated board stations (robot and corner noise \
+         varied), captures the head with the true mount while the manifest holds the calibrated \
+         one and its covariance, registers, and scores the predicted error and its 95 % bound \
+         against the truth at every target.",
+    );
+    rep.verdict(format!(
+        "{} runs ({} failed, {} rejected by their own verdict and left out), {} targets: median true/predicted {:.3} (a right RMS prediction gives 0.67–0.89), true/predicted median {:.3}, RMS of true/predicted {:.3}; the 95 % bound covers {:.1} % (target 90–99 %); Spearman of the runs' RMS {:.3}; true RMS TRE {:.2}–{:.2} mm",
+        s.runs, s.failed, s.flagged, s.targets, s.median_ratio, s.median_ratio_to_median, s.rms_ratio, 100.0 * s.coverage95, s.spearman, s.true_rms_min_mm, s.true_rms_max_mm
+    ));
+    let per_target: Vec<(f64, f64)> = runs
+        .iter()
+        .filter(|r| !r.flagged())
+        .flat_map(|r| r.targets.iter().map(|t| (t.predicted_mm, t.true_mm)))
+        .collect();
+    rep.svg(
+        "per target: true error against predicted (mm, log–log; the line is equality)",
+        scatter_svg(&per_target, "predicted mm", "true mm")?,
+    );
+    let per_run: Vec<(f64, f64)> = runs
+        .iter()
+        .filter(|r| r.error.is_none() && !r.flagged())
+        .map(|r| (r.predicted_rms_mm, r.true_rms_mm))
+        .collect();
+    rep.svg(
+        "per run: true RMS TRE against predicted (mm)",
+        scatter_svg(&per_run, "predicted RMS mm", "true RMS mm")?,
+    );
+    let table = runs
+        .iter()
+        .map(|r| {
+            vec![
+                r.run.to_string(),
+                r.position.clone(),
+                r.views.to_string(),
+                format!(
+                    "{} / {:.2} px / {:.2} mm",
+                    r.stations, r.pixel_sd, r.calib_robot_mm
+                ),
+                format!(
+                    "{:.2} mm / {:.3}°",
+                    r.hand_eye_error_mm, r.hand_eye_error_deg
+                ),
+                f3(r.predicted_rms_mm),
+                f3(r.true_rms_mm),
+                r.error.clone().unwrap_or_else(|| r.verdict.clone()),
+            ]
+        })
+        .collect();
+    rep.table(
+        &[
+            "run",
+            "position",
+            "views",
+            "calibration: stations / corner sd / robot sd",
+            "hand-eye error",
+            "predicted RMS mm",
+            "true RMS mm",
+            "verdict",
+        ],
+        table,
     );
     Ok(rep)
 }

@@ -399,6 +399,159 @@ pub fn lines_svg(
     Ok(svg)
 }
 
+/// A scatter plot of `(x, y)` on log–log axes with the diagonal `y = x` (predicted against
+/// true errors span decades).
+pub fn scatter_svg(points: &[(f64, f64)], x_label: &str, y_label: &str) -> Result<String> {
+    let pts: Vec<(f64, f64)> = points
+        .iter()
+        .copied()
+        .filter(|(x, y)| x.is_finite() && y.is_finite() && *x > 0.0 && *y > 0.0)
+        .collect();
+    if pts.is_empty() {
+        return Err(Error::invalid("scatter plot", "no positive finite points"));
+    }
+    let lo = pts
+        .iter()
+        .map(|p| p.0.min(p.1))
+        .fold(f64::INFINITY, f64::min)
+        * 0.8;
+    let hi = pts.iter().map(|p| p.0.max(p.1)).fold(0.0, f64::max) * 1.25;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (520, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(56)
+            .build_cartesian_2d((lo..hi).log_scale(), (lo..hi).log_scale())
+            .map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .draw()
+            .map_err(plot_error)?;
+        chart
+            .draw_series(LineSeries::new(vec![(lo, lo), (hi, hi)], BLACK.mix(0.5)))
+            .map_err(plot_error)?;
+        let c = RGBColor(70, 110, 190);
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 2, c.mix(0.6).filled())))
+            .map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// Stacked bars, one per label (e.g. a target's predicted error split by source), with an
+/// optional marker per label for each of `marks` (e.g. the 95 % bound, the true error), as SVG.
+pub fn stacked_bars_svg(
+    labels: &[String],
+    series: &[(&str, Vec<f64>)],
+    marks: &[(&str, Vec<f64>)],
+    y_label: &str,
+) -> Result<String> {
+    if labels.is_empty() || series.is_empty() {
+        return Err(Error::invalid("bar chart", "nothing to draw"));
+    }
+    let n = labels.len();
+    let height = |i: usize| -> f64 {
+        series
+            .iter()
+            .map(|(_, v)| v.get(i).copied().filter(|x| x.is_finite()).unwrap_or(0.0))
+            .sum()
+    };
+    let top = (0..n)
+        .map(height)
+        .chain(marks.iter().flat_map(|(_, v)| v.iter().copied()))
+        .filter(|v| v.is_finite())
+        .fold(0.0_f64, f64::max)
+        .max(1e-6)
+        * 1.6; // room above for the legend
+    let colours = [
+        RGBColor(150, 150, 150),
+        RGBColor(70, 110, 190),
+        RGBColor(220, 120, 40),
+        RGBColor(60, 150, 80),
+        RGBColor(170, 80, 160),
+    ];
+    let mark_colours = [RGBColor(200, 30, 30), BLACK];
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (720, 340)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(12)
+            .x_label_area_size(60)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0.0..n as f64, 0.0..top)
+            .map_err(plot_error)?;
+        let names = labels.to_vec();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n)
+            .x_label_formatter(&|x| names.get(x.floor() as usize).cloned().unwrap_or_default())
+            .y_desc(y_label)
+            .draw()
+            .map_err(plot_error)?;
+        let mut base = vec![0.0; n];
+        for (s, (name, values)) in series.iter().enumerate() {
+            let c = colours[s % colours.len()];
+            let bars: Vec<Rectangle<(f64, f64)>> = (0..n)
+                .map(|i| {
+                    let v = values
+                        .get(i)
+                        .copied()
+                        .filter(|x| x.is_finite())
+                        .unwrap_or(0.0);
+                    let r = Rectangle::new(
+                        [(i as f64 + 0.2, base[i]), (i as f64 + 0.8, base[i] + v)],
+                        c.filled(),
+                    );
+                    base[i] += v;
+                    r
+                })
+                .collect();
+            chart
+                .draw_series(bars)
+                .map_err(plot_error)?
+                .label(*name)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], c.filled()));
+        }
+        for (m, (name, values)) in marks.iter().enumerate() {
+            let c = mark_colours[m % mark_colours.len()];
+            chart
+                .draw_series(
+                    values
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, v)| v.is_finite())
+                        .map(|(i, &v)| {
+                            PathElement::new(
+                                vec![(i as f64 + 0.1, v), (i as f64 + 0.9, v)],
+                                c.stroke_width(3),
+                            )
+                        }),
+                )
+                .map_err(plot_error)?
+                .label(*name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 14, y)], c.stroke_width(3))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -24,8 +24,8 @@ use crate::camera::Intrinsics;
 use crate::geometry::{Iso3, Point3};
 use crate::metrics::PlaneResidual;
 use crate::uncertainty::{
-    defaults, isotropic_pose, norm_quantile95, point_jacobian, rows6, CaptureUncertainty,
-    RobotAccuracy,
+    defaults, isotropic_pose, norm_median, norm_quantile95, point_jacobian, rows6,
+    CaptureUncertainty, RobotAccuracy,
 };
 use crate::{Error, Result};
 
@@ -163,8 +163,10 @@ impl SourceSplit {
 #[derive(Debug, Clone, Serialize)]
 pub struct TargetPrediction {
     pub name: String,
-    /// Expected (RMS) error and the radius that holds it with 95 % probability (mm).
+    /// Expected (RMS) error, its median and the radius that holds it with 95 % probability
+    /// (mm).
     pub predicted_mm: f64,
+    pub median_mm: f64,
     pub bound95_mm: f64,
     pub budget_mm: SourceSplit,
 }
@@ -256,6 +258,7 @@ fn predict_at(
     TargetPrediction {
         name: name.to_string(),
         predicted_mm: total.trace().max(0.0).sqrt(),
+        median_mm: norm_median(&total),
         bound95_mm: norm_quantile95(&total),
         budget_mm: SourceSplit::from_values(by_source.map(|m| m.trace().max(0.0).sqrt())),
     }

@@ -46,6 +46,9 @@ pub struct RgbdParams {
     /// (the manifest's hand-eye covariance holds it as `size/√3` per axis).
     pub hand_eye_error_mm: f64,
     pub hand_eye_error_deg: f64,
+    /// The hand-eye the robot side believes in and its covariance (e.g. from a simulated
+    /// calibration), written to the manifest instead of the fixed offset above.
+    pub believed_hand_eye: Option<(Iso3, [[f64; 6]; 6])>,
     /// Error of the intrinsics written to the manifest: both focal lengths too long by this
     /// fraction, the principal point off by this many pixels in x and y (the manifest's
     /// covariance holds each as one standard deviation).
@@ -80,6 +83,7 @@ impl Default for RgbdParams {
             robot_accuracy_deg: 0.02,
             hand_eye_error_mm: 0.3,
             hand_eye_error_deg: 0.05,
+            believed_hand_eye: None,
             focal_error_rel: 0.0,
             principal_point_error_px: 0.0,
             depth_scale_error: 0.0,
@@ -160,6 +164,14 @@ pub fn default_intrinsics(width: u32, height: u32) -> Intrinsics {
         cy: (height as f64 - 1.0) / 2.0 - 0.8,
         distortion: [0.02, -0.01, 0.0005, -0.0003, 0.0],
     }
+}
+
+/// The simulated camera mount `T_flange_cam`: the truth the simulated robot carries.
+pub fn true_flange_from_cam() -> Pose<Flange, Cam> {
+    Pose::from_iso(Iso3::new(
+        Vector3::new(32.0, -48.0, 95.0),
+        Vector3::new(0.02, -0.03, 1.2),
+    ))
 }
 
 /// Procedural skin texture: smooth value noise over 3-D position, so stereo has detail.
@@ -260,18 +272,20 @@ pub fn simulate_rgbd_with(
     let c = scene.head_centre;
 
     let intr = default_intrinsics(p.width, p.height);
-    let flange_from_cam: Pose<Flange, Cam> = Pose::from_iso(Iso3::new(
-        Vector3::new(32.0, -48.0, 95.0),
-        Vector3::new(0.02, -0.03, 1.2),
-    ));
-    // the calibration the robot side believes in: off by a fixed hand-eye error
-    let he_dir = Vector3::new(0.6, -0.3, 0.74).normalize();
-    let he_axis = Vector3::new(-0.2, 0.9, 0.4).normalize();
-    let he_err = Iso3::new(
-        he_dir * p.hand_eye_error_mm,
-        he_axis * p.hand_eye_error_deg.to_radians(),
-    );
-    let believed: Pose<Flange, Cam> = Pose::from_iso(flange_from_cam.iso() * he_err);
+    let flange_from_cam = true_flange_from_cam();
+    // the calibration the robot side believes in: given, or off by a fixed hand-eye error
+    let believed: Pose<Flange, Cam> = match &p.believed_hand_eye {
+        Some((x, _)) => Pose::from_iso(*x),
+        None => {
+            let he_dir = Vector3::new(0.6, -0.3, 0.74).normalize();
+            let he_axis = Vector3::new(-0.2, 0.9, 0.4).normalize();
+            let he_err = Iso3::new(
+                he_dir * p.hand_eye_error_mm,
+                he_axis * p.hand_eye_error_deg.to_radians(),
+            );
+            Pose::from_iso(flange_from_cam.iso() * he_err)
+        }
+    };
     let views: Vec<Pose<Base, Cam>> = match poses {
         Poses::Arcs => arc_views(&c, p.distance_mm, p.views),
         Poses::Plan { reach_mm } => {
@@ -459,10 +473,13 @@ fn simulated_uncertainty(
             rotation_deg: p.robot_accuracy_deg,
         }),
         hand_eye: Some(u::PoseCovariance {
-            covariance: u::to_rows6(&u::isotropic_pose(
-                p.hand_eye_error_mm / s3,
-                p.hand_eye_error_deg / s3,
-            )),
+            covariance: match &p.believed_hand_eye {
+                Some((_, c)) => *c,
+                None => u::to_rows6(&u::isotropic_pose(
+                    p.hand_eye_error_mm / s3,
+                    p.hand_eye_error_deg / s3,
+                )),
+            },
             convention: u::POSE_CONVENTION.into(),
         }),
         intrinsics: Some(u::IntrinsicsCovariance {

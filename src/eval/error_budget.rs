@@ -1,0 +1,379 @@
+//! `camreg eval error-budget`: is the predicted target error worth trusting? Each run calibrates
+//! the hand-eye as a user would (board stations with robot and pixel noise, camreg's
+//! refinement and its covariance), captures the head with the true mount while the manifest
+//! holds the calibrated one, registers, and sets the predicted error and its 95 % bound beside
+//! the true error at every target (DESIGN §12: median ratio, coverage, rank correlation).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::Serialize;
+
+use crate::calib::handeye::{self, RefineOptions};
+use crate::capture::Capture;
+use crate::geometry::{Iso3, Point3};
+use crate::reconstruct::{fuse_rgbd, FusionParams};
+use crate::register::budget;
+use crate::register::pipeline::{register_head_at, PipelineParams};
+use crate::register::template::PatientPosition;
+use crate::sim::rgbd::{simulate_rgbd, true_flange_from_cam, RgbdParams};
+use crate::sim::scene::{Placement, SceneParams};
+use crate::{Error, Result};
+
+/// What the experiment varies over its runs.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct BudgetParams {
+    pub runs: usize,
+    pub seed: u64,
+    /// Size of the rendered capture images.
+    pub width: u32,
+    pub height: u32,
+}
+
+impl Default for BudgetParams {
+    fn default() -> Self {
+        BudgetParams {
+            runs: 200,
+            seed: 1,
+            width: 320,
+            height: 240,
+        }
+    }
+}
+
+/// One run: how it was set up, what was predicted and what happened.
+#[derive(Debug, Clone, Serialize)]
+pub struct BudgetRun {
+    pub run: usize,
+    pub position: String,
+    pub views: usize,
+    /// The calibration session: stations, corner noise (px), robot noise (mm, degrees).
+    pub stations: usize,
+    pub pixel_sd: f64,
+    pub calib_robot_mm: f64,
+    pub calib_robot_deg: f64,
+    /// The calibrated mount's error at the camera (mm, degrees), against the truth.
+    pub hand_eye_error_mm: f64,
+    pub hand_eye_error_deg: f64,
+    /// What the calibration stated: the RMS of its translation and rotation covariance (mm,
+    /// degrees) and the factor its variances were grown by.
+    pub hand_eye_stated_mm: f64,
+    pub hand_eye_stated_deg: f64,
+    pub hand_eye_inflation: f64,
+    /// Robot noise of the capture (mm, degrees), depth noise factor over the default.
+    pub capture_robot_mm: f64,
+    pub capture_robot_deg: f64,
+    pub depth_noise_factor: f64,
+    pub predicted_rms_mm: f64,
+    pub true_rms_mm: f64,
+    pub verdict: String,
+    pub targets: Vec<TargetScore>,
+    /// A run that failed, with the reason (then it has no targets).
+    pub error: Option<String>,
+}
+
+/// One target of one run: the prediction (RMS, median, 95 % bound) and the true error (mm).
+#[derive(Debug, Clone, Serialize)]
+pub struct TargetScore {
+    pub target: String,
+    pub predicted_mm: f64,
+    pub median_mm: f64,
+    pub bound95_mm: f64,
+    pub true_mm: f64,
+}
+
+impl BudgetRun {
+    /// A run whose registration the verdict itself rejects (ambiguous, inconsistent, not
+    /// converged, …): a gross failure the budget does not claim to predict. `exceeds_tolerance`
+    /// is the budget's own verdict and counts.
+    pub fn flagged(&self) -> bool {
+        self.error.is_none() && !matches!(self.verdict.as_str(), "ok" | "exceeds_tolerance")
+    }
+}
+
+/// The experiment's verdict figures over every target of every successful run.
+#[derive(Debug, Clone, Serialize)]
+pub struct BudgetSummary {
+    pub runs: usize,
+    /// Runs that errored, and runs whose verdict rejected the registration (left out of the
+    /// figures, see [`BudgetRun::flagged`]; `flagged_true_rms_mm` says how far off they were).
+    pub failed: usize,
+    pub flagged: usize,
+    pub flagged_true_rms_mm: Vec<f64>,
+    pub targets: usize,
+    /// Median of true / predicted (RMS) per target. For a right RMS prediction this is the
+    /// median of |error| / RMS: 0.67 (one dominant axis) to 0.89 (isotropic), not 1.
+    pub median_ratio: f64,
+    /// Median of true / predicted median per target: 1 when the predicted distribution is right.
+    pub median_ratio_to_median: f64,
+    /// RMS of true / predicted (RMS) per target: 1 when the predicted RMS is right.
+    pub rms_ratio: f64,
+    /// Share of the targets whose true error lies inside the 95 % bound.
+    pub coverage95: f64,
+    /// Spearman rank correlation of each run's predicted and true RMS TRE.
+    pub spearman: f64,
+    /// Range of the true RMS TRE over the runs (mm).
+    pub true_rms_min_mm: f64,
+    pub true_rms_max_mm: f64,
+}
+
+/// Runs the experiment; `progress` is called after each run.
+pub fn error_budget(p: &BudgetParams, mut progress: impl FnMut()) -> Result<Vec<BudgetRun>> {
+    if p.runs == 0 || p.runs > 100_000 {
+        return Err(Error::param("runs", p.runs, "must be between 1 and 100000"));
+    }
+    let work = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
+    let mut out = Vec::with_capacity(p.runs);
+    for run in 0..p.runs {
+        let seed = p.seed.wrapping_mul(100_003).wrapping_add(run as u64);
+        let dir = work.path().join(format!("run{run}"));
+        out.push(one_run(run, seed, p, &dir));
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        }
+        progress();
+    }
+    Ok(out)
+}
+
+fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> BudgetRun {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let log_uniform = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| {
+        (lo.ln() + rng.random::<f64>() * (hi.ln() - lo.ln())).exp()
+    };
+    // the calibration session's quality: one log-uniform factor over a factor 40 scales corner
+    // and robot noise together (each also drawn within a factor 2), so the hand-eye errs evenly
+    // on a log scale from ~0.05 to a few mm
+    let quality = log_uniform(&mut rng, 1.0, 40.0);
+    let stations = rng.random_range(8..=20);
+    let pixel_sd = 0.05 * quality * log_uniform(&mut rng, 0.7, 1.4);
+    let calib_robot_mm = 0.02 * quality * log_uniform(&mut rng, 0.7, 1.4);
+    let calib_robot_deg = calib_robot_mm * 0.15;
+    let views = rng.random_range(8..=28);
+    let position = PatientPosition::ALL[rng.random_range(0..4)];
+    let capture_robot_mm = log_uniform(&mut rng, 0.05, 0.4);
+    let capture_robot_deg = capture_robot_mm * 0.2;
+    let depth_noise_factor = log_uniform(&mut rng, 0.5, 2.0);
+    let mut r = BudgetRun {
+        run,
+        position: position.name().to_string(),
+        views,
+        stations,
+        pixel_sd,
+        calib_robot_mm,
+        calib_robot_deg,
+        hand_eye_error_mm: f64::NAN,
+        hand_eye_error_deg: f64::NAN,
+        hand_eye_stated_mm: f64::NAN,
+        hand_eye_stated_deg: f64::NAN,
+        hand_eye_inflation: f64::NAN,
+        capture_robot_mm,
+        capture_robot_deg,
+        depth_noise_factor,
+        predicted_rms_mm: f64::NAN,
+        true_rms_mm: f64::NAN,
+        verdict: String::new(),
+        targets: Vec::new(),
+        error: None,
+    };
+    let result = (|| -> Result<()> {
+        // 1. calibrate the mount from board stations
+        let x_true = *true_flange_from_cam().iso();
+        let set = crate::sim::handeye::handeye_set(seed, stations, 0.0, 0.0);
+        let camera = crate::sim::rgbd::default_intrinsics(640, 480);
+        let (nt, nr) = (
+            Normal::new(0.0, calib_robot_mm).expect("sd"),
+            Normal::new(0.0, calib_robot_deg.to_radians()).expect("sd"),
+        );
+        let robot: Vec<Iso3> = set
+            .base_from_flange
+            .iter()
+            .map(|f| {
+                // the same camera stations, carried by the simulated mount
+                let flange = f * set.flange_from_cam * x_true.inverse();
+                let w = nalgebra::Vector3::from_fn(|_, _| nr.sample(&mut rng));
+                let v = nalgebra::Vector3::from_fn(|_, _| nt.sample(&mut rng));
+                flange * Iso3::new(v, w)
+            })
+            .collect();
+        let views_b = crate::sim::handeye::projected_board_views(
+            &camera,
+            &set.cam_from_target,
+            pixel_sd,
+            &mut rng,
+        );
+        let refs: Vec<&crate::calib::BoardView> = views_b.iter().collect();
+        let opts = RefineOptions {
+            robot_sigma_mm: calib_robot_mm,
+            robot_sigma_deg: calib_robot_deg,
+            ..Default::default()
+        };
+        let cal = handeye::calibrate(&robot, &refs, &camera, &opts)?;
+        let u = cal.uncertainty.as_ref().ok_or(Error::Numerical {
+            what: "simulated calibration",
+            message: "no hand-eye covariance".into(),
+        })?;
+        let d = crate::uncertainty::pose_delta(&x_true, &cal.flange_from_cam);
+        r.hand_eye_error_mm = d.fixed_rows::<3>(3).norm();
+        r.hand_eye_error_deg = d.fixed_rows::<3>(0).norm().to_degrees();
+        let c = &u.covariance;
+        r.hand_eye_stated_mm = (c[3][3] + c[4][4] + c[5][5]).sqrt();
+        r.hand_eye_stated_deg = (c[0][0] + c[1][1] + c[2][2]).sqrt().to_degrees();
+        r.hand_eye_inflation = u.inflation;
+        // 2. capture with the true mount, the calibrated one in the manifest
+        let base = RgbdParams::default();
+        let cp = RgbdParams {
+            views,
+            width: p.width,
+            height: p.height,
+            robot_noise_mm: capture_robot_mm,
+            robot_noise_deg: capture_robot_deg,
+            robot_accuracy_mm: capture_robot_mm,
+            robot_accuracy_deg: capture_robot_deg,
+            depth_noise_base_mm: base.depth_noise_base_mm * depth_noise_factor,
+            depth_noise_per_m2_mm: base.depth_noise_per_m2_mm * depth_noise_factor,
+            believed_hand_eye: Some((cal.flange_from_cam, u.covariance)),
+            scene: SceneParams {
+                placement: Placement::new(position),
+                ..Default::default()
+            },
+            seed,
+            ..base
+        };
+        let truth = simulate_rgbd(dir, &cp, false)?;
+        let capture = Capture::open(dir)?;
+        let cloud = fuse_rgbd(&capture, &FusionParams::default())?;
+        // 3. register the true head surface and predict
+        let pp = PipelineParams {
+            seed,
+            position: Some(position),
+            ..Default::default()
+        };
+        let mut reg = register_head_at(&cloud, &truth.head_ct, &truth.targets_ct, &pp)?;
+        let named: Vec<(String, Point3)> = truth
+            .targets_ct
+            .iter()
+            .enumerate()
+            .map(|(i, t)| (format!("T{:02}", i + 1), *t))
+            .collect();
+        let b = budget::of_registration(
+            &reg,
+            Some(&capture.views()?),
+            capture.manifest.uncertainty.as_ref(),
+            &named,
+        )?;
+        (reg.verdict, _) = budget::verdict_with_budget(&reg.verdict, &b, 2.0);
+        let base_from_ct = reg.ct_from_base.inverse();
+        for (t, (name, ct)) in b.per_target.iter().zip(&named) {
+            let e = (base_from_ct * ct - truth.base_from_ct.transform_point(ct)).norm();
+            r.targets.push(TargetScore {
+                target: name.clone(),
+                predicted_mm: t.predicted_mm,
+                median_mm: t.median_mm,
+                bound95_mm: t.bound95_mm,
+                true_mm: e,
+            });
+        }
+        let n = r.targets.len().max(1) as f64;
+        r.true_rms_mm = (r.targets.iter().map(|t| t.true_mm.powi(2)).sum::<f64>() / n).sqrt();
+        r.predicted_rms_mm = b.total_tre_mm;
+        r.verdict = reg.verdict;
+        Ok(())
+    })();
+    if let Err(e) = result {
+        tracing::warn!("error-budget run {run}: {e}");
+        r.error = Some(e.to_string());
+    }
+    r
+}
+
+/// The verdict figures over the runs that succeeded.
+pub fn summarise(runs: &[BudgetRun]) -> Result<BudgetSummary> {
+    let ok: Vec<&BudgetRun> = runs
+        .iter()
+        .filter(|r| r.error.is_none() && !r.flagged())
+        .collect();
+    let targets: Vec<&TargetScore> = ok.iter().flat_map(|r| &r.targets).collect();
+    if targets.is_empty() {
+        return Err(Error::invalid("error-budget runs", "no run succeeded"));
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let ratio = |t: &TargetScore| t.true_mm / t.predicted_mm.max(1e-12);
+    let covered = targets.iter().filter(|t| t.true_mm <= t.bound95_mm).count();
+    let pred: Vec<f64> = ok.iter().map(|r| r.predicted_rms_mm).collect();
+    let truth: Vec<f64> = ok.iter().map(|r| r.true_rms_mm).collect();
+    Ok(BudgetSummary {
+        runs: runs.len(),
+        failed: runs.iter().filter(|r| r.error.is_some()).count(),
+        flagged: runs.iter().filter(|r| r.flagged()).count(),
+        flagged_true_rms_mm: runs
+            .iter()
+            .filter(|r| r.flagged())
+            .map(|r| r.true_rms_mm)
+            .collect(),
+        targets: targets.len(),
+        median_ratio: median(targets.iter().map(|t| ratio(t)).collect()),
+        median_ratio_to_median: median(
+            targets
+                .iter()
+                .map(|t| t.true_mm / t.median_mm.max(1e-12))
+                .collect(),
+        ),
+        rms_ratio: (targets.iter().map(|t| ratio(t).powi(2)).sum::<f64>() / targets.len() as f64)
+            .sqrt(),
+        coverage95: covered as f64 / targets.len() as f64,
+        spearman: spearman(&pred, &truth),
+        true_rms_min_mm: truth.iter().cloned().fold(f64::INFINITY, f64::min),
+        true_rms_max_mm: truth.iter().cloned().fold(0.0, f64::max),
+    })
+}
+
+/// Spearman's rank correlation (average ranks for ties); NaN for fewer than three values.
+pub fn spearman(a: &[f64], b: &[f64]) -> f64 {
+    if a.len() != b.len() || a.len() < 3 {
+        return f64::NAN;
+    }
+    let ranks = |v: &[f64]| {
+        let mut idx: Vec<usize> = (0..v.len()).collect();
+        idx.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
+        let mut r = vec![0.0; v.len()];
+        let mut k = 0;
+        while k < idx.len() {
+            let mut e = k;
+            while e + 1 < idx.len() && v[idx[e + 1]] == v[idx[k]] {
+                e += 1;
+            }
+            for &i in &idx[k..=e] {
+                r[i] = (k + e) as f64 / 2.0;
+            }
+            k = e + 1;
+        }
+        r
+    };
+    let (ra, rb) = (ranks(a), ranks(b));
+    let n = a.len() as f64;
+    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
+    let cov: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = ra.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = rb.iter().map(|y| (y - mb).powi(2)).sum();
+    cov / (va * vb).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spearman_is_one_for_monotone_and_minus_one_for_reversed() {
+        let a = [1.0, 2.0, 3.0, 10.0];
+        assert!((spearman(&a, &[0.1, 0.5, 0.7, 0.8]) - 1.0).abs() < 1e-12);
+        assert!((spearman(&a, &[4.0, 3.0, 2.0, 1.0]) + 1.0).abs() < 1e-12);
+        // SciPy: spearmanr([1,2,3,4,5], [2,1,4,3,5]) = 0.8
+        let r = spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &[2.0, 1.0, 4.0, 3.0, 5.0]);
+        assert!((r - 0.8).abs() < 1e-12, "{r}");
+        assert!(spearman(&[1.0], &[1.0]).is_nan());
+    }
+}
