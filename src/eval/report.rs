@@ -218,71 +218,7 @@ pub fn histogram_svg(values: &[f64], bins: usize, x_label: &str) -> Result<Strin
 
 /// Bars, one per label, grouped by series (e.g. coarse and fine TRE per position), as SVG.
 pub fn bars_svg(labels: &[String], series: &[(&str, Vec<f64>)], y_label: &str) -> Result<String> {
-    if labels.is_empty() || series.is_empty() {
-        return Err(Error::invalid("bar chart", "nothing to draw"));
-    }
-    let top = series
-        .iter()
-        .flat_map(|(_, v)| v.iter().copied())
-        .filter(|v| v.is_finite())
-        .fold(0.0_f64, f64::max)
-        .max(1e-6)
-        * 1.15;
-    let colours = [
-        RGBColor(70, 110, 190),
-        RGBColor(220, 120, 40),
-        RGBColor(60, 150, 80),
-    ];
-    let n = labels.len();
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (720, 340)).into_drawing_area();
-        root.fill(&WHITE).map_err(plot_error)?;
-        let mut chart = ChartBuilder::on(&root)
-            .margin(12)
-            .x_label_area_size(60)
-            .y_label_area_size(56)
-            .build_cartesian_2d(0.0..n as f64, 0.0..top)
-            .map_err(plot_error)?;
-        let names = labels.to_vec();
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .x_labels(n)
-            .x_label_formatter(&|x| {
-                let i = x.floor() as usize;
-                names.get(i).cloned().unwrap_or_default()
-            })
-            .y_desc(y_label)
-            .draw()
-            .map_err(plot_error)?;
-        let k = series.len() as f64;
-        for (s, (name, values)) in series.iter().enumerate() {
-            let c = colours[s % colours.len()];
-            chart
-                .draw_series(
-                    values
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, v)| v.is_finite())
-                        .map(|(i, &v)| {
-                            let x0 = i as f64 + 0.1 + 0.8 * s as f64 / k;
-                            Rectangle::new([(x0, 0.0), (x0 + 0.8 / k, v)], c.filled())
-                        }),
-                )
-                .map_err(plot_error)?
-                .label(*name)
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], c.filled()));
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
-        root.present().map_err(plot_error)?;
-    }
-    Ok(svg)
+    bar_chart(labels, series, &[], false, y_label)
 }
 
 /// Box plots (min, q1, median, q3, max) per label, as SVG.
@@ -452,30 +388,58 @@ pub fn stacked_bars_svg(
     marks: &[(&str, Vec<f64>)],
     y_label: &str,
 ) -> Result<String> {
+    bar_chart(labels, series, marks, true, y_label)
+}
+
+/// Bars per label, the series side by side or `stacked`, with a horizontal marker per label
+/// for each of `marks`.
+fn bar_chart(
+    labels: &[String],
+    series: &[(&str, Vec<f64>)],
+    marks: &[(&str, Vec<f64>)],
+    stacked: bool,
+    y_label: &str,
+) -> Result<String> {
     if labels.is_empty() || series.is_empty() {
         return Err(Error::invalid("bar chart", "nothing to draw"));
     }
     let n = labels.len();
-    let height = |i: usize| -> f64 {
-        series
-            .iter()
-            .map(|(_, v)| v.get(i).copied().filter(|x| x.is_finite()).unwrap_or(0.0))
-            .sum()
-    };
-    let top = (0..n)
-        .map(height)
+    let value = |v: &[f64], i: usize| v.get(i).copied().filter(|x| x.is_finite());
+    let tallest = (0..n)
+        .map(|i| {
+            let vals = series.iter().filter_map(|(_, v)| value(v, i));
+            if stacked {
+                vals.sum()
+            } else {
+                vals.fold(0.0, f64::max)
+            }
+        })
         .chain(marks.iter().flat_map(|(_, v)| v.iter().copied()))
         .filter(|v| v.is_finite())
         .fold(0.0_f64, f64::max)
-        .max(1e-6)
-        * 1.6; // room above for the legend
-    let colours = [
-        RGBColor(150, 150, 150),
-        RGBColor(70, 110, 190),
-        RGBColor(220, 120, 40),
-        RGBColor(60, 150, 80),
-        RGBColor(170, 80, 160),
-    ];
+        .max(1e-6);
+    // room above for the legend
+    let top = tallest
+        * if stacked || !marks.is_empty() {
+            1.6
+        } else {
+            1.15
+        };
+    let colours = if stacked {
+        vec![
+            RGBColor(150, 150, 150),
+            RGBColor(70, 110, 190),
+            RGBColor(220, 120, 40),
+            RGBColor(60, 150, 80),
+            RGBColor(170, 80, 160),
+        ]
+    } else {
+        vec![
+            RGBColor(70, 110, 190),
+            RGBColor(220, 120, 40),
+            RGBColor(60, 150, 80),
+        ]
+    };
     let mark_colours = [RGBColor(200, 30, 30), BLACK];
     let mut svg = String::new();
     {
@@ -496,22 +460,21 @@ pub fn stacked_bars_svg(
             .y_desc(y_label)
             .draw()
             .map_err(plot_error)?;
+        let k = series.len() as f64;
         let mut base = vec![0.0; n];
         for (s, (name, values)) in series.iter().enumerate() {
             let c = colours[s % colours.len()];
             let bars: Vec<Rectangle<(f64, f64)>> = (0..n)
-                .map(|i| {
-                    let v = values
-                        .get(i)
-                        .copied()
-                        .filter(|x| x.is_finite())
-                        .unwrap_or(0.0);
-                    let r = Rectangle::new(
-                        [(i as f64 + 0.2, base[i]), (i as f64 + 0.8, base[i] + v)],
-                        c.filled(),
-                    );
+                .filter_map(|i| {
+                    let v = value(values, i)?;
+                    let (x0, x1, y0) = if stacked {
+                        (i as f64 + 0.2, i as f64 + 0.8, base[i])
+                    } else {
+                        let x0 = i as f64 + 0.1 + 0.8 * s as f64 / k;
+                        (x0, x0 + 0.8 / k, 0.0)
+                    };
                     base[i] += v;
-                    r
+                    Some(Rectangle::new([(x0, y0), (x1, y0 + v)], c.filled()))
                 })
                 .collect();
             chart
@@ -523,18 +486,13 @@ pub fn stacked_bars_svg(
         for (m, (name, values)) in marks.iter().enumerate() {
             let c = mark_colours[m % mark_colours.len()];
             chart
-                .draw_series(
-                    values
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, v)| v.is_finite())
-                        .map(|(i, &v)| {
-                            PathElement::new(
-                                vec![(i as f64 + 0.1, v), (i as f64 + 0.9, v)],
-                                c.stroke_width(3),
-                            )
-                        }),
-                )
+                .draw_series((0..n).filter_map(|i| {
+                    let v = value(values, i)?;
+                    Some(PathElement::new(
+                        vec![(i as f64 + 0.1, v), (i as f64 + 0.9, v)],
+                        c.stroke_width(3),
+                    ))
+                }))
                 .map_err(plot_error)?
                 .label(*name)
                 .legend(move |(x, y)| {
@@ -543,6 +501,7 @@ pub fn stacked_bars_svg(
         }
         chart
             .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()
