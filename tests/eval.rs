@@ -176,7 +176,17 @@ fn error_budget_predictions_track_the_truth_over_simulated_calibrations() {
         assert!((0.7..1.4).contains(&v), "{key} {v}");
     }
     assert!((0.85..=1.0).contains(&covered), "coverage {covered}");
-    assert!(s["spearman"].as_f64().unwrap() >= 0.6, "{}", s["spearman"]);
+    let rho = s["spearman"].as_f64().unwrap();
+    assert!(rho >= 0.6, "{rho}");
+    // the perfect-predictor reference: ordered quantiles, and the prediction near its range
+    let perfect: Vec<f64> = s["spearman_perfect"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(perfect[1] <= perfect[0] && perfect[0] <= perfect[2] && perfect[2] <= 1.0);
+    assert!(rho >= perfect[1] - 0.15, "{rho} against {perfect:?}");
     // the calibrations vary enough that the true error spans a decade
     let (lo, hi) = (
         s["true_rms_min_mm"].as_f64().unwrap(),

@@ -220,6 +220,24 @@ impl Capture {
         })
     }
 
+    /// The capture restricted to the frames `range` (capture order), e.g. to register the early
+    /// and the late views apart.
+    pub fn frames(&self, range: std::ops::Range<usize>) -> Result<Capture> {
+        if range.start >= range.end || range.end > self.manifest.frames.len() {
+            return Err(Error::invalid(
+                self.dir.display().to_string(),
+                format!(
+                    "frames {range:?} of a capture of {}",
+                    self.manifest.frames.len()
+                ),
+            ));
+        }
+        let mut c = self.clone();
+        c.manifest.frames = self.manifest.frames[range.clone()].to_vec();
+        c.base_from_flange = self.base_from_flange[range].to_vec();
+        Ok(c)
+    }
+
     /// `T_base_cam` of frame `i`; errors when the capture has no hand-eye calibration.
     pub fn base_from_cam(&self, i: usize) -> Result<Pose<Base, Cam>> {
         Ok(self.base_from_flange[i] * self.hand_eye()?)

@@ -96,7 +96,14 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         },
     )?;
     let geometry = (capture.views()?, capture.manifest.uncertainty.clone());
-    let budget = super::register::apply_budget(&mut reg, Some(&geometry), &named, 2.0);
+    let budget = camreg::register::budget::apply(
+        &mut reg,
+        Some(&geometry.0),
+        geometry.1.as_ref(),
+        &named,
+        2.0,
+        &camreg::register::anatomy::AnatomyParams::default(),
+    );
     rows.push(("register", t.elapsed().as_secs_f64()));
     pb.inc(1);
 

@@ -566,7 +566,7 @@ fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
     )?;
     camreg::eval::pages::error_budget_page(&runs, &summary)?.write(&a.out.out, a.out.force)?;
     println!(
-        "{} runs ({} failed, {} rejected by their verdict), {} targets: median true/predicted {:.3} (true/predicted median {:.3}, RMS ratio {:.3}), 95 % bound covers {:.1} %, Spearman {:.3}; true RMS TRE {:.2}–{:.2} mm",
+        "{} runs ({} failed, {} rejected by their verdict), {} targets: median true/predicted {:.3} (true/predicted median {:.3}, RMS ratio {:.3}), 95 % bound covers {:.1} %, Spearman {:.3} (a perfect predictor: {:.3}, 5–95 % {:.3}–{:.3}); true RMS TRE {:.2}–{:.2} mm",
         summary.runs,
         summary.failed,
         summary.flagged,
@@ -576,6 +576,9 @@ fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
         summary.rms_ratio,
         100.0 * summary.coverage95,
         summary.spearman,
+        summary.spearman_perfect[0],
+        summary.spearman_perfect[1],
+        summary.spearman_perfect[2],
         summary.true_rms_min_mm,
         summary.true_rms_max_mm
     );

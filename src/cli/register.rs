@@ -127,39 +127,6 @@ pub fn ct_skin(path: &Path, threshold: f32) -> Result<TriangleMesh> {
     }
 }
 
-/// The error budget of `r` at the named targets (its verdict updated against `max_tre_mm`),
-/// from the capture's geometry and stated uncertainty when known; `None` with a warning when it
-/// cannot be computed (the verdict is then not left `ok`).
-pub fn apply_budget(
-    r: &mut HeadRegistration,
-    geometry: Option<&(Views, Option<CaptureUncertainty>)>,
-    targets: &[(String, camreg::geometry::Point3)],
-    max_tre_mm: f64,
-) -> Option<Budget> {
-    let (views, u) = match geometry {
-        Some((v, u)) => (Some(v), u.as_ref()),
-        None => (None, None),
-    };
-    match budget::of_registration(r, views, u, targets) {
-        Ok(b) => {
-            let (v, w) = budget::verdict_with_budget(&r.verdict, &b, max_tre_mm);
-            r.verdict = v;
-            r.warnings.extend(w);
-            for a in &b.assumed {
-                tracing::info!("error budget assumed: {a}");
-            }
-            Some(b)
-        }
-        Err(e) => {
-            r.warnings.push(format!("no error budget: {e}"));
-            if r.verdict == "ok" {
-                r.verdict = "unverified".into();
-            }
-            None
-        }
-    }
-}
-
 /// The result file's content.
 pub fn result_json(
     r: &HeadRegistration,
@@ -177,6 +144,7 @@ pub fn result_json(
         "coarse_method": r.method.name(),
         "template": r.template,
         "mark": r.mark,
+        "anatomy": r.anatomy,
         "predicted_error": budget.map(|b| json!({
             "total_tre_mm": b.total_tre_mm,
             "bound95_mm": b.bound95_mm,
@@ -232,6 +200,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
     }
     let t = Instant::now();
     let mut cameras = Vec::new();
+    let mut capture = None;
     let mut geometry: Option<(Views, Option<CaptureUncertainty>)> = a
         .uncertainty
         .as_ref()
@@ -251,7 +220,9 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                 }
             }
             if cap.manifest.is_rgbd() {
-                fuse_rgbd(&cap, &FusionParams::default())?
+                let c = fuse_rgbd(&cap, &FusionParams::default())?;
+                capture = Some(cap);
+                c
             } else {
                 // an RGB capture: multi-view stereo with `camreg reconstruct`'s defaults
                 let pb = camreg::progress::spinner("multi-view stereo", g.quiet);
@@ -283,24 +254,33 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
             .collect(),
     };
     let positions: Vec<camreg::geometry::Point3> = named.iter().map(|n| n.1).collect();
-    let mut r = register_head_at(
-        &cloud,
-        &skin,
-        &positions,
-        &PipelineParams {
-            seed: a.seed,
-            coarse: a.coarse,
-            position: a.position,
-            template: a.template,
-            mark: MarkParams {
-                colour,
-                ..Default::default()
-            },
+    let pp = PipelineParams {
+        seed: a.seed,
+        coarse: a.coarse,
+        position: a.position,
+        template: a.template,
+        mark: MarkParams {
+            colour,
             ..Default::default()
         },
-    )?;
+        ..Default::default()
+    };
+    let mut r = register_head_at(&cloud, &skin, &positions, &pp)?;
+    if let Some(cap) = &capture {
+        let t = Instant::now();
+        camreg::register::anatomy::test_capture_halves(&mut r, cap, &skin, &named, &pp);
+        r.timings_s
+            .push(("view_groups".into(), t.elapsed().as_secs_f64()));
+    }
     let t_budget = Instant::now();
-    let budget = apply_budget(&mut r, geometry.as_ref(), &named, a.max_tre_mm);
+    let budget = budget::apply(
+        &mut r,
+        geometry.as_ref().map(|g| &g.0),
+        geometry.as_ref().and_then(|g| g.1.as_ref()),
+        &named,
+        a.max_tre_mm,
+        &pp.anatomy,
+    );
     let budget_s = t_budget.elapsed().as_secs_f64();
     r.timings_s.push(("error_budget".into(), budget_s));
     pb.finish_and_clear();

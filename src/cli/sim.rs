@@ -96,6 +96,15 @@ pub struct SimSceneArgs {
     /// Depth-scale bias of the depth images (relative, e.g. 0.002; recorded as its sd).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     depth_scale_error: f64,
+    /// The patient moves during the capture: from this view on (0-based, capture order) the
+    /// head is displaced by --motion-mm and turned by --motion-deg about its centre.
+    #[arg(long)]
+    moves_at_view: Option<usize>,
+    /// The head's shift (x,y,z, base frame, mm) and turn (rotation vector, degrees) when it moves.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.0, 0.0], allow_negative_numbers = true, requires = "moves_at_view")]
+    motion_mm: Vec<f64>,
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.0, 0.0], allow_negative_numbers = true, requires = "moves_at_view")]
+    motion_deg: Vec<f64>,
 }
 
 impl SimSceneArgs {
@@ -121,7 +130,30 @@ impl SimSceneArgs {
                 anyhow::bail!("{name} must be a non-negative number, got {v}");
             }
         }
+        let three = |name: &str, v: &[f64]| -> Result<[f64; 3]> {
+            match v {
+                [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+                _ => anyhow::bail!("{name} takes three finite numbers x,y,z; got {v:?}"),
+            }
+        };
+        let patient_motion = match self.moves_at_view {
+            Some(k) => {
+                if k == 0 || k >= self.views {
+                    anyhow::bail!(
+                        "--moves-at-view must name a view after the first and before the last (1–{}), got {k}",
+                        self.views.saturating_sub(1)
+                    );
+                }
+                Some(camreg::sim::rgbd::PatientMotion {
+                    from_view: k,
+                    translation_mm: three("--motion-mm", &self.motion_mm)?,
+                    rotation_deg: three("--motion-deg", &self.motion_deg)?,
+                })
+            }
+            None => None,
+        };
         Ok(RgbdParams {
+            patient_motion,
             robot_noise_mm: self.robot_noise_mm,
             robot_noise_deg: self.robot_noise_deg,
             robot_accuracy_mm,

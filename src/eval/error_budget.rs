@@ -68,8 +68,46 @@ pub struct BudgetRun {
     pub true_rms_mm: f64,
     pub verdict: String,
     pub targets: Vec<TargetScore>,
+    /// What a perfect predictor's truth would be: RMS TRE of [`ORACLE_DRAWS`] errors drawn from
+    /// this run's own predicted covariance (the reference for the rank correlation).
+    #[serde(skip)]
+    pub oracle_rms_mm: Vec<f64>,
+    /// The anatomy checks, as judged with the budget's distortion.
+    pub anatomy: Option<crate::register::anatomy::AnatomyCheck>,
     /// A run that failed, with the reason (then it has no targets).
     pub error: Option<String>,
+}
+
+/// How many times each run's error is drawn from its own prediction for
+/// [`BudgetSummary::spearman_perfect`].
+pub const ORACLE_DRAWS: usize = 200;
+
+/// RMS over `targets` (CT) of `draws` rigid errors drawn from the pose covariance `cov` about
+/// `centre`, seeded.
+fn oracle_draws(
+    cov: &nalgebra::Matrix6<f64>,
+    centre: &Point3,
+    targets: &[Point3],
+    draws: usize,
+    seed: u64,
+) -> Vec<f64> {
+    let e = nalgebra::SymmetricEigen::new(*cov);
+    let root = e.eigenvectors
+        * nalgebra::Matrix6::from_diagonal(&e.eigenvalues.map(|v| v.max(0.0).sqrt()));
+    let maps: Vec<_> = targets
+        .iter()
+        .map(|t| crate::register::predict::target_map(t, centre))
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = Normal::new(0.0, 1.0).expect("unit normal");
+    (0..draws)
+        .map(|_| {
+            let z = nalgebra::Vector6::from_fn(|_, _| n.sample(&mut rng));
+            let d = root * z;
+            let s: f64 = maps.iter().map(|a| (a * d).norm_squared()).sum();
+            (s / maps.len().max(1) as f64).sqrt()
+        })
+        .collect()
 }
 
 /// One target of one run: the prediction (RMS, median, 95 % bound) and the true error (mm).
@@ -112,6 +150,11 @@ pub struct BudgetSummary {
     pub coverage95: f64,
     /// Spearman rank correlation of each run's predicted and true RMS TRE.
     pub spearman: f64,
+    /// The same correlation for a perfect predictor: each run's "true" error drawn from its
+    /// own predicted distribution, [`ORACLE_DRAWS`] times; median and 5–95 % range. A run's
+    /// TRE is one draw of a rigid error, so even a right prediction ranks the runs only this
+    /// well; `spearman` is judged against it.
+    pub spearman_perfect: [f64; 3],
     /// Range of the true RMS TRE over the runs (mm).
     pub true_rms_min_mm: f64,
     pub true_rms_max_mm: f64,
@@ -174,6 +217,8 @@ fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> Bu
         true_rms_mm: f64::NAN,
         verdict: String::new(),
         targets: Vec::new(),
+        oracle_rms_mm: Vec::new(),
+        anatomy: None,
         error: None,
     };
     let result = (|| -> Result<()> {
@@ -256,13 +301,27 @@ fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> Bu
             .enumerate()
             .map(|(i, t)| (format!("T{:02}", i + 1), *t))
             .collect();
-        let b = budget::of_registration(
-            &reg,
-            Some(&capture.views()?),
+        crate::register::anatomy::test_capture_halves(
+            &mut reg,
+            &capture,
+            &truth.head_ct,
+            &named,
+            &pp,
+        );
+        let views = capture.views()?;
+        let b = budget::apply(
+            &mut reg,
+            Some(&views),
             capture.manifest.uncertainty.as_ref(),
             &named,
-        )?;
-        (reg.verdict, _) = budget::verdict_with_budget(&reg.verdict, &b, 2.0);
+            2.0,
+            &pp.anatomy,
+        )
+        .ok_or(Error::Numerical {
+            what: "error budget",
+            message: reg.warnings.last().cloned().unwrap_or_default(),
+        })?;
+        r.anatomy = reg.anatomy.clone();
         let base_from_ct = reg.ct_from_base.inverse();
         for (t, (name, ct)) in b.per_target.iter().zip(&named) {
             let e = (base_from_ct * ct - truth.base_from_ct.transform_point(ct)).norm();
@@ -277,6 +336,9 @@ fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> Bu
         let n = r.targets.len().max(1) as f64;
         r.true_rms_mm = (r.targets.iter().map(|t| t.true_mm.powi(2)).sum::<f64>() / n).sqrt();
         r.predicted_rms_mm = b.total_tre_mm;
+        let total: nalgebra::Matrix6<f64> = b.covariance.iter().sum();
+        let cts: Vec<Point3> = named.iter().map(|(_, t)| *t).collect();
+        r.oracle_rms_mm = oracle_draws(&total, &b.centre, &cts, ORACLE_DRAWS, seed ^ 0x0_5eed);
         r.verdict = reg.verdict;
         Ok(())
     })();
@@ -326,6 +388,25 @@ pub fn summarise(runs: &[BudgetRun]) -> Result<BudgetSummary> {
             .sqrt(),
         coverage95: covered as f64 / targets.len() as f64,
         spearman: spearman(&pred, &truth),
+        spearman_perfect: {
+            let mut v: Vec<f64> = (0..ORACLE_DRAWS)
+                .map(|k| {
+                    let o: Vec<f64> = ok
+                        .iter()
+                        .map(|r| r.oracle_rms_mm.get(k).copied().unwrap_or(f64::NAN))
+                        .collect();
+                    spearman(&pred, &o)
+                })
+                .filter(|x| x.is_finite())
+                .collect();
+            v.sort_by(f64::total_cmp);
+            let q = |f: f64| {
+                v.get(((v.len() as f64 - 1.0) * f).round() as usize)
+                    .copied()
+                    .unwrap_or(f64::NAN)
+            };
+            [q(0.5), q(0.05), q(0.95)]
+        },
         true_rms_min_mm: truth.iter().cloned().fold(f64::INFINITY, f64::min),
         true_rms_max_mm: truth.iter().cloned().fold(0.0, f64::max),
     })

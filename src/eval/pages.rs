@@ -779,8 +779,8 @@ pub fn error_budget_page(
          against the truth at every target.",
     );
     rep.verdict(format!(
-        "{} runs ({} failed, {} rejected by their own verdict and left out), {} targets: median true/predicted {:.3} (a right RMS prediction gives 0.67–0.89), true/predicted median {:.3}, RMS of true/predicted {:.3}; the 95 % bound covers {:.1} % (target 90–99 %); Spearman of the runs' RMS {:.3}; true RMS TRE {:.2}–{:.2} mm",
-        s.runs, s.failed, s.flagged, s.targets, s.median_ratio, s.median_ratio_to_median, s.rms_ratio, 100.0 * s.coverage95, s.spearman, s.true_rms_min_mm, s.true_rms_max_mm
+        "{} runs ({} failed, {} rejected by their own verdict and left out), {} targets: median true/predicted {:.3} (a right RMS prediction gives 0.67–0.89), true/predicted median {:.3}, RMS of true/predicted {:.3}; the 95 % bound covers {:.1} % (target 90–99 %); Spearman of the runs' RMS {:.3} (a perfect predictor, its truth drawn from its own prediction: {:.3}, 5–95 % {:.3}–{:.3}); true RMS TRE {:.2}–{:.2} mm",
+        s.runs, s.failed, s.flagged, s.targets, s.median_ratio, s.median_ratio_to_median, s.rms_ratio, 100.0 * s.coverage95, s.spearman, s.spearman_perfect[0], s.spearman_perfect[1], s.spearman_perfect[2], s.true_rms_min_mm, s.true_rms_max_mm
     ));
     let per_target: Vec<(f64, f64)> = runs
         .iter()

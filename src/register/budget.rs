@@ -192,6 +192,10 @@ pub struct Budget {
     pub covariance: [Matrix6<f64>; 5],
     #[serde(skip)]
     pub centre: Point3,
+    /// RMS normal displacement of the pairs (mm) that the stated sources cause and a rigid
+    /// re-fit cannot absorb: how far the reconstruction itself is expected to be bent out of
+    /// shape (views that disagree), which the anatomy checks allow for.
+    pub distortion_mm: f64,
 }
 
 /// The pose covariance of `T_ct_base` by source as a file holds it (in `result.json`'s
@@ -294,6 +298,40 @@ pub fn verdict_with_budget(verdict: &str, b: &Budget, max_tre_mm: f64) -> (Strin
     }
 }
 
+/// The error budget of `r` at the named targets, from the capture's geometry and stated
+/// uncertainty when known: the anatomy judged again allowing for the distortion the sources
+/// explain, then the verdict set against `max_tre_mm`. `None` with a warning when it cannot be
+/// computed (the verdict is then not left `ok`).
+pub fn apply(
+    r: &mut super::pipeline::HeadRegistration,
+    views: Option<&Views>,
+    uncertainty: Option<&CaptureUncertainty>,
+    targets: &[(String, Point3)],
+    max_tre_mm: f64,
+    anatomy: &super::anatomy::AnatomyParams,
+) -> Option<Budget> {
+    match of_registration(r, views, uncertainty, targets) {
+        Ok(b) => {
+            r.judge_anatomy(b.distortion_mm, anatomy);
+            let (v, w) = verdict_with_budget(&r.verdict, &b, max_tre_mm);
+            r.verdict = v;
+            r.warnings.extend(w);
+            for a in &b.assumed {
+                tracing::info!("error budget assumed: {a}");
+            }
+            Some(b)
+        }
+        Err(e) => {
+            r.judge_anatomy(0.0, anatomy);
+            r.warnings.push(format!("no error budget: {e}"));
+            if r.verdict == "ok" {
+                r.verdict = "unverified".into();
+            }
+            None
+        }
+    }
+}
+
 /// The budget of a head registration at the named targets (CT frame), from the capture's views
 /// (when known) and stated uncertainty (defaults for what is missing).
 pub fn of_registration(
@@ -361,6 +399,7 @@ pub fn budget(
     ];
     let mut assumed = sources.assumed.clone();
     let mut with_views = 0;
+    let mut distortion_mm = 0.0;
     match views {
         Some(v) => {
             let n_frames = v.base_from_flange.len();
@@ -384,23 +423,37 @@ pub fn budget(
                     || Acc::new(n_frames),
                     |mut a, j| {
                         let p = base[j].0;
+                        // the base displacement of this point per unit of each source, and its
+                        // normal component (what the rigid re-fit cannot absorb is distortion)
+                        let nr = base[j].1.transpose();
+                        let mut he = SMatrix::<f64, 3, 6>::zeros();
+                        let mut k = SMatrix::<f64, 3, 9>::zeros();
+                        let mut dd = nalgebra::Vector3::zeros();
                         for &(i, w) in &seen[j] {
                             let f = &frames[i];
-                            let wr = w * rows[j];
                             // hand-eye: δp = R_bf (ω × (q_f − t_x) + v)
                             let q_f = f.base_from_flange.inverse_transform_point(&p);
-                            a.hand_eye += wr * f.r_base_flange * point_jacobian(&q_f.coords, &tx);
+                            he += w * f.r_base_flange * point_jacobian(&q_f.coords, &tx);
                             // robot pose i: δp = ω × (p − o_i) + v
                             let o = f.base_from_flange.translation.vector;
-                            a.robot[i] += wr * point_jacobian(&p.coords, &o);
+                            let d = w * point_jacobian(&p.coords, &o);
+                            a.robot[i] += rows[j] * d;
+                            let sr = nr * d;
+                            a.robot_ss[i] += sr.transpose() * sr;
                             // camera: intrinsics and depth scale
                             let pc = f.base_from_cam.inverse_transform_point(&p);
-                            let wrc = wr * f.r_base_cam;
-                            a.intrinsics += wrc * intrinsics_jacobian(&v.intrinsics, &pc);
+                            k += w * f.r_base_cam * intrinsics_jacobian(&v.intrinsics, &pc);
                             if v.depth {
-                                a.depth += wrc * pc.coords;
+                                dd += w * f.r_base_cam * pc.coords;
                             }
                         }
+                        a.hand_eye += rows[j] * he;
+                        a.intrinsics += rows[j] * k;
+                        a.depth += rows[j] * dd;
+                        let (s_he, s_k, s_d) = (nr * he, nr * k, (nr * dd)[0]);
+                        a.hand_eye_ss += s_he.transpose() * s_he;
+                        a.intrinsics_ss += s_k.transpose() * s_k;
+                        a.depth_ss += s_d * s_d;
                         a
                     },
                 )
@@ -413,6 +466,15 @@ pub fn budget(
             parts[3] = g_k * sources.intrinsics * g_k.transpose();
             let g_d = -hinv * acc.depth;
             parts[4] = g_d * g_d.transpose() * sources.depth_scale_sd.powi(2);
+            let depth_left = (acc.depth_ss - (acc.depth.transpose() * hinv * acc.depth)[0]).max(0.0)
+                * sources.depth_scale_sd.powi(2);
+            let left = unabsorbed(&acc.hand_eye_ss, &acc.hand_eye, &hinv, &sources.hand_eye)
+                + (0..n_frames)
+                    .map(|i| unabsorbed(&acc.robot_ss[i], &acc.robot[i], &hinv, &sr))
+                    .sum::<f64>()
+                + unabsorbed(&acc.intrinsics_ss, &acc.intrinsics, &hinv, &sources.intrinsics)
+                + depth_left;
+            distortion_mm = (left / residuals.len() as f64).sqrt();
             if !v.depth {
                 assumed.push(
                     "stereo: the intrinsics' effect taken as a change of each ray at fixed depth"
@@ -468,7 +530,20 @@ pub fn budget(
         pairs: residuals.len(),
         covariance: parts,
         centre: c,
+        distortion_mm,
     })
+}
+
+/// `tr(Σ (SᵀS − Gᵀ H⁻¹ G))`: the expected sum over the pairs of the squared normal
+/// displacement a source of covariance `Σ` causes that the rigid re-fit does not absorb (`S`
+/// the pairs' normal displacements per unit of the source, `ss = SᵀS`, `g = Σ J S`).
+fn unabsorbed<const K: usize>(
+    ss: &SMatrix<f64, K, K>,
+    g: &SMatrix<f64, 6, K>,
+    hinv: &Matrix6<f64>,
+    cov: &SMatrix<f64, K, K>,
+) -> f64 {
+    ((ss - g.transpose() * hinv * g) * cov).trace().max(0.0)
 }
 
 /// A frame's poses, with their rotation matrices computed once.
@@ -497,6 +572,11 @@ struct Acc {
     robot: Vec<Matrix6<f64>>,
     intrinsics: SMatrix<f64, 6, 9>,
     depth: nalgebra::Vector6<f64>,
+    /// `Σ SᵀS` per source, for [`unabsorbed`].
+    hand_eye_ss: Matrix6<f64>,
+    robot_ss: Vec<Matrix6<f64>>,
+    intrinsics_ss: SMatrix<f64, 9, 9>,
+    depth_ss: f64,
 }
 
 impl Acc {
@@ -506,6 +586,10 @@ impl Acc {
             robot: vec![Matrix6::zeros(); frames],
             intrinsics: SMatrix::zeros(),
             depth: nalgebra::Vector6::zeros(),
+            hand_eye_ss: Matrix6::zeros(),
+            robot_ss: vec![Matrix6::zeros(); frames],
+            intrinsics_ss: SMatrix::zeros(),
+            depth_ss: 0.0,
         }
     }
 
@@ -516,6 +600,12 @@ impl Acc {
         }
         self.intrinsics += o.intrinsics;
         self.depth += o.depth;
+        self.hand_eye_ss += o.hand_eye_ss;
+        for (a, b) in self.robot_ss.iter_mut().zip(o.robot_ss) {
+            *a += b;
+        }
+        self.intrinsics_ss += o.intrinsics_ss;
+        self.depth_ss += o.depth_ss;
         self
     }
 }

@@ -1,6 +1,7 @@
 //! The registration engine: ICP of a source cloud against a prepared target (a cloud with
 //! normals or a triangle mesh), returning a [`Registration`] that says how good it is.
 
+pub mod anatomy;
 pub mod budget;
 pub mod coarse;
 pub mod criteria;

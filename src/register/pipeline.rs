@@ -13,6 +13,7 @@ use serde::Serialize;
 use super::coarse::{
     bbox_hypotheses, extent, mean_direction, pca_hypotheses, strip_hypothesis, CoarseMethod,
 };
+use super::anatomy::{self, AnatomyCheck, AnatomyParams, MirroredCt};
 use super::curvature::{curvature_registration, CurvatureCloud, CurvatureParams};
 use super::global::{FeatureMatches, GlobalParams};
 use super::icp::icp_with_partners;
@@ -60,6 +61,8 @@ pub struct PipelineParams {
     /// of the best make the result ambiguous.
     pub ambiguity_deg: f64,
     pub ambiguity_rmse_ratio: f64,
+    /// When the fit says the anatomy is not this CT's (see [`super::anatomy`]).
+    pub anatomy: AnatomyParams,
     pub seed: u64,
 }
 
@@ -91,6 +94,7 @@ impl Default for PipelineParams {
             },
             ambiguity_deg: 5.0,
             ambiguity_rmse_ratio: 1.1,
+            anatomy: AnatomyParams::default(),
             seed: 0,
         }
     }
@@ -134,10 +138,16 @@ pub struct HeadRegistration {
     pub chosen: usize,
     pub ambiguous: bool,
     pub verdict: String,
+    /// The verdict of the fit alone (fine ICP, ambiguity, mark consistency), before the
+    /// anatomy checks and the error budget.
+    #[serde(skip)]
+    pub fit_verdict: String,
     pub warnings: Vec<String>,
     /// The target error the fit predicts at the CT targets (see [`super::predict`]); `None`
     /// with a warning when it cannot be computed.
     pub predicted: Option<PredictedError>,
+    /// Is this the patient of this CT: noise floor, residual structure, mirror test.
+    pub anatomy: Option<AnatomyCheck>,
     /// Surface registration error of the head points (seed `002` eq. 4), mm.
     pub sre_mm: f64,
     /// The fine fit's final point-to-plane pairs (source points moved into CT, the CT normal,
@@ -476,6 +486,9 @@ pub struct PreparedCt {
     /// bounding box unless replaced with [`PreparedCt::with_targets`].
     pub targets_ct: Vec<Point3>,
     target_mesh: MeshTarget,
+    /// The skin reflected about its own mid-sagittal plane, for the mirror test; `None` (with
+    /// the reason) when it could not be prepared.
+    mirrored: std::result::Result<MirroredCt, String>,
     ct_cloud: PointCloud,
     voxel_mm: f64,
     seed: u64,
@@ -495,8 +508,10 @@ impl PreparedCt {
             &ct_skin.sample_surface(samples, p.seed)?,
             p.global.voxel_mm,
         )?)?;
+        let mirrored = MirroredCt::new(ct_skin, &target_mesh).map_err(|e| e.to_string());
         Ok(PreparedCt {
             targets_ct: crate::mesh::interior_points(ct_skin, 13),
+            mirrored,
             target_mesh,
             ct_cloud,
             voxel_mm: p.global.voxel_mm,
@@ -748,7 +763,26 @@ pub fn register_prepared(
     };
     let sre_mm = crate::metrics::sre_of(&residuals, fine.max_correspondence_mm)?;
     timings.push(("report".to_string(), t.elapsed().as_secs_f64()));
-    Ok(HeadRegistration {
+    let t = Instant::now();
+    if let Err(e) = &ct.mirrored {
+        warnings.push(format!("no mirror test: {e}"));
+    }
+    let anatomy = match anatomy::check(
+        &residuals,
+        &head.fine.points,
+        &fine,
+        &p.fine,
+        ct.mirrored.as_ref().ok(),
+        &p.anatomy,
+    ) {
+        Ok(a) => Some(a),
+        Err(e) => {
+            warnings.push(format!("no anatomy check: {e}"));
+            None
+        }
+    };
+    timings.push(("anatomy".to_string(), t.elapsed().as_secs_f64()));
+    let mut r = HeadRegistration {
         sre_mm,
         residuals,
         ct_from_base: fine.target_from_source,
@@ -759,15 +793,49 @@ pub fn register_prepared(
         fine,
         chosen,
         ambiguous,
+        fit_verdict: verdict.clone(),
         verdict,
         warnings,
         predicted,
+        anatomy,
         points_in: cloud.len(),
         points_head: head.fine.len(),
         table_removed: head.table_removed,
         candidates,
         timings_s: timings,
-    })
+    };
+    r.combine_verdicts(&[]);
+    Ok(r)
+}
+
+impl HeadRegistration {
+    /// Judges the anatomy again allowing for the reconstruction's expected distortion (from
+    /// the error budget, see [`super::anatomy::AnatomyCheck::judge`]) and updates the verdict.
+    pub fn judge_anatomy(&mut self, distortion_mm: f64, p: &AnatomyParams) {
+        let old = self.anatomy.as_ref().map(|a| a.findings.clone()).unwrap_or_default();
+        if let Some(a) = &mut self.anatomy {
+            a.judge(distortion_mm, p);
+        }
+        self.combine_verdicts(&old);
+    }
+
+    /// The verdict from the fit's and the anatomy's: a wrong anatomy outranks every finding but
+    /// a fit that did not converge; without an anatomy check an `ok` becomes `unverified`. The
+    /// anatomy's findings replace `old` among the warnings.
+    fn combine_verdicts(&mut self, old: &[String]) {
+        self.warnings.retain(|w| !old.contains(w));
+        self.verdict = match &self.anatomy {
+            Some(a) => {
+                self.warnings.extend(a.findings.iter().cloned());
+                match &a.verdict {
+                    Some(v) if self.fit_verdict != "not converged" => v.clone(),
+                    _ => self.fit_verdict.clone(),
+                }
+            }
+            None if self.fit_verdict == "ok" => "unverified".into(),
+            None => self.fit_verdict.clone(),
+        };
+    }
 }
 
 /// Keeps normals a cloud has (averaged by downsampling); estimates them otherwise.

@@ -62,6 +62,8 @@ pub struct RgbdParams {
     pub ct_tilt_deg: [f64; 3],
     /// Write depth images (an RGB-D capture); without, an RGB-only capture.
     pub depth: bool,
+    /// The patient moves during the capture: from this view on, the head is displaced.
+    pub patient_motion: Option<PatientMotion>,
     /// The scene: patient position, mark, table, head frame.
     pub scene: SceneParams,
     pub seed: u64,
@@ -90,10 +92,21 @@ impl Default for RgbdParams {
             ct_spacing_mm: [1.0, 1.0, 1.5],
             ct_tilt_deg: [1.5, -1.0, 2.0],
             depth: true,
+            patient_motion: None,
             scene: SceneParams::default(),
             seed: 1,
         }
     }
+}
+
+/// A patient who moves in the middle of a capture: from view `from_view` on (capture order)
+/// the head (with its mark) is turned by `rotation_deg` (rotation vector, base axes) about its
+/// centre and shifted by `translation_mm`; the truth stays the pose before.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PatientMotion {
+    pub from_view: usize,
+    pub translation_mm: [f64; 3],
+    pub rotation_deg: [f64; 3],
 }
 
 /// Ground truth of a simulated capture.
@@ -270,6 +283,28 @@ pub fn simulate_rgbd_with(
     let bvh = Bvh::new(&scene.mesh)?;
     let base_from_ct = scene.base_from_ct;
     let c = scene.head_centre;
+    let moved = match &p.patient_motion {
+        Some(m) => {
+            let [tx, ty, tz] = m.translation_mm;
+            let r = Vector3::from(m.rotation_deg).map(f64::to_radians);
+            if !(tx.hypot(ty).hypot(tz) <= 200.0 && r.norm() <= 1.0) {
+                return Err(Error::param(
+                    "patient_motion",
+                    format!("{:?} mm, {:?}°", m.translation_mm, m.rotation_deg),
+                    "must be within 200 mm and about 57°",
+                ));
+            }
+            let about = Iso3::translation(c.x, c.y, c.z);
+            let motion = Iso3::translation(tx, ty, tz)
+                * about
+                * Iso3::new(Vector3::zeros(), r)
+                * about.inverse();
+            let s = scene.with_head_moved(&motion);
+            let b = Bvh::new(&s.mesh)?;
+            Some((m.from_view, s, b))
+        }
+        None => None,
+    };
 
     let intr = default_intrinsics(p.width, p.height);
     let flange_from_cam = true_flange_from_cam();
@@ -358,6 +393,10 @@ pub fn simulate_rgbd_with(
     manifest.intrinsics = believed_intr;
     manifest.uncertainty = Some(simulated_uncertainty(p, &intr));
     for (k, base_from_cam) in views.iter().enumerate() {
+        let (scene, bvh) = match &moved {
+            Some((from, s, b)) if k >= *from => (s, b),
+            _ => (&scene, &bvh),
+        };
         let mut rng =
             ChaCha8Rng::seed_from_u64(p.seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
         let (w, h) = (p.width as usize, p.height as usize);
@@ -522,6 +561,11 @@ impl RgbdTruth {
             },
             "ct_spacing_mm": p.ct_spacing_mm,
             "ct_tilt_deg": p.ct_tilt_deg,
+            "patient_motion": p.patient_motion.map(|m| serde_json::json!({
+                "from_view": m.from_view,
+                "translation_mm": m.translation_mm,
+                "rotation_deg": m.rotation_deg,
+            })),
             "scene": p.scene,
             "seed": p.seed,
             "units": "mm",

@@ -315,6 +315,24 @@ impl Scene {
     }
 
     /// Albedo (linear 0..1) of a point of face `face` (base frame).
+    /// The scene with the head (its skin faces, the first of the mesh, and its mark) moved by
+    /// `motion` (base frame); table and frame stay.
+    pub fn with_head_moved(&self, motion: &crate::geometry::Iso3) -> Scene {
+        let mut mesh = self.mesh.clone();
+        for v in mesh.vertices.iter_mut().take(self.head_ct.vertices.len()) {
+            *v = motion * *v;
+        }
+        Scene {
+            mesh,
+            materials: self.materials.clone(),
+            base_from_ct: Pose::from_iso(motion * self.base_from_ct.iso()),
+            head_ct: self.head_ct.clone(),
+            mark: self.mark.clone(),
+            targets_ct: self.targets_ct.clone(),
+            head_centre: motion * self.head_centre,
+        }
+    }
+
     pub fn albedo(&self, face: usize, p: &Point3) -> [f64; 3] {
         match self.materials[face] {
             Material::Skin => {
