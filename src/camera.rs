@@ -41,6 +41,34 @@ impl Intrinsics {
                 "focal lengths must be positive and all intrinsics finite",
             ));
         }
+        crate::limits::check_image(what, self.width, self.height)?;
+        let (w, h) = (self.width as f64, self.height as f64);
+        let side = w.max(h);
+        // generous bounds that only an absurd or corrupted calibration leaves
+        for (name, v, lo, hi) in [
+            ("fx", self.fx, 0.01 * side, 100.0 * side),
+            ("fy", self.fy, 0.01 * side, 100.0 * side),
+            ("cx", self.cx, -w, 2.0 * w),
+            ("cy", self.cy, -h, 2.0 * h),
+        ] {
+            if !(lo..=hi).contains(&v) {
+                return Err(Error::invalid(
+                    what,
+                    format!(
+                        "{name} = {v} px is implausible for a {}×{} image (expected {lo}–{hi})",
+                        self.width, self.height
+                    ),
+                ));
+            }
+        }
+        for (name, v) in ["k1", "k2", "p1", "p2", "k3"].iter().zip(self.distortion) {
+            if v.abs() > 1e4 {
+                return Err(Error::invalid(
+                    what,
+                    format!("distortion {name} = {v} is implausible (|{name}| ≤ 10⁴)"),
+                ));
+            }
+        }
         Ok(())
     }
 

@@ -29,6 +29,7 @@ pub mod eval;
 pub mod geometry;
 pub mod igtl;
 pub mod io;
+pub mod limits;
 pub mod mesh;
 pub mod metrics;
 pub mod position;

@@ -90,7 +90,11 @@ fn mirrored(m: &TriangleMesh) -> TriangleMesh {
 /// as a different patient's differs.
 fn other_head(m: &TriangleMesh, scale: [f64; 3], bump_mm: f64) -> TriangleMesh {
     let n = m.vertices.len() as f64;
-    let c = m.vertices.iter().fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords) / n;
+    let c = m
+        .vertices
+        .iter()
+        .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
+        / n;
     TriangleMesh {
         vertices: m
             .vertices
@@ -156,7 +160,14 @@ fn a_patient_who_moved_during_the_capture_is_named() {
     let d = dir.path().join("sim");
     simulate(
         &d,
-        &["--moves-at-view", "12", "--motion-mm", "1.5,-1,0", "--motion-deg", "0,0,1"],
+        &[
+            "--moves-at-view",
+            "12",
+            "--motion-mm",
+            "1.5,-1,0",
+            "--motion-deg",
+            "0,0,1",
+        ],
     );
     let (code, r) = register(&d, &d.join("ct_skin.ply"), "moved");
     let m = &r["anatomy"]["moved"];

@@ -95,6 +95,77 @@ fn position_puts_the_tool_on_the_planned_path() {
     expect_error(&args, &out2, "coincide");
 }
 
+/// The safety gate (issue 16): no verdict, a fine stage that did not converge or a failed
+/// anatomy check is refused by `position` and `igtl send` unless forced, and forcing is
+/// recorded.
+#[test]
+fn acting_on_an_unverified_registration_needs_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (reg, tool, plan) = (d.join("reg.json"), d.join("tool.json"), d.join("plan.json"));
+    let eye = serde_json::json!([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]);
+    write(&tool, serde_json::json!({ "T_flange_tool": eye }));
+    write(
+        &plan,
+        serde_json::json!({"entry_ct": [0.0, 0.0, 50.0], "target_ct": [0.0, 0.0, 0.0], "standoff_mm": 10.0}),
+    );
+    for (k, (bad, says)) in [
+        (serde_json::json!({ "T_base_ct": eye }), "no \"verdict\""),
+        (
+            serde_json::json!({"T_base_ct": eye, "verdict": "ok", "fine": {"converged": false, "verdict": "not_converged"}}),
+            "did not converge",
+        ),
+        (
+            serde_json::json!({"T_base_ct": eye, "verdict": "ok", "anatomy": {"verdict": "mirrored"}}),
+            "mirrored",
+        ),
+        (
+            serde_json::json!({"T_base_ct": eye, "verdict": "exceeds_tolerance"}),
+            "exceeds_tolerance",
+        ),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        write(&reg, bad);
+        let out = d.join(format!("goal{k}.json"));
+        let args = [
+            "position",
+            "--registration",
+            s(&reg),
+            "--tool",
+            s(&tool),
+            "--plan",
+            s(&plan),
+            "--out",
+            s(&out),
+        ];
+        expect_error(&args, &out, says);
+        expect_error(&args, &out, "--force-unverified");
+        let mut forced = args.to_vec();
+        forced.push("--force-unverified");
+        let o = camreg(&forced);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        assert!(stderr(&o).contains("--force-unverified"), "{}", stderr(&o));
+        assert_eq!(read_json(&out)["forced_unverified"], true);
+        // igtl send of the same file refuses before connecting (nothing listens on the port)
+        let o = camreg(&[
+            "igtl",
+            "send",
+            "--port",
+            "9",
+            "--device",
+            "Registration",
+            "--transform",
+            s(&reg),
+            "--key",
+            "T_base_ct",
+        ]);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(stderr(&o).contains("refusing to send"), "{}", stderr(&o));
+    }
+}
+
 #[test]
 fn placement_errors_of_measured_poses() {
     let dir = tempfile::tempdir().unwrap();

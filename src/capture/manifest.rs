@@ -290,6 +290,16 @@ fn read_checked(
     if manifest.frames.is_empty() {
         return Err(Error::format(path, "no frames"));
     }
+    if manifest.frames.len() > crate::limits::MAX_FRAMES {
+        return Err(Error::format(
+            path,
+            format!(
+                "{} frames, more than the {} one capture may hold",
+                manifest.frames.len(),
+                crate::limits::MAX_FRAMES
+            ),
+        ));
+    }
     if let Some(u) = &manifest.uncertainty {
         u.validate(&path.display().to_string())?;
     }

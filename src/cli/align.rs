@@ -231,17 +231,21 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
         init,
         params: &params,
     };
-    json::write_json(&a.out, &report, a.force)?;
-    if let Some(p) = &a.aligned_out {
-        io::write_cloud(
-            p,
-            &source.transformed(&reg.target_from_source),
-            io::WriteOptions {
-                ascii: false,
-                force: a.force,
-            },
-        )?;
-    }
+    // the result and the aligned cloud: both or neither
+    io::all_or_nothing(|| {
+        json::write_json(&a.out, &report, a.force)?;
+        if let Some(p) = &a.aligned_out {
+            io::write_cloud(
+                p,
+                &source.transformed(&reg.target_from_source),
+                io::WriteOptions {
+                    ascii: false,
+                    force: a.force,
+                },
+            )?;
+        }
+        Ok(())
+    })?;
     let moved = reg.target_from_source * init.inverse();
     println!("registration  {}", a.out.display());
     println!("  verdict     {}", reg.verdict);

@@ -328,6 +328,13 @@ pub fn run(cmd: CloudCommand, _g: &Global) -> Result<i32> {
                 }
                 _ => anyhow::bail!("give --box x0,y0,z0,x1,y1,z1 or --sphere cx,cy,cz,r"),
             };
+            if keep.is_empty() {
+                anyhow::bail!(
+                    "the crop holds none of the {} points of {}: nothing written (is the region in the cloud's frame and unit?)",
+                    c.len(),
+                    input.input.display()
+                );
+            }
             save(&c.select(&keep), &output, "crop")?;
         }
         CloudCommand::Convert { input, output } => {

@@ -48,6 +48,9 @@ pub struct SendArgs {
     v2_header: bool,
     #[arg(long, default_value_t = 5.0)]
     timeout_s: f64,
+    /// Send a registration result that is not a consistent `ok` (logged).
+    #[arg(long)]
+    force_unverified: bool,
 }
 
 #[derive(Debug, Args)]
@@ -79,12 +82,22 @@ pub fn run(c: IgtlCommand) -> Result<i32> {
     }
 }
 
-/// The matrix to send: "matrix", the given key, or the only / first `T_*` key.
-fn read_matrix(path: &std::path::Path, key: Option<&str>) -> Result<[[f64; 4]; 4]> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+/// The matrix to send: "matrix", the given key, or the only / first `T_*` key. A camreg
+/// registration result passes the safety gate first ([`camreg::register::gate`]).
+fn read_matrix(
+    path: &std::path::Path,
+    key: Option<&str>,
+    force_unverified: bool,
+) -> Result<[[f64; 4]; 4]> {
+    let v = camreg::io::json::read_value(path)?;
+    if camreg::register::gate::is_registration(&v) {
+        camreg::register::gate::require(
+            &v,
+            &path.display().to_string(),
+            "send this registration",
+            force_unverified,
+        )?;
+    }
     let key = match key {
         Some(k) => k.to_string(),
         None if v.get("matrix").is_some() => "matrix".to_string(),
@@ -132,7 +145,7 @@ fn send(a: SendArgs) -> Result<i32> {
     if let Some(p) = &a.transform {
         bodies.push((
             a.device.clone(),
-            Body::transform(&read_matrix(p, a.key.as_deref())?),
+            Body::transform(&read_matrix(p, a.key.as_deref(), a.force_unverified)?),
         ));
     }
     if let Some(s) = &a.string {

@@ -37,9 +37,10 @@ pub struct PositionArgs {
     /// Reach box of the flange origin in the base frame: xmin,ymin,zmin,xmax,ymax,zmax (mm).
     #[arg(long)]
     reach_box: Option<String>,
-    /// Position even when the registration's verdict is not ok.
-    #[arg(long)]
-    allow_unverified: bool,
+    /// Position even on a registration that is not a consistent `ok` (missing verdict, fine
+    /// stage not converged, anatomy check failed): logged, and recorded in the goal file.
+    #[arg(long, alias = "allow-unverified")]
+    force_unverified: bool,
     /// Also send the goal (and the registration) to 3D Slicer over OpenIGTLink: host:port.
     #[arg(long)]
     igtl: Option<String>,
@@ -92,14 +93,12 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         .get("verdict")
         .and_then(|v| v.as_str())
         .map(str::to_string);
-    if let Some(v) = &verdict {
-        if !v.starts_with("ok") && !a.allow_unverified {
-            bail!(
-                "{}: the registration's verdict is \"{v}\"; refusing to position the robot on it (--allow-unverified overrides)",
-                a.registration.display()
-            );
-        }
-    }
+    let forced = camreg::register::gate::require(
+        &reg,
+        &a.registration.display().to_string(),
+        "position the robot",
+        a.force_unverified,
+    )?;
     let base_from_ct: Pose<Base, Ct> =
         Pose::from_iso(read_transform(&a.registration, "T_base_ct")?);
     let flange_from_tool: Pose<Flange, Tool> =
@@ -185,6 +184,7 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         "reach_box_mm": reach,
         "registration": a.registration,
         "registration_verdict": verdict,
+        "forced_unverified": forced,
     });
     write_json(&a.out, &out, a.force)?;
     let t = g.base_from_flange.iso().translation.vector;

@@ -285,44 +285,51 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
     r.timings_s.push(("error_budget".into(), budget_s));
     pb.finish_and_clear();
     let sre_mm = r.sre_mm;
-    let mut extra = json!({"reconstruct_s": reconstruct_s, "ct": a.ct.display().to_string()});
-    if let Some(ts) = &targets {
-        let base_from_ct = r.ct_from_base.inverse();
-        let mapped: Vec<io::points::NamedPoint> = ts
-            .iter()
-            .map(|p| io::points::NamedPoint {
-                name: p.name.clone(),
-                position: base_from_ct * p.position,
-            })
-            .collect();
-        io::points::write_csv(&targets_out, &mapped, a.force)?;
-        extra["targets_base"] = json!(targets_out.display().to_string());
-    }
-    io::json::write_json(
-        &a.out,
-        &result_json(&r, budget.as_ref(), sre_mm, extra),
-        a.force,
-    )?;
+    // result, mapped targets and report: all of them or none
+    let report = io::all_or_nothing(|| {
+        let mut extra = json!({"reconstruct_s": reconstruct_s, "ct": a.ct.display().to_string()});
+        if let Some(ts) = &targets {
+            let base_from_ct = r.ct_from_base.inverse();
+            let mapped: Vec<io::points::NamedPoint> = ts
+                .iter()
+                .map(|p| io::points::NamedPoint {
+                    name: p.name.clone(),
+                    position: base_from_ct * p.position,
+                })
+                .collect();
+            io::points::write_csv(&targets_out, &mapped, a.force)?;
+            extra["targets_base"] = json!(targets_out.display().to_string());
+        }
+        io::json::write_json(
+            &a.out,
+            &result_json(&r, budget.as_ref(), sre_mm, extra),
+            a.force,
+        )?;
+        if let Some(dir) = &a.report {
+            let targets_ct: Vec<camreg::geometry::Point3> =
+                targets.iter().flatten().map(|p| p.position).collect();
+            let cx = camreg::eval::pages::Context {
+                truth: truth.map(|t| (targets_ct.as_slice(), t)),
+                cameras,
+                budget: budget.as_ref(),
+                notes: vec![format!(
+                    "cloud {}, CT {}",
+                    a.cloud
+                        .as_ref()
+                        .or(a.capture.as_ref())
+                        .map(|p| p.display().to_string())
+                        .unwrap_or_default(),
+                    a.ct.display()
+                )],
+            };
+            let page = camreg::eval::pages::registration_page(&cloud, &skin, &r, &cx)?;
+            return Ok(Some(page.write(dir, a.force)?));
+        }
+        Ok(None)
+    })?;
     println!("registration  {}", a.out.display());
-    if let Some(dir) = &a.report {
-        let targets_ct: Vec<camreg::geometry::Point3> =
-            targets.iter().flatten().map(|p| p.position).collect();
-        let cx = camreg::eval::pages::Context {
-            truth: truth.map(|t| (targets_ct.as_slice(), t)),
-            cameras,
-            budget: budget.as_ref(),
-            notes: vec![format!(
-                "cloud {}, CT {}",
-                a.cloud
-                    .as_ref()
-                    .or(a.capture.as_ref())
-                    .map(|p| p.display().to_string())
-                    .unwrap_or_default(),
-                a.ct.display()
-            )],
-        };
-        let page = camreg::eval::pages::registration_page(&cloud, &skin, &r, &cx)?;
-        println!("report        {}", page.write(dir, a.force)?.display());
+    if let Some(p) = report {
+        println!("report        {}", p.display());
     }
     println!(
         "  verdict     {}{}",

@@ -92,6 +92,16 @@ impl KdTree {
         found.into_iter().map(|n| n.item as usize)
     }
 
+    /// How many points lie within `radius`, counted up to `cap` (the search stops there).
+    pub fn count_within(&self, p: &Point3, radius: f64, cap: usize) -> usize {
+        let Some(cap) = NonZeroUsize::new(cap) else {
+            return 0;
+        };
+        self.tree
+            .nearest_n_within::<SquaredEuclidean>(&[p.x, p.y, p.z], radius * radius, cap, false)
+            .len()
+    }
+
     /// All points within `radius`, in no particular order.
     pub fn within(&self, p: &Point3, radius: f64) -> Vec<(usize, f64)> {
         self.tree

@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use super::{KdTree, PointCloud};
 use crate::geometry::{Point3, Vector3};
-use crate::{Error, Result};
+use crate::Result;
 
 /// How to choose the sign of each normal.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -25,9 +25,7 @@ pub fn estimate_normals(
     k: usize,
     orientation: Orientation,
 ) -> Result<Vec<Vector3>> {
-    if k < 3 {
-        return Err(Error::param("k", k, "normals need at least 3 neighbours"));
-    }
+    crate::limits::check_count("k", k, 3, crate::limits::MAX_NEIGHBOURS)?;
     cloud.require_points("cloud", 3)?;
     let tree = KdTree::new(&cloud.points)?;
     let centroid = Point3::from(

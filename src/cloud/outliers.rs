@@ -19,12 +19,20 @@ pub fn radius_inliers(
             "must be a positive length",
         ));
     }
+    crate::limits::check_count(
+        "min_neighbors",
+        min_neighbors,
+        0,
+        crate::limits::MAX_NEIGHBOURS,
+    )?;
     cloud.require_points("cloud", 1)?;
     let tree = KdTree::new(&cloud.points)?;
+    // counted up to what decides (the point itself and `min_neighbors` more), so a radius
+    // that holds the whole cloud costs no more than a small one
     let keep: Vec<bool> = cloud
         .points
         .par_iter()
-        .map(|p| tree.within(p, radius_mm).len() > min_neighbors)
+        .map(|p| tree.count_within(p, radius_mm, min_neighbors + 1) > min_neighbors)
         .collect();
     Ok(indices(&keep))
 }
@@ -32,9 +40,7 @@ pub fn radius_inliers(
 /// Indices of points whose mean distance to their `k` nearest neighbours is at most
 /// `mean + std_ratio · sd` over the cloud (PCL's StatisticalOutlierRemoval).
 pub fn statistical_inliers(cloud: &PointCloud, k: usize, std_ratio: f64) -> Result<Vec<usize>> {
-    if k == 0 {
-        return Err(Error::param("k", k, "needs at least one neighbour"));
-    }
+    crate::limits::check_count("k", k, 1, crate::limits::MAX_NEIGHBOURS)?;
     if !std_ratio.is_finite() {
         return Err(Error::param("std_ratio", std_ratio, "must be finite"));
     }

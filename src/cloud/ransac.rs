@@ -149,13 +149,12 @@ pub fn ransac<M: Model>(points: &[Point3], params: &RansacParams) -> Result<Rans
             "must be a positive length",
         ));
     }
-    if params.iterations == 0 {
-        return Err(Error::param(
-            "iterations",
-            0,
-            "needs at least one hypothesis",
-        ));
-    }
+    crate::limits::check_count(
+        "iterations",
+        params.iterations,
+        1,
+        crate::limits::MAX_RANSAC_ITERATIONS,
+    )?;
     check_points(points, "cloud", M::SAMPLE)?;
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     let samples: Vec<Vec<usize>> = (0..params.iterations)

@@ -305,19 +305,24 @@ fn stack(slices: &mut [Slice], dir: &Path) -> Result<Volume> {
         .iter()
         .map(|s| s.position.coords.dot(&normal))
         .collect();
-    let step = if slices.len() > 1 {
-        (along[along.len() - 1] - along[0]) / (slices.len() - 1) as f64
-    } else {
-        1.0
-    };
+    if slices.len() < 2 {
+        return Err(Error::format(
+            &first.path,
+            "a series of one slice: a CT volume needs at least two (the slice spacing is unknown)",
+        ));
+    }
+    let step = (along[along.len() - 1] - along[0]) / (slices.len() - 1) as f64;
+    // a repeated slice first: it also skews the average step the gaps are judged by
     for (k, w) in along.windows(2).enumerate() {
-        let gap = w[1] - w[0];
-        if gap < 1e-3 {
+        if w[1] - w[0] < 1e-3 {
             return Err(Error::format(
                 &slices[k + 1].path,
                 format!("same slice position as {}", slices[k].path.display()),
             ));
         }
+    }
+    for (k, w) in along.windows(2).enumerate() {
+        let gap = w[1] - w[0];
         if (gap - step).abs() > 0.01 * step.abs().max(1e-3) + 1e-3 {
             return Err(Error::format(
                 &slices[k + 1].path,

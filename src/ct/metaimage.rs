@@ -123,8 +123,17 @@ pub fn read(path: &Path) -> Result<Volume> {
         "MET_DOUBLE" => 8,
         other => return Err(fe(format!("ElementType {other} is not supported"))),
     };
-    let n = dims[0] * dims[1] * dims[2];
+    let n = dims
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .ok_or_else(|| fe(format!("DimSize {dims:?} overflows")))?;
+    crate::limits::check_memory(&path.display().to_string(), n as u64, (size + 4) as u64)?;
     let dir = path.parent().unwrap_or(Path::new("."));
+    // data files are read only as far as the header's voxels reach (a stream that never ends,
+    // or a file far longer, is not followed)
+    let need = n * size;
+    let read_part =
+        |p: &Path, have: usize| crate::io::read_bounded(p, need.saturating_sub(have) as u64);
     let raw: Vec<u8> = if data_file == "LOCAL" {
         bytes[pos..].to_vec()
     } else if data_file.starts_with("LIST") {
@@ -132,7 +141,7 @@ pub fn read(path: &Path) -> Result<Volume> {
         let mut all = Vec::new();
         for f in text.split_whitespace() {
             let p = dir.join(f);
-            all.extend(std::fs::read(&p).map_err(|e| Error::io(&p, e))?);
+            all.extend(read_part(&p, all.len())?);
         }
         all
     } else if data_file.contains('%') {
@@ -154,13 +163,13 @@ pub fn read(path: &Path) -> Result<Volume> {
         let mut i = first;
         while (step > 0 && i <= last) || (step < 0 && i >= last) {
             let p = dir.join(parts[0].replacen("%d", &i.to_string(), 1));
-            all.extend(std::fs::read(&p).map_err(|e| Error::io(&p, e))?);
+            all.extend(read_part(&p, all.len())?);
             i += step;
         }
         all
     } else {
         let p = dir.join(&data_file);
-        std::fs::read(&p).map_err(|e| Error::io(&p, e))?
+        read_part(&p, 0)?
     };
     if raw.len() < n * size {
         return Err(fe(format!(

@@ -40,6 +40,15 @@ impl Volume {
         data: Vec<f32>,
         what: &str,
     ) -> Result<Volume> {
+        if m.iter()
+            .chain(origin_lps.coords.iter())
+            .any(|v| !v.is_finite())
+        {
+            return Err(Error::invalid(
+                what,
+                format!("the index-to-patient affine has NaN or infinite entries ({m:?}, origin {origin_lps})"),
+            ));
+        }
         let spacing_mm = [m.column(0).norm(), m.column(1).norm(), m.column(2).norm()];
         if spacing_mm.iter().any(|s| s.is_nan() || *s <= 0.0) {
             return Err(Error::invalid(
@@ -59,6 +68,32 @@ impl Volume {
             direction,
             data,
         })
+    }
+
+    /// Replaces NaN and infinite voxels with the smallest finite value (background), says how
+    /// many in a warning and returns the count; errors when no voxel is finite.
+    pub fn mask_non_finite(&mut self, what: &str) -> Result<usize> {
+        let bad = self.data.iter().filter(|v| !v.is_finite()).count();
+        if bad == 0 {
+            return Ok(0);
+        }
+        let Some(lo) = self
+            .data
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .reduce(f32::min)
+        else {
+            return Err(Error::invalid(what, "every voxel is NaN or infinite"));
+        };
+        for v in self.data.iter_mut().filter(|v| !v.is_finite()) {
+            *v = lo;
+        }
+        tracing::warn!(
+            "{what}: {bad} of {} voxels are NaN or infinite; masked to the smallest finite value ({lo})",
+            self.data.len()
+        );
+        Ok(bad)
     }
 
     /// Checks sizes, spacing and direction; `what` names the volume in errors.
@@ -187,6 +222,8 @@ pub fn read_volume(path: &Path) -> Result<Volume> {
             message: "expected .mha, .mhd, .nii, .nii.gz, .nrrd, .nhdr, or a DICOM series (folder or file)".into(),
         });
     };
+    let mut v = v;
     v.validate(&path.display().to_string())?;
+    v.mask_non_finite(&path.display().to_string())?;
     Ok(v)
 }

@@ -12,12 +12,79 @@ use super::Volume;
 use crate::geometry::Point3;
 use crate::{Error, Result};
 
+/// Fills `buf` from `r` as far as it goes; the bytes read.
+fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..])? {
+            0 => break,
+            k => got += k,
+        }
+    }
+    Ok(got)
+}
+
+/// The bytes a NIfTI-1 file reaches by its header (`vox_offset` + voxels), bounded by
+/// [`crate::limits::MEMORY_BYTES`]: how far a compressed stream is inflated.
+fn declared_size(head: &[u8]) -> std::result::Result<u64, String> {
+    if head.len() < 348 {
+        return Err(format!(
+            "{} bytes: shorter than the NIfTI-1 header",
+            head.len()
+        ));
+    }
+    let le = i32::from_le_bytes([head[0], head[1], head[2], head[3]]) == 348;
+    let i16_at = |o: usize| {
+        let b = [head[o], head[o + 1]];
+        if le {
+            i16::from_le_bytes(b)
+        } else {
+            i16::from_be_bytes(b)
+        }
+    };
+    let f32_at = |o: usize| {
+        let b = [head[o], head[o + 1], head[o + 2], head[o + 3]];
+        if le {
+            f32::from_le_bytes(b)
+        } else {
+            f32::from_be_bytes(b)
+        }
+    };
+    let n: u64 = [42, 44, 46]
+        .iter()
+        .map(|&o| i16_at(o).max(0) as u64)
+        .product();
+    let bits = i16_at(72).max(0) as u64;
+    let offset = f32_at(108);
+    let offset = if offset.is_finite() && offset > 0.0 {
+        offset as u64
+    } else {
+        352
+    };
+    let want = offset.saturating_add(n.saturating_mul(bits.div_ceil(8).max(1)));
+    if want > crate::limits::MEMORY_BYTES {
+        return Err(format!(
+            "the header declares {:.1} GiB of voxels, over the {} GiB a run may use",
+            want as f64 / (1u64 << 30) as f64,
+            crate::limits::MEMORY_BYTES >> 30
+        ));
+    }
+    Ok(want)
+}
+
 /// Reads a NIfTI-1 volume (single file, gzip or not).
 pub fn read(path: &Path) -> Result<Volume> {
     let raw = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    // a gzip stream is inflated only as far as the header says the file reaches
     let bytes = if raw.starts_with(&[0x1f, 0x8b]) {
-        let mut out = Vec::new();
-        flate2::read::GzDecoder::new(&raw[..])
+        let mut dec = flate2::read::GzDecoder::new(&raw[..]);
+        let mut head = vec![0u8; 352];
+        let got = read_up_to(&mut dec, &mut head)
+            .map_err(|e| Error::format(path, format!("gzip: {e}")))?;
+        head.truncate(got);
+        let want = declared_size(&head).map_err(|m| Error::format(path, m))?;
+        let mut out = head;
+        dec.take(want.saturating_sub(out.len() as u64))
             .read_to_end(&mut out)
             .map_err(|e| Error::format(path, format!("gzip: {e}")))?;
         out
@@ -73,10 +140,22 @@ pub fn read(path: &Path) -> Result<Volume> {
     let datatype = i16_at(70);
     let pixdim = [f32_at(80), f32_at(84), f32_at(88)];
     let qfac = if f32_at(76) < 0.0 { -1.0 } else { 1.0 };
-    let vox_offset = f32_at(108) as usize;
+    let vox_offset = f32_at(108);
+    if !(vox_offset.is_finite() && vox_offset >= 348.0 && vox_offset.fract() == 0.0) {
+        return Err(fe(format!(
+            "vox_offset is {vox_offset}: voxels must start at a whole byte past the 348-byte header"
+        )));
+    }
+    let vox_offset = vox_offset as usize;
     let (slope, inter) = (f32_at(112), f32_at(116));
+    if !(slope.is_finite() && inter.is_finite()) {
+        return Err(fe(format!(
+            "scl_slope {slope} / scl_inter {inter}: the intensity scaling must be finite"
+        )));
+    }
     let (qform_code, sform_code) = (i16_at(252), i16_at(254));
     let n = dims.iter().product::<usize>();
+    crate::limits::check_memory(&path.display().to_string(), n as u64, 4)?;
     let size = match datatype {
         2 | 256 => 1,
         4 | 512 => 2,

@@ -152,18 +152,29 @@ pub fn read(path: &Path) -> Result<Volume> {
         other => return Err(fe(format!("type `{other}` is not supported"))),
     };
     let big = get("endian") == Some("big");
+    let n = sizes
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .ok_or_else(|| fe(format!("sizes {sizes:?} overflow")))?;
+    crate::limits::check_memory(&path.display().to_string(), n as u64, (size + 4) as u64)?;
+    let need = (n * size) as u64;
+    let encoding = get("encoding").unwrap_or("raw");
     let payload: Vec<u8> = match get("data file").or(get("datafile")) {
+        // a detached raw file may hold a skipped header before the voxels: read what its
+        // length says, a compressed one as far as the inflated voxels need
         Some(f) => {
             let p = path.parent().unwrap_or(Path::new(".")).join(f);
-            std::fs::read(&p).map_err(|e| Error::io(&p, e))?
+            let len = std::fs::metadata(&p).map_err(|e| Error::io(&p, e))?.len();
+            crate::io::read_bounded(&p, len.min(crate::limits::MEMORY_BYTES))?
         }
         None => bytes[pos..].to_vec(),
     };
-    let data = match get("encoding").unwrap_or("raw") {
+    let data = match encoding {
         "raw" => payload,
         "gzip" | "gz" => {
             let mut out = Vec::new();
             flate2::read::GzDecoder::new(&payload[..])
+                .take(need)
                 .read_to_end(&mut out)
                 .map_err(|e| fe(format!("gzip: {e}")))?;
             out
@@ -174,7 +185,6 @@ pub fn read(path: &Path) -> Result<Volume> {
             )))
         }
     };
-    let n = sizes.iter().product::<usize>();
     if data.len() < n * size {
         return Err(fe(format!(
             "{} bytes of voxel data for {n} voxels of {size} bytes",

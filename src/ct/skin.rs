@@ -86,6 +86,19 @@ pub fn block_average(v: &Volume, f: [usize; 3]) -> Volume {
 /// The skin surface of `volume` as a closed mesh in LPS mm, outward-wound.
 pub fn skin_surface(volume: &Volume, p: &SkinParams) -> Result<TriangleMesh> {
     volume.validate("volume")?;
+    crate::limits::check_count(
+        "smoothing_iterations",
+        p.smoothing_iterations,
+        0,
+        crate::limits::MAX_ITERATIONS,
+    )?;
+    if !p.threshold.is_finite() {
+        return Err(Error::param(
+            "threshold",
+            p.threshold,
+            "must be a finite HU value",
+        ));
+    }
     if !(p.resolution_mm.is_finite() && p.resolution_mm >= 0.0) {
         return Err(Error::param(
             "resolution_mm",

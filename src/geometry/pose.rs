@@ -166,6 +166,7 @@ pub const ORTHONORMAL_TOLERANCE: f64 = 1e-4;
 /// re-orthonormalised (nearest rotation) after the check so tiny rounding in files does not
 /// accumulate. `what` names the value in the error.
 pub fn iso_from_matrix(m: &Matrix4<f64>, what: &str) -> Result<Iso3> {
+    const MAX_TRANSLATION_MM: f64 = 1e5;
     if m.iter().any(|v| !v.is_finite()) {
         return Err(Error::invalid(
             what,
@@ -198,6 +199,15 @@ pub fn iso_from_matrix(m: &Matrix4<f64>, what: &str) -> Result<Iso3> {
     }
     let rot = super::rotation::nearest_rotation(&r);
     let t = Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
+    if t.amax() > MAX_TRANSLATION_MM {
+        return Err(Error::invalid(
+            what,
+            format!(
+                "translation ({:.3e}, {:.3e}, {:.3e}) mm is beyond {MAX_TRANSLATION_MM:.0e} mm (100 m): no robot, camera or CT frame is that far from another (wrong unit?)",
+                t.x, t.y, t.z
+            ),
+        ));
+    }
     Ok(Iso3::from_parts(
         Translation3::from(t),
         UnitQuaternion::from_rotation_matrix(&rot),

@@ -202,7 +202,22 @@ pub fn save_png(
     check_output(path, force)?;
     let tmp = path.with_extension("tmp.png");
     save(&tmp).map_err(|e| Error::io(&tmp, std::io::Error::other(e.to_string())))?;
+    if stage(&tmp, path) {
+        return Ok(());
+    }
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
+/// Reads `path` up to `max_bytes` (and no further): a reader whose header says how much data
+/// follows never follows an endless stream or a far longer file.
+pub fn read_bounded(path: &Path, max_bytes: u64) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let f = File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut out = Vec::new();
+    f.take(max_bytes)
+        .read_to_end(&mut out)
+        .map_err(|e| Error::io(path, e))?;
+    Ok(out)
 }
 
 /// Refuses to replace an existing `path` unless `force`.
@@ -243,6 +258,9 @@ pub fn atomic_write(
             .into_inner()
             .map_err(|e| Error::io(&tmp, e.into_error()))?;
         file.sync_all().map_err(|e| Error::io(&tmp, e))?;
+        if stage(&tmp, path) {
+            return Ok(());
+        }
         std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
     })();
     if result.is_err() {
@@ -251,7 +269,88 @@ pub fn atomic_write(
     result
 }
 
+thread_local! {
+    /// The outputs staged by [`all_or_nothing`] on this thread: (temporary file, destination).
+    static STAGED: std::cell::RefCell<Option<Vec<(PathBuf, PathBuf)>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Inside [`all_or_nothing`]: keeps the finished temporary `tmp` for `path` instead of
+/// renaming it now. False outside.
+fn stage(tmp: &Path, path: &Path) -> bool {
+    STAGED.with(|s| match s.borrow_mut().as_mut() {
+        Some(v) => {
+            v.push((tmp.to_path_buf(), path.to_path_buf()));
+            true
+        }
+        None => false,
+    })
+}
+
+/// Runs `body`, whose outputs (every [`atomic_write`] and [`save_png`] on this thread) are
+/// written all or none: each goes to a temporary file beside its destination, and only when
+/// `body` succeeds are they renamed into place. On an error nothing is left behind: the
+/// temporaries are removed, and should a rename fail, the outputs already renamed are too.
+pub fn all_or_nothing<T>(body: impl FnOnce() -> Result<T>) -> Result<T> {
+    let outer = STAGED.with(|s| s.borrow_mut().replace(Vec::new()));
+    if outer.is_some() {
+        // nested: the outer transaction commits everything
+        STAGED.with(|s| *s.borrow_mut() = outer);
+        return body();
+    }
+    let result = body();
+    let staged = STAGED.with(|s| s.borrow_mut().take()).unwrap_or_default();
+    let value = match result {
+        Ok(v) => v,
+        Err(e) => {
+            for (tmp, _) in &staged {
+                let _ = std::fs::remove_file(tmp);
+            }
+            return Err(e);
+        }
+    };
+    for (k, (tmp, path)) in staged.iter().enumerate() {
+        if let Err(e) = std::fs::rename(tmp, path) {
+            for (_, p) in &staged[..k] {
+                let _ = std::fs::remove_file(p);
+            }
+            for (t, _) in &staged[k..] {
+                let _ = std::fs::remove_file(t);
+            }
+            return Err(Error::io(path, e));
+        }
+    }
+    Ok(value)
+}
+
 /// Maps an I/O error while writing to an [`Error`] naming `what`.
 pub(crate) fn werr(e: std::io::Error) -> Error {
     Error::io("<output>", e)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn all_or_nothing_leaves_nothing_on_error_and_everything_on_success() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a.json"), dir.path().join("b.json"));
+        let write = |p: &Path| json::write_json(p, &serde_json::json!({"x": 1}), false);
+        let r: Result<()> = all_or_nothing(|| {
+            write(&a)?;
+            assert!(!a.exists(), "staged, not yet in place");
+            Err(Error::invalid("report", "could not be written"))
+        });
+        assert!(r.is_err());
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert!(left.is_empty(), "{left:?}");
+        all_or_nothing(|| {
+            write(&a)?;
+            write(&b)
+        })
+        .unwrap();
+        assert!(a.exists() && b.exists());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+    }
 }

@@ -138,10 +138,23 @@ pub fn read(path: &Path) -> Result<PointCloud> {
         }
     }
     let n = match (points, width, height) {
+        (Some(p), Some(w), Some(h)) if w.checked_mul(h) != Some(p) => {
+            return Err(fe(format!(
+                "WIDTH × HEIGHT = {w} × {h} but POINTS = {p}: the header contradicts itself"
+            )))
+        }
         (Some(p), _, _) => p,
-        (None, Some(w), Some(h)) => w * h,
+        (None, Some(w), Some(h)) => w
+            .checked_mul(h)
+            .ok_or_else(|| fe(format!("WIDTH × HEIGHT = {w} × {h} overflows")))?,
         _ => return Err(fe("neither POINTS nor WIDTH × HEIGHT given".into())),
     };
+    if n > crate::limits::MAX_POINTS {
+        return Err(fe(format!(
+            "POINTS {n}: more than the {} points one cloud may hold",
+            crate::limits::MAX_POINTS
+        )));
+    }
     let idx = |name: &str| fields.iter().position(|f| f.name == name);
     let (ix, iy, iz) = match (idx("x"), idx("y"), idx("z")) {
         (Some(a), Some(b), Some(c)) => (a, b, c),

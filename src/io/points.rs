@@ -18,6 +18,7 @@ pub struct NamedPoint {
 pub fn read_csv(path: &Path) -> Result<Vec<NamedPoint>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut ras = false;
+    let mut declared: Option<(usize, bool)> = None;
     let mut out = Vec::new();
     for (ln, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -36,6 +37,21 @@ pub fn read_csv(path: &Path) -> Result<Vec<NamedPoint>> {
                         ))
                     }
                 };
+                match declared {
+                    Some((first, was)) if was != ras => {
+                        return Err(Error::format(
+                            path,
+                            format!(
+                                "line {}: coordinate_system {} contradicts line {first} ({}): which frame are the points in?",
+                                ln + 1,
+                                if ras { "RAS" } else { "LPS" },
+                                if was { "RAS" } else { "LPS" }
+                            ),
+                        ))
+                    }
+                    Some(_) => {}
+                    None => declared = Some((ln + 1, ras)),
+                }
             }
             continue;
         }

@@ -55,6 +55,17 @@ pub fn fuse_rgbd(capture: &Capture, p: &FusionParams) -> Result<PointCloud> {
             "not an RGB-D capture: some frames have no depth",
         ));
     }
+    // every pixel of every frame is held as a sample until the leaves are averaged
+    let k = &capture.manifest.intrinsics;
+    crate::limits::check_memory(
+        &format!(
+            "fusing the {} frames of {}",
+            capture.manifest.frames.len(),
+            capture.dir.display()
+        ),
+        capture.manifest.frames.len() as u64 * k.width as u64 * k.height as u64,
+        (std::mem::size_of::<Sample>() + 16) as u64,
+    )?;
     let table = capture.manifest.intrinsics.undistortion_table();
     let per_frame: Vec<Result<Vec<Sample>>> = (0..capture.manifest.frames.len())
         .into_par_iter()

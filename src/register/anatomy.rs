@@ -311,7 +311,9 @@ pub fn check(
     let floor = noise_floor(&pts, p.floor_radius_mm, 3000)?;
     let signed: Vec<f64> = residuals.iter().map(|r| r.2).collect();
     let residual_sd_mm = robust_sd(&signed);
-    let excess_mm = (residual_sd_mm.powi(2) - floor.sd_mm.powi(2)).max(0.0).sqrt();
+    let excess_mm = (residual_sd_mm.powi(2) - floor.sd_mm.powi(2))
+        .max(0.0)
+        .sqrt();
     // regions: cubes of `region_mm` in CT
     let mut cells: std::collections::HashMap<[i64; 3], (f64, usize)> = Default::default();
     for (q, _, r) in residuals {
@@ -347,7 +349,12 @@ pub fn check(
 
     let mirror = match mirrored {
         Some(m) => {
-            let a = icp(head_points, &m.target, &fine.target_from_source, fine_params)?;
+            let a = icp(
+                head_points,
+                &m.target,
+                &fine.target_from_source,
+                fine_params,
+            )?;
             Some(MirrorTest {
                 asymmetry_mm: m.asymmetry_mm,
                 rmse_mm: fine.inlier_rmse_mm,
@@ -509,8 +516,7 @@ pub fn view_groups(
                 ),
             ));
         }
-        let (r, partners) =
-            super::icp::icp_with_partners(&pts, skin, &reg.ct_from_base, &pp.fine)?;
+        let (r, partners) = super::icp::icp_with_partners(&pts, skin, &reg.ct_from_base, &pp.fine)?;
         let residuals: Vec<PlaneResidual> = partners
             .iter()
             .filter_map(|(tp, c)| c.normal.map(|n| (*tp, n, n.dot(&(tp - c.point)))))
@@ -530,14 +536,20 @@ pub fn view_groups(
     }
     let (ra, ba, na, sa) = &fits[0];
     let (rb, bb, nb, sb) = &fits[1];
-    let (ia, ib) = (ra.target_from_source.inverse(), rb.target_from_source.inverse());
+    let (ia, ib) = (
+        ra.target_from_source.inverse(),
+        rb.target_from_source.inverse(),
+    );
     let a = &pp.anatomy;
     let mut worst: Option<(f64, f64, f64, String)> = None;
     for (i, (name, t)) in targets.iter().enumerate() {
         let d = (ia * t - ib * t).norm();
-        let allowed = a
-            .moved_min_mm
-            .max(a.moved_bound_factor * ba.per_target[i].bound95_mm.hypot(bb.per_target[i].bound95_mm));
+        let allowed = a.moved_min_mm.max(
+            a.moved_bound_factor
+                * ba.per_target[i]
+                    .bound95_mm
+                    .hypot(bb.per_target[i].bound95_mm),
+        );
         let score = d / allowed.max(1e-12);
         if worst.as_ref().is_none_or(|w| score > w.0) {
             worst = Some((score, d, allowed, name.clone()));
@@ -603,4 +615,3 @@ pub fn test_capture_halves(
         (Ok(_), None) => {}
     }
 }
-

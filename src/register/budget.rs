@@ -466,13 +466,19 @@ pub fn budget(
             parts[3] = g_k * sources.intrinsics * g_k.transpose();
             let g_d = -hinv * acc.depth;
             parts[4] = g_d * g_d.transpose() * sources.depth_scale_sd.powi(2);
-            let depth_left = (acc.depth_ss - (acc.depth.transpose() * hinv * acc.depth)[0]).max(0.0)
+            let depth_left = (acc.depth_ss - (acc.depth.transpose() * hinv * acc.depth)[0])
+                .max(0.0)
                 * sources.depth_scale_sd.powi(2);
             let left = unabsorbed(&acc.hand_eye_ss, &acc.hand_eye, &hinv, &sources.hand_eye)
                 + (0..n_frames)
                     .map(|i| unabsorbed(&acc.robot_ss[i], &acc.robot[i], &hinv, &sr))
                     .sum::<f64>()
-                + unabsorbed(&acc.intrinsics_ss, &acc.intrinsics, &hinv, &sources.intrinsics)
+                + unabsorbed(
+                    &acc.intrinsics_ss,
+                    &acc.intrinsics,
+                    &hinv,
+                    &sources.intrinsics,
+                )
                 + depth_left;
             distortion_mm = (left / residuals.len() as f64).sqrt();
             if !v.depth {

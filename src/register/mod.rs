@@ -7,6 +7,7 @@ pub mod coarse;
 pub mod criteria;
 pub mod curvature;
 pub mod fpfh;
+pub mod gate;
 pub mod global;
 pub mod icp;
 pub mod kernel;

@@ -10,10 +10,10 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::anatomy::{self, AnatomyCheck, AnatomyParams, MirroredCt};
 use super::coarse::{
     bbox_hypotheses, extent, mean_direction, pca_hypotheses, strip_hypothesis, CoarseMethod,
 };
-use super::anatomy::{self, AnatomyCheck, AnatomyParams, MirroredCt};
 use super::curvature::{curvature_registration, CurvatureCloud, CurvatureParams};
 use super::global::{FeatureMatches, GlobalParams};
 use super::icp::icp_with_partners;
@@ -812,7 +812,11 @@ impl HeadRegistration {
     /// Judges the anatomy again allowing for the reconstruction's expected distortion (from
     /// the error budget, see [`super::anatomy::AnatomyCheck::judge`]) and updates the verdict.
     pub fn judge_anatomy(&mut self, distortion_mm: f64, p: &AnatomyParams) {
-        let old = self.anatomy.as_ref().map(|a| a.findings.clone()).unwrap_or_default();
+        let old = self
+            .anatomy
+            .as_ref()
+            .map(|a| a.findings.clone())
+            .unwrap_or_default();
         if let Some(a) = &mut self.anatomy {
             a.judge(distortion_mm, p);
         }

@@ -251,13 +251,21 @@ pub fn simulate_rgbd_with(
     poses: &Poses,
     force: bool,
 ) -> Result<RgbdTruth> {
-    if p.views == 0 || p.width < 16 || p.height < 16 {
+    crate::limits::check_count("views", p.views, 1, crate::limits::MAX_FRAMES)?;
+    crate::limits::check_image("simulated camera", p.width, p.height)?;
+    if p.width < 16 || p.height < 16 {
         return Err(Error::param(
-            "views/size",
-            p.views,
-            "need at least one view of at least 16×16 pixels",
+            "width/height",
+            format!("{}×{}", p.width, p.height),
+            "need at least 16×16 pixels",
         ));
     }
+    // per view: the ray hits, the RGB and depth images, the fused samples later
+    crate::limits::check_memory(
+        "simulated capture",
+        p.views as u64 * p.width as u64 * p.height as u64,
+        64,
+    )?;
     for (name, v, hi) in [
         ("robot_accuracy_mm", p.robot_accuracy_mm, 100.0),
         ("robot_accuracy_deg", p.robot_accuracy_deg, 10.0),

@@ -76,6 +76,9 @@ pub struct SurfaceCase {
 
 /// Generates a case; the same parameters give the same case.
 pub fn surface_case(p: &SurfaceCaseParams) -> Result<SurfaceCase> {
+    for (name, n) in [("head_points", p.head_points), ("ct_points", p.ct_points)] {
+        crate::limits::check_count(name, n, 10, crate::limits::MAX_POINTS)?;
+    }
     if p.head_points < 10 || p.ct_points < 10 {
         return Err(Error::param(
             "points",
