@@ -175,3 +175,41 @@ fn a_patient_who_moved_during_the_capture_is_named() {
     assert!(m["disagreement_mm"].as_f64().unwrap() > m["allowed_mm"].as_f64().unwrap());
     assert_eq!(m["groups"], serde_json::json!([10, 10]));
 }
+
+/// Real other heads (the VTK headsq CT, the MNI avg152 T1 MRI) registered to a simulated
+/// patient's capture: never `ok`.
+#[test]
+fn real_other_heads_are_not_this_patient() {
+    let Some(shared) = common::shared_data() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("sim");
+    simulate(&d, &[]);
+    for (ct, threshold, name) in [
+        ("head-ct-vtk-headsq/headsq_quarter.mhd", "500", "headsq"),
+        ("head-mri-avg152t1/avg152T1_RL_nifti.nii.gz", "40", "avg152"),
+    ] {
+        let out = d.join(format!("{name}.json"));
+        let o = camreg(&[
+            "register",
+            "--capture",
+            s(&d),
+            "--ct",
+            s(&shared.join(ct)),
+            "--skin-threshold",
+            threshold,
+            "--out",
+            s(&out),
+            "-q",
+        ]);
+        assert_eq!(o.status.code(), Some(1), "{name}: {}", stderr(&o));
+        let r = read_json(&out);
+        assert_ne!(r["verdict"], "ok", "{name}");
+        assert!(
+            r["anatomy"]["verdict"].is_string(),
+            "{name}: {}",
+            r["anatomy"]
+        );
+    }
+}

@@ -16,8 +16,8 @@ use camreg::capture::Capture;
 use camreg::geometry::Point3;
 use camreg::io::{self, WriteOptions};
 use camreg::metrics::tre;
-use camreg::reconstruct::{fuse_rgbd, FusionParams};
-use camreg::register::pipeline::{register_head_at, PipelineParams};
+use camreg::reconstruct::{fuse_rgbd_parts, FusionParams};
+use camreg::register::pipeline::{register_capture_cloud, PipelineParams};
 use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
 
 use super::Global;
@@ -71,7 +71,12 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
 
     let t = Instant::now();
     let capture = Capture::open(&a.out)?;
-    let cloud = fuse_rgbd(&capture, &FusionParams::default())?;
+    let parts = camreg::register::anatomy::halves(capture.manifest.frames.len());
+    let (cloud, halves) = fuse_rgbd_parts(
+        &capture,
+        &FusionParams::default(),
+        parts.as_ref().map_or(&[][..], |p| &p[..]),
+    )?;
     rows.push(("reconstruct", t.elapsed().as_secs_f64()));
     pb.inc(1);
 
@@ -85,10 +90,12 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         .collect();
     let targets_ct: Vec<Point3> = named.iter().map(|n| n.1).collect();
     let t = Instant::now();
-    let mut reg = register_head_at(
+    let mut reg = register_capture_cloud(
         &cloud,
+        &halves,
+        &capture,
         &skin,
-        &targets_ct,
+        &named,
         &PipelineParams {
             seed: a.seed,
             position: Some(params.scene.placement.position),

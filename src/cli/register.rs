@@ -11,11 +11,13 @@ use camreg::capture::Capture;
 use camreg::ct::skin::{skin_surface, SkinParams};
 use camreg::io::{self, json::iso_rows, Unit};
 use camreg::mesh::TriangleMesh;
-use camreg::reconstruct::{fuse_rgbd, FusionParams};
+use camreg::reconstruct::{fuse_rgbd_parts, FusionParams};
 use camreg::register::budget::{self, Budget, Views};
 use camreg::register::coarse::CoarseMethod;
 use camreg::register::mark::{MarkColour, MarkParams};
-use camreg::register::pipeline::{register_head_at, HeadRegistration, PipelineParams};
+use camreg::register::pipeline::{
+    register_capture_cloud, register_head_at, HeadRegistration, PipelineParams,
+};
 use camreg::register::template::PatientPosition;
 use camreg::uncertainty::CaptureUncertainty;
 
@@ -220,8 +222,14 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                 }
             }
             if cap.manifest.is_rgbd() {
-                let c = fuse_rgbd(&cap, &FusionParams::default())?;
-                capture = Some(cap);
+                // the halves fused apart too, for the moved-patient test
+                let parts = camreg::register::anatomy::halves(cap.manifest.frames.len());
+                let (c, h) = fuse_rgbd_parts(
+                    &cap,
+                    &FusionParams::default(),
+                    parts.as_ref().map_or(&[][..], |p| &p[..]),
+                )?;
+                capture = Some((cap, h));
                 c
             } else {
                 // an RGB capture: multi-view stereo with `camreg reconstruct`'s defaults
@@ -265,13 +273,10 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         },
         ..Default::default()
     };
-    let mut r = register_head_at(&cloud, &skin, &positions, &pp)?;
-    if let Some(cap) = &capture {
-        let t = Instant::now();
-        camreg::register::anatomy::test_capture_halves(&mut r, cap, &skin, &named, &pp);
-        r.timings_s
-            .push(("view_groups".into(), t.elapsed().as_secs_f64()));
-    }
+    let mut r = match &capture {
+        Some((cap, halves)) => register_capture_cloud(&cloud, halves, cap, &skin, &named, &pp)?,
+        None => register_head_at(&cloud, &skin, &positions, &pp)?,
+    };
     let t_budget = Instant::now();
     let budget = budget::apply(
         &mut r,

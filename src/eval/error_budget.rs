@@ -12,9 +12,9 @@ use serde::Serialize;
 use crate::calib::handeye::{self, RefineOptions};
 use crate::capture::Capture;
 use crate::geometry::{Iso3, Point3};
-use crate::reconstruct::{fuse_rgbd, FusionParams};
+use crate::reconstruct::{fuse_rgbd_parts, FusionParams};
 use crate::register::budget;
-use crate::register::pipeline::{register_head_at, PipelineParams};
+use crate::register::pipeline::{register_capture_cloud, PipelineParams};
 use crate::register::template::PatientPosition;
 use crate::sim::rgbd::{simulate_rgbd, true_flange_from_cam, RgbdParams};
 use crate::sim::scene::{Placement, SceneParams};
@@ -287,27 +287,26 @@ fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> Bu
         };
         let truth = simulate_rgbd(dir, &cp, false)?;
         let capture = Capture::open(dir)?;
-        let cloud = fuse_rgbd(&capture, &FusionParams::default())?;
+        let parts = crate::register::anatomy::halves(capture.manifest.frames.len());
+        let (cloud, halves) = fuse_rgbd_parts(
+            &capture,
+            &FusionParams::default(),
+            parts.as_ref().map_or(&[][..], |p| &p[..]),
+        )?;
         // 3. register the true head surface and predict
         let pp = PipelineParams {
             seed,
             position: Some(position),
             ..Default::default()
         };
-        let mut reg = register_head_at(&cloud, &truth.head_ct, &truth.targets_ct, &pp)?;
         let named: Vec<(String, Point3)> = truth
             .targets_ct
             .iter()
             .enumerate()
             .map(|(i, t)| (format!("T{:02}", i + 1), *t))
             .collect();
-        crate::register::anatomy::test_capture_halves(
-            &mut reg,
-            &capture,
-            &truth.head_ct,
-            &named,
-            &pp,
-        );
+        let mut reg =
+            register_capture_cloud(&cloud, &halves, &capture, &truth.head_ct, &named, &pp)?;
         let views = capture.views()?;
         let b = budget::apply(
             &mut reg,

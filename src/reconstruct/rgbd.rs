@@ -49,6 +49,34 @@ impl Default for FusionParams {
 /// Fuses every frame of an RGB-D capture into one cloud in the base frame (mm), with colours
 /// and normals. Errors when the capture has no depth or no hand-eye calibration.
 pub fn fuse_rgbd(capture: &Capture, p: &FusionParams) -> Result<PointCloud> {
+    let frames = frame_samples(capture, p)?;
+    fuse_samples(frames.iter(), p, capture)
+}
+
+/// [`fuse_rgbd`], and also each of `parts` (ranges of frames, capture order) fused on its own,
+/// from one pass over the images.
+pub fn fuse_rgbd_parts(
+    capture: &Capture,
+    p: &FusionParams,
+    parts: &[std::ops::Range<usize>],
+) -> Result<(PointCloud, Vec<PointCloud>)> {
+    let frames = frame_samples(capture, p)?;
+    let whole = fuse_samples(frames.iter(), p, capture)?;
+    let each = parts
+        .iter()
+        .map(|r| match frames.get(r.clone()) {
+            Some(f) if !f.is_empty() => fuse_samples(f.iter(), p, capture),
+            _ => Err(Error::invalid(
+                capture.dir.display().to_string(),
+                format!("frames {r:?} of a capture of {}", frames.len()),
+            )),
+        })
+        .collect::<Result<_>>()?;
+    Ok((whole, each))
+}
+
+/// Every frame back-projected: validated base-frame samples with colour and normal.
+fn frame_samples(capture: &Capture, p: &FusionParams) -> Result<Vec<Vec<Sample>>> {
     if !capture.manifest.is_rgbd() {
         return Err(Error::invalid(
             capture.dir.display().to_string(),
@@ -156,13 +184,22 @@ pub fn fuse_rgbd(capture: &Capture, p: &FusionParams) -> Result<PointCloud> {
             Ok(out)
         })
         .collect();
+    per_frame.into_iter().collect()
+}
+
+/// Leaf averaging of the samples of `frames` (see [`fuse_rgbd`]).
+fn fuse_samples<'a>(
+    frames: impl Iterator<Item = &'a Vec<Sample>>,
+    p: &FusionParams,
+    capture: &Capture,
+) -> Result<PointCloud> {
     let mut cloud = PointCloud {
         normals: Some(Vec::new()),
         colors: Some(Vec::new()),
         ..Default::default()
     };
-    for frame in per_frame {
-        for (pt, c, v) in frame? {
+    for frame in frames {
+        for &(pt, c, v) in frame {
             cloud.points.push(pt);
             cloud.colors.as_mut().expect("set").push(c);
             cloud.normals.as_mut().expect("set").push(v);

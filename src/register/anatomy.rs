@@ -204,27 +204,35 @@ impl MirroredCt {
             faces: skin.faces.iter().map(|f| [f[0], f[2], f[1]]).collect(),
             vertex_normals: None,
         };
-        let step = (reflected.vertices.len() / 4000).max(1);
+        // the reflection only has to start the cloud's own ICP near the mirrored optimum:
+        // a coarse alignment on a sample is enough
+        let step = (reflected.vertices.len() / 1500).max(1);
         let sample: Vec<Point3> = reflected.vertices.iter().step_by(step).copied().collect();
         let mut pose = Iso3::identity();
         let mut last = None;
-        for d in [30.0, 10.0, 4.0] {
+        for d in [30.0, 8.0] {
             let r = icp(
                 &sample,
                 skin_target,
                 &pose,
                 &IcpParams {
                     max_correspondence_mm: d,
+                    criteria: super::ConvergenceCriteria {
+                        max_iterations: 30,
+                        rotation_tolerance_rad: 1e-4,
+                        translation_tolerance_mm: 1e-2,
+                    },
                     ..Default::default()
                 },
             )?;
             pose = r.target_from_source;
             last = Some(r);
         }
-        let r = last.expect("three stages ran");
+        let r = last.expect("two stages ran");
         let mirrored = reflected.transformed(&pose);
+        let target = MeshTarget::new(&mirrored)?;
         Ok(MirroredCt {
-            target: MeshTarget::new(&mirrored)?,
+            target,
             asymmetry_mm: r.inlier_rmse_mm,
         })
     }
@@ -287,13 +295,14 @@ pub struct MovedTest {
 
 /// Checks the fit `residuals` (points in CT, CT normals, signed residuals) of a registration:
 /// noise floor, residual structure and, given the reflected CT, the mirror test: `head_points`
-/// (base frame, those `fine` registered) registered to the reflection from `fine`'s pose with
-/// the same parameters.
+/// (base frame, those `fine` registered against `target`) registered to the reflection from
+/// `fine`'s pose with the same parameters.
 pub fn check(
     residuals: &[PlaneResidual],
     head_points: &[Point3],
     fine: &super::Registration,
     fine_params: &IcpParams,
+    target: &MeshTarget,
     mirrored: Option<&MirroredCt>,
     p: &AnatomyParams,
 ) -> Result<AnatomyCheck> {
@@ -349,16 +358,19 @@ pub fn check(
 
     let mirror = match mirrored {
         Some(m) => {
-            let a = icp(
-                head_points,
-                &m.target,
+            // both fits on the same sample of the head points (a third is plenty to compare)
+            let sample: Vec<Point3> = head_points.iter().step_by(3).copied().collect();
+            let a = icp(&sample, &m.target, &fine.target_from_source, fine_params)?;
+            let o = super::evaluate(
+                &sample,
+                target,
                 &fine.target_from_source,
-                fine_params,
-            )?;
+                fine_params.max_correspondence_mm,
+            );
             Some(MirrorTest {
                 asymmetry_mm: m.asymmetry_mm,
-                rmse_mm: fine.inlier_rmse_mm,
-                fitness: fine.fitness,
+                rmse_mm: o.inlier_rmse_mm,
+                fitness: o.fitness,
                 mirrored_rmse_mm: a.inlier_rmse_mm,
                 mirrored_fitness: a.fitness,
                 mirrored_better: false,
@@ -496,15 +508,24 @@ pub fn view_groups(
     let base_from_ct = reg.ct_from_base.inverse();
     let head: Vec<Point3> = reg.residuals.iter().map(|r| base_from_ct * r.0).collect();
     let tree = KdTree::new(&head)?;
+    let (lo, hi) = crate::cloud::bounds(&head).ok_or(Error::invalid(
+        "registration",
+        "no residual pairs to take the head from",
+    ))?;
     let positions: Vec<Point3> = targets.iter().map(|t| t.1).collect();
     let mut fits = Vec::new();
     for (k, g) in groups.iter().enumerate() {
         let leaves = crate::cloud::downsample::leaf_centroids(g.cloud, pp.fine_voxel_mm)?;
-        // the group's share of the head the whole capture registered
+        // the group's share of the head the whole capture registered (its bounding box first:
+        // most of the table is outside it)
+        let reach = 2.0 * pp.fine_voxel_mm;
         let pts: Vec<Point3> = leaves
             .points
-            .into_iter()
-            .filter(|q| tree.nearest(q).1 <= 2.0 * pp.fine_voxel_mm)
+            .into_par_iter()
+            .filter(|q| {
+                (0..3).all(|i| q[i] >= lo[i] - reach && q[i] <= hi[i] + reach)
+                    && tree.nearest(q).1 <= reach
+            })
             .collect();
         if pts.len() < 100 {
             return Err(Error::invalid(
@@ -567,43 +588,45 @@ pub fn view_groups(
     })
 }
 
-/// The moved-patient test of an RGB-D capture: the early and the late half of its frames fused
-/// and registered apart (see [`view_groups`]); a capture too short
-/// or a test that cannot run is said in the warnings (the verdict is then not changed).
-pub fn test_capture_halves(
+/// The frames of a capture's first and second half (capture order), or `None` when it has
+/// too few (under 6) to register them apart.
+pub fn halves(frames: usize) -> Option<[std::ops::Range<usize>; 2]> {
+    (frames >= 6).then_some([0..frames / 2, frames / 2..frames])
+}
+
+/// The moved-patient test of a capture whose [`halves`] were fused into `clouds` (see
+/// [`view_groups`]), recorded in `r.anatomy.moved`; a capture too short or a test that cannot
+/// run is said in the warnings (the verdict is then not changed).
+pub fn test_halves(
     r: &mut super::pipeline::HeadRegistration,
     cap: &crate::capture::Capture,
-    skin: &TriangleMesh,
+    clouds: &[crate::cloud::PointCloud],
+    skin: &MeshTarget,
     targets: &[(String, Point3)],
     pp: &super::pipeline::PipelineParams,
 ) {
     let n = cap.manifest.frames.len();
     let run = || -> Result<MovedTest> {
-        if n < 6 {
+        let (Some([ra, rb]), [ca, cb]) = (halves(n), clouds) else {
             return Err(Error::invalid(
                 "capture",
-                format!("{n} frames, too few to register the early and late views apart (6)"),
+                format!("{n} frames: too few to register the early and late views apart (6), or their halves were not fused"),
             ));
-        }
-        let (a, b) = (cap.frames(0..n / 2)?, cap.frames(n / 2..n)?);
-        let (ca, cb) = (
-            crate::reconstruct::fuse_rgbd(&a, &Default::default())?,
-            crate::reconstruct::fuse_rgbd(&b, &Default::default())?,
-        );
-        let (va, vb) = (a.views()?, b.views()?);
+        };
+        let (va, vb) = (cap.frames(ra)?.views()?, cap.frames(rb)?.views()?);
         view_groups(
             [
                 ViewGroup {
-                    cloud: &ca,
+                    cloud: ca,
                     views: &va,
                 },
                 ViewGroup {
-                    cloud: &cb,
+                    cloud: cb,
                     views: &vb,
                 },
             ],
             r,
-            &MeshTarget::new(skin)?,
+            skin,
             cap.manifest.uncertainty.as_ref(),
             targets,
             pp,

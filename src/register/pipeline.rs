@@ -522,6 +522,11 @@ impl PreparedCt {
 }
 
 impl PreparedCt {
+    /// The skin as ICP's target (its BVH), for later steps that register against it.
+    pub fn target(&self) -> &MeshTarget {
+        &self.target_mesh
+    }
+
     /// Predicts the error at these targets (CT frame) instead; ignored when empty.
     pub fn with_targets(mut self, targets_ct: &[Point3]) -> Self {
         if !targets_ct.is_empty() {
@@ -554,6 +559,30 @@ pub fn register_head_at(
     let mut r = register_prepared(cloud, &ct, p)?;
     r.timings_s
         .insert(0, ("ct_prepare".to_string(), ct.prepare_s));
+    Ok(r)
+}
+
+/// [`register_head_at`] for the cloud fused from a capture, at the named targets (CT), with
+/// the moved-patient test on the capture's [`anatomy::halves`] fused apart into `halves` (see
+/// [`crate::reconstruct::fuse_rgbd_parts`]; empty: the test is skipped with a warning).
+pub fn register_capture_cloud(
+    cloud: &PointCloud,
+    halves: &[PointCloud],
+    capture: &crate::capture::Capture,
+    ct_skin: &TriangleMesh,
+    targets: &[(String, Point3)],
+    p: &PipelineParams,
+) -> Result<HeadRegistration> {
+    cloud.require_points("intra-operative cloud", 100)?;
+    let positions: Vec<Point3> = targets.iter().map(|t| t.1).collect();
+    let ct = PreparedCt::new(ct_skin, p)?.with_targets(&positions);
+    let mut r = register_prepared(cloud, &ct, p)?;
+    r.timings_s
+        .insert(0, ("ct_prepare".to_string(), ct.prepare_s));
+    let t = Instant::now();
+    anatomy::test_halves(&mut r, capture, halves, ct.target(), targets, p);
+    r.timings_s
+        .push(("view_groups".to_string(), t.elapsed().as_secs_f64()));
     Ok(r)
 }
 
@@ -772,6 +801,7 @@ pub fn register_prepared(
         &head.fine.points,
         &fine,
         &p.fine,
+        target_mesh,
         ct.mirrored.as_ref().ok(),
         &p.anatomy,
     ) {
