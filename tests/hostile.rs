@@ -292,3 +292,24 @@ fn a_failed_output_leaves_nothing_behind() {
         .unwrap_or_default();
     assert!(left.is_empty(), "{left:?}");
 }
+
+/// A cloud of nothing but the table says so, not "needs at least 1 points".
+#[test]
+fn a_table_only_cloud_is_named() {
+    let plane = camreg::cloud::PointCloud::from_points(
+        (0..200 * 200)
+            .map(|i| {
+                camreg::geometry::Point3::new((i % 200) as f64 * 2.0, (i / 200) as f64 * 2.0, 0.0)
+            })
+            .collect(),
+    );
+    let skin = camreg::sim::head::fsaverage_head().unwrap();
+    let e = camreg::register::pipeline::register_head(
+        &plane,
+        &skin,
+        &camreg::register::pipeline::PipelineParams::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("table plane"), "{e}");
+}

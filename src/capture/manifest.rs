@@ -220,6 +220,13 @@ impl Capture {
         })
     }
 
+    /// The frames of the first and the second half (capture order), to register the early and
+    /// the late views apart (the moved-patient test); `None` under 6 frames.
+    pub fn halves(&self) -> Option<[std::ops::Range<usize>; 2]> {
+        let n = self.manifest.frames.len();
+        (n >= 6).then_some([0..n / 2, n / 2..n])
+    }
+
     /// The capture restricted to the frames `range` (capture order), e.g. to register the early
     /// and the late views apart.
     pub fn frames(&self, range: std::ops::Range<usize>) -> Result<Capture> {

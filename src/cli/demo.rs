@@ -16,7 +16,7 @@ use camreg::capture::Capture;
 use camreg::geometry::Point3;
 use camreg::io::{self, WriteOptions};
 use camreg::metrics::tre;
-use camreg::reconstruct::{fuse_rgbd_parts, FusionParams};
+use camreg::reconstruct::{fuse_rgbd_halves, FusionParams};
 use camreg::register::pipeline::{register_capture_cloud, PipelineParams};
 use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
 
@@ -71,12 +71,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
 
     let t = Instant::now();
     let capture = Capture::open(&a.out)?;
-    let parts = camreg::register::anatomy::halves(capture.manifest.frames.len());
-    let (cloud, halves) = fuse_rgbd_parts(
-        &capture,
-        &FusionParams::default(),
-        parts.as_ref().map_or(&[][..], |p| &p[..]),
-    )?;
+    let (cloud, halves) = fuse_rgbd_halves(&capture, &FusionParams::default())?;
     rows.push(("reconstruct", t.elapsed().as_secs_f64()));
     pb.inc(1);
 

@@ -11,7 +11,7 @@ use camreg::capture::Capture;
 use camreg::ct::skin::{skin_surface, SkinParams};
 use camreg::io::{self, json::iso_rows, Unit};
 use camreg::mesh::TriangleMesh;
-use camreg::reconstruct::{fuse_rgbd_parts, FusionParams};
+use camreg::reconstruct::{fuse_rgbd_halves, FusionParams};
 use camreg::register::budget::{self, Budget, Views};
 use camreg::register::coarse::CoarseMethod;
 use camreg::register::mark::{MarkColour, MarkParams};
@@ -223,12 +223,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
             }
             if cap.manifest.is_rgbd() {
                 // the halves fused apart too, for the moved-patient test
-                let parts = camreg::register::anatomy::halves(cap.manifest.frames.len());
-                let (c, h) = fuse_rgbd_parts(
-                    &cap,
-                    &FusionParams::default(),
-                    parts.as_ref().map_or(&[][..], |p| &p[..]),
-                )?;
+                let (c, h) = fuse_rgbd_halves(&cap, &FusionParams::default())?;
                 capture = Some((cap, h));
                 c
             } else {

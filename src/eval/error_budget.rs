@@ -12,7 +12,7 @@ use serde::Serialize;
 use crate::calib::handeye::{self, RefineOptions};
 use crate::capture::Capture;
 use crate::geometry::{Iso3, Point3};
-use crate::reconstruct::{fuse_rgbd_parts, FusionParams};
+use crate::reconstruct::{fuse_rgbd_halves, FusionParams};
 use crate::register::budget;
 use crate::register::pipeline::{register_capture_cloud, PipelineParams};
 use crate::register::template::PatientPosition;
@@ -287,12 +287,7 @@ fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> Bu
         };
         let truth = simulate_rgbd(dir, &cp, false)?;
         let capture = Capture::open(dir)?;
-        let parts = crate::register::anatomy::halves(capture.manifest.frames.len());
-        let (cloud, halves) = fuse_rgbd_parts(
-            &capture,
-            &FusionParams::default(),
-            parts.as_ref().map_or(&[][..], |p| &p[..]),
-        )?;
+        let (cloud, halves) = fuse_rgbd_halves(&capture, &FusionParams::default())?;
         // 3. register the true head surface and predict
         let pp = PipelineParams {
             seed,

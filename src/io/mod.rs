@@ -248,7 +248,8 @@ pub fn atomic_write(
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let result = (|| {
-        let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        // errors name the output asked for, not the temporary beside it
+        let file = File::create(&tmp).map_err(|e| Error::io(path, e))?;
         let mut w = BufWriter::new(file);
         body(&mut w).map_err(|e| match e {
             Error::Io { path: p, source } if p.as_os_str() == "<output>" => Error::io(path, source),
@@ -256,8 +257,8 @@ pub fn atomic_write(
         })?;
         let file = w
             .into_inner()
-            .map_err(|e| Error::io(&tmp, e.into_error()))?;
-        file.sync_all().map_err(|e| Error::io(&tmp, e))?;
+            .map_err(|e| Error::io(path, e.into_error()))?;
+        file.sync_all().map_err(|e| Error::io(path, e))?;
         if stage(&tmp, path) {
             return Ok(());
         }

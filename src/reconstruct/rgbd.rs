@@ -53,6 +53,16 @@ pub fn fuse_rgbd(capture: &Capture, p: &FusionParams) -> Result<PointCloud> {
     fuse_samples(frames.iter(), p, capture)
 }
 
+/// [`fuse_rgbd`], and the capture's two halves ([`Capture::halves`]) fused apart from the same
+/// pass over the images (none for a capture too short to split).
+pub fn fuse_rgbd_halves(
+    capture: &Capture,
+    p: &FusionParams,
+) -> Result<(PointCloud, Vec<PointCloud>)> {
+    let parts = capture.halves();
+    fuse_rgbd_parts(capture, p, parts.as_ref().map_or(&[][..], |h| &h[..]))
+}
+
 /// [`fuse_rgbd`], and also each of `parts` (ranges of frames, capture order) fused on its own,
 /// from one pass over the images.
 pub fn fuse_rgbd_parts(

@@ -588,13 +588,8 @@ pub fn view_groups(
     })
 }
 
-/// The frames of a capture's first and second half (capture order), or `None` when it has
-/// too few (under 6) to register them apart.
-pub fn halves(frames: usize) -> Option<[std::ops::Range<usize>; 2]> {
-    (frames >= 6).then_some([0..frames / 2, frames / 2..frames])
-}
-
-/// The moved-patient test of a capture whose [`halves`] were fused into `clouds` (see
+/// The moved-patient test of a capture whose halves ([`crate::capture::Capture::halves`]) were
+/// fused into `clouds` (see
 /// [`view_groups`]), recorded in `r.anatomy.moved`; a capture too short or a test that cannot
 /// run is said in the warnings (the verdict is then not changed).
 pub fn test_halves(
@@ -607,7 +602,7 @@ pub fn test_halves(
 ) {
     let n = cap.manifest.frames.len();
     let run = || -> Result<MovedTest> {
-        let (Some([ra, rb]), [ca, cb]) = (halves(n), clouds) else {
+        let (Some([ra, rb]), [ca, cb]) = (cap.halves(), clouds) else {
             return Err(Error::invalid(
                 "capture",
                 format!("{n} frames: too few to register the early and late views apart (6), or their halves were not fused"),

@@ -211,6 +211,15 @@ fn clean(cloud: &PointCloud, p: &PipelineParams) -> Result<Head> {
             .count();
         coarse_all = coarse_all.filter(&off_table(&coarse_all));
     }
+    if coarse_all.is_empty() {
+        return Err(Error::invalid(
+            "intra-operative cloud",
+            format!(
+                "all of its {} points lie on the table plane: no head in view",
+                cloud.len()
+            ),
+        ));
+    }
     let clusters = euclidean_clusters(
         &coarse_all.points,
         p.cluster_tolerance_mm.max(1.5 * p.global.voxel_mm),
@@ -563,8 +572,8 @@ pub fn register_head_at(
 }
 
 /// [`register_head_at`] for the cloud fused from a capture, at the named targets (CT), with
-/// the moved-patient test on the capture's [`anatomy::halves`] fused apart into `halves` (see
-/// [`crate::reconstruct::fuse_rgbd_parts`]; empty: the test is skipped with a warning).
+/// the moved-patient test on the capture's halves fused apart into `halves` (see
+/// [`crate::reconstruct::fuse_rgbd_halves`]; empty: the test is skipped with a warning).
 pub fn register_capture_cloud(
     cloud: &PointCloud,
     halves: &[PointCloud],
