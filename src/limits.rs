@@ -53,6 +53,17 @@ pub fn check_memory(what: &str, count: u64, bytes_each: u64) -> Result<()> {
     }
 }
 
+/// The voxel count of a volume of `dims` whose voxels take `bytes_each` bytes as stored (plus
+/// the 4 of camreg's own copy), within [`MEMORY_BYTES`]; `what` names the file.
+pub fn check_voxels(what: &str, dims: &[usize], bytes_each: usize) -> Result<usize> {
+    let n = dims
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .ok_or_else(|| Error::invalid(what.to_string(), format!("dimensions {dims:?} overflow")))?;
+    check_memory(what, n as u64, bytes_each as u64 + 4)?;
+    Ok(n)
+}
+
 /// A camera image of `width × height` pixels must be within [`MAX_IMAGE_SIDE`] and
 /// [`MAX_IMAGE_PIXELS`].
 pub fn check_image(what: &str, width: u32, height: u32) -> Result<()> {

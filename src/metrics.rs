@@ -83,6 +83,17 @@ pub fn plane_residuals(
         .collect()
 }
 
+/// The point-to-plane residuals of ICP's final partners (`icp_with_partners`: the moved source
+/// point and its closest target point), those whose target carries a normal.
+pub fn partner_residuals(
+    partners: &[(Point3, crate::register::Correspondence)],
+) -> Vec<PlaneResidual> {
+    partners
+        .iter()
+        .filter_map(|(tp, c)| c.normal.map(|n| (*tp, n, n.dot(&(tp - c.point)))))
+        .collect()
+}
+
 /// Surface registration error (seed `002` eq. 4): `sqrt(mean (nᵢ · (T pᵢ − qᵢ))²)`, with `qᵢ`
 /// the closest surface point to `T pᵢ` and `nᵢ` its normal, over points within `max_mm`.
 pub fn sre(points: &[Point3], mesh: &Bvh, mesh_from_points: &Iso3, max_mm: f64) -> Result<f64> {

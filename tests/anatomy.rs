@@ -10,14 +10,7 @@ use camreg::io::{read_mesh, write_mesh, Unit, WriteOptions};
 use camreg::mesh::TriangleMesh;
 
 fn simulate(dir: &std::path::Path, extra: &[&str]) {
-    let mut args = vec![
-        "simulate", "--rgbd", "--width", "424", "--height", "318", "--seed", "4", "--out",
-    ];
-    args.push(s(dir));
-    args.extend_from_slice(extra);
-    args.push("-q");
-    let o = camreg(&args);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    common::simulate_rgbd(dir, "4", extra);
 }
 
 /// Registers the capture in `dir` against `ct`; exit code and result.

@@ -20,14 +20,7 @@ fn true_tre(dir: &std::path::Path, result: &serde_json::Value) -> (f64, Vec<f64>
 }
 
 fn simulate(dir: &std::path::Path, extra: &[&str]) {
-    let mut args = vec![
-        "simulate", "--rgbd", "--width", "424", "--height", "318", "--seed", "2", "--out",
-    ];
-    args.push(s(dir));
-    args.extend_from_slice(extra);
-    args.push("-q");
-    let o = camreg(&args);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    common::simulate_rgbd(dir, "2", extra);
 }
 
 fn register(

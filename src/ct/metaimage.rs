@@ -123,11 +123,7 @@ pub fn read(path: &Path) -> Result<Volume> {
         "MET_DOUBLE" => 8,
         other => return Err(fe(format!("ElementType {other} is not supported"))),
     };
-    let n = dims
-        .iter()
-        .try_fold(1usize, |a, &d| a.checked_mul(d))
-        .ok_or_else(|| fe(format!("DimSize {dims:?} overflows")))?;
-    crate::limits::check_memory(&path.display().to_string(), n as u64, (size + 4) as u64)?;
+    let n = crate::limits::check_voxels(&path.display().to_string(), &dims, size)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     // data files are read only as far as the header's voxels reach (a stream that never ends,
     // or a file far longer, is not followed)

@@ -152,11 +152,7 @@ pub fn read(path: &Path) -> Result<Volume> {
         other => return Err(fe(format!("type `{other}` is not supported"))),
     };
     let big = get("endian") == Some("big");
-    let n = sizes
-        .iter()
-        .try_fold(1usize, |a, &d| a.checked_mul(d))
-        .ok_or_else(|| fe(format!("sizes {sizes:?} overflow")))?;
-    crate::limits::check_memory(&path.display().to_string(), n as u64, (size + 4) as u64)?;
+    let n = crate::limits::check_voxels(&path.display().to_string(), &sizes, size)?;
     let need = (n * size) as u64;
     let encoding = get("encoding").unwrap_or("raw");
     let payload: Vec<u8> = match get("data file").or(get("datafile")) {

@@ -538,10 +538,7 @@ pub fn view_groups(
             ));
         }
         let (r, partners) = super::icp::icp_with_partners(&pts, skin, &reg.ct_from_base, &pp.fine)?;
-        let residuals: Vec<PlaneResidual> = partners
-            .iter()
-            .filter_map(|(tp, c)| c.normal.map(|n| (*tp, n, n.dot(&(tp - c.point)))))
-            .collect();
+        let residuals = crate::metrics::partner_residuals(&partners);
         let fit = super::predict::predict_error(&residuals, &positions, 1.0)?;
         let sources = Sources::resolve(uncertainty, Some(g.views));
         let b = budget(

@@ -466,9 +466,6 @@ pub fn budget(
             parts[3] = g_k * sources.intrinsics * g_k.transpose();
             let g_d = -hinv * acc.depth;
             parts[4] = g_d * g_d.transpose() * sources.depth_scale_sd.powi(2);
-            let depth_left = (acc.depth_ss - (acc.depth.transpose() * hinv * acc.depth)[0])
-                .max(0.0)
-                * sources.depth_scale_sd.powi(2);
             let left = unabsorbed(&acc.hand_eye_ss, &acc.hand_eye, &hinv, &sources.hand_eye)
                 + (0..n_frames)
                     .map(|i| unabsorbed(&acc.robot_ss[i], &acc.robot[i], &hinv, &sr))
@@ -479,7 +476,12 @@ pub fn budget(
                     &hinv,
                     &sources.intrinsics,
                 )
-                + depth_left;
+                + unabsorbed(
+                    &nalgebra::Matrix1::new(acc.depth_ss),
+                    &acc.depth,
+                    &hinv,
+                    &nalgebra::Matrix1::new(sources.depth_scale_sd.powi(2)),
+                );
             distortion_mm = (left / residuals.len() as f64).sqrt();
             if !v.depth {
                 assumed.push(

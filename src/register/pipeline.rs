@@ -563,12 +563,23 @@ pub fn register_head_at(
     targets_ct: &[Point3],
     p: &PipelineParams,
 ) -> Result<HeadRegistration> {
+    prepare_and_register(cloud, ct_skin, targets_ct, p).map(|(r, _)| r)
+}
+
+/// Prepares the CT and registers, the preparation's time first among the timings; the
+/// prepared CT is returned for later steps against the same skin.
+fn prepare_and_register(
+    cloud: &PointCloud,
+    ct_skin: &TriangleMesh,
+    targets_ct: &[Point3],
+    p: &PipelineParams,
+) -> Result<(HeadRegistration, PreparedCt)> {
     cloud.require_points("intra-operative cloud", 100)?;
     let ct = PreparedCt::new(ct_skin, p)?.with_targets(targets_ct);
     let mut r = register_prepared(cloud, &ct, p)?;
     r.timings_s
         .insert(0, ("ct_prepare".to_string(), ct.prepare_s));
-    Ok(r)
+    Ok((r, ct))
 }
 
 /// [`register_head_at`] for the cloud fused from a capture, at the named targets (CT), with
@@ -582,12 +593,8 @@ pub fn register_capture_cloud(
     targets: &[(String, Point3)],
     p: &PipelineParams,
 ) -> Result<HeadRegistration> {
-    cloud.require_points("intra-operative cloud", 100)?;
     let positions: Vec<Point3> = targets.iter().map(|t| t.1).collect();
-    let ct = PreparedCt::new(ct_skin, p)?.with_targets(&positions);
-    let mut r = register_prepared(cloud, &ct, p)?;
-    r.timings_s
-        .insert(0, ("ct_prepare".to_string(), ct.prepare_s));
+    let (mut r, ct) = prepare_and_register(cloud, ct_skin, &positions, p)?;
     let t = Instant::now();
     anatomy::test_halves(&mut r, capture, halves, ct.target(), targets, p);
     r.timings_s
@@ -785,13 +792,7 @@ pub fn register_prepared(
         fine.verdict.to_string()
     };
     let t = Instant::now();
-    let residuals: Vec<crate::metrics::PlaneResidual> = partners[chosen]
-        .iter()
-        .map(|(tp, c)| {
-            let n = c.normal.expect("mesh targets carry normals");
-            (*tp, n, n.dot(&(tp - c.point)))
-        })
-        .collect();
+    let residuals = crate::metrics::partner_residuals(&partners[chosen]);
     let predicted = match predict_error(&residuals, &ct.targets_ct, 1.0) {
         Ok(e) => Some(e),
         Err(e) => {

@@ -23,6 +23,18 @@ pub fn shared_data() -> Option<PathBuf> {
     }
 }
 
+/// `camreg simulate --rgbd` at 424×318 with `seed` and `extra` flags into `dir`.
+pub fn simulate_rgbd(dir: &std::path::Path, seed: &str, extra: &[&str]) {
+    let mut args = vec![
+        "simulate", "--rgbd", "--width", "424", "--height", "318", "--seed", seed, "--out",
+    ];
+    args.push(s(dir));
+    args.extend_from_slice(extra);
+    args.push("-q");
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
 /// A rigid perturbation of exactly `deg` degrees and `mm` millimetres in seeded directions.
 pub fn perturbation(deg: f64, mm: f64, seed: u64) -> Iso3 {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
