@@ -19,6 +19,8 @@
 //! Units are millimetres and radians everywhere inside. `T_a_b` (in code `a_from_b`) maps points
 //! in frame `b` into frame `a`: `p_a = T_a_b · p_b`.
 
+#![deny(clippy::unwrap_used, clippy::expect_used)]
+
 pub mod calib;
 pub mod camera;
 pub mod capture;

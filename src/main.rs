@@ -1,6 +1,8 @@
 //! The `camreg` command line: a thin layer over the library. Exit codes: 0 ok, 1 the result
 //! failed its acceptance (e.g. a registration whose verdict is not ok), 2 error.
 
+#![deny(clippy::unwrap_used, clippy::expect_used)]
+
 mod cli;
 
 use clap::Parser;

@@ -106,7 +106,7 @@ pub fn tool_pose(plan: &Plan, roll_hint_ct: Option<Vector3>) -> Result<Pose<Ct, 
     let x = candidates
         .filter_map(|h| (h - z * z.dot(&h)).try_normalize(1e-6))
         .next()
-        .expect("x or y is off any axis");
+        .ok_or_else(|| Error::invalid("plan", "the tool axis is not finite"))?;
     let y = z.cross(&x);
     let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
     let origin = target - z * d;

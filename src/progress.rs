@@ -10,7 +10,7 @@ pub fn bar(len: u64, message: &str, quiet: bool) -> ProgressBar {
     }
     pb.set_style(
         ProgressStyle::with_template("{msg:>12} [{bar:30}] {pos}/{len} ({elapsed})")
-            .expect("static template")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
     pb.set_message(message.to_string());

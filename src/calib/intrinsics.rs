@@ -531,12 +531,15 @@ pub fn calibrate(
         let mut images = Vec::new();
         let mut pose_of = idx.iter().zip(&s.poses);
         for (i, v) in views.iter().enumerate() {
-            let pose = if used[i] {
-                *pose_of.next().unwrap().1
+            let fitted = if used[i] {
+                pose_of.next().map(|(_, p)| *p)
             } else {
+                None
+            };
+            let pose = fitted.unwrap_or_else(|| {
                 let p0 = pose_from_homography(&hs[i], &kk).unwrap_or_else(Iso3::identity);
                 super::pose::board_pose(v, &camera, p0).unwrap_or(p0)
-            };
+            });
             let e = reprojection_rms(v, &camera, &pose);
             images.push(ImageResult {
                 image: names[i].clone(),

@@ -556,7 +556,12 @@ pub fn import_bag(
                         depth_cam,
                         &color_cam,
                         color_from_depth,
-                        depth_unit_mm.expect("set with depth"),
+                        depth_unit_mm.ok_or_else(|| {
+                            at(Error::invalid(
+                                "image",
+                                "a depth frame without a depth unit",
+                            ))
+                        })?,
                     )
                 }
                 None => img,
@@ -611,9 +616,9 @@ fn stations(still: Vec<(Chosen, f64)>, mm: f64, deg: f64) -> Vec<Chosen> {
                 let far = d.iso().translation.vector.norm() > mm
                     || d.iso().rotation.angle().to_degrees() > deg;
                 if far {
-                    let (_, done, _) = current.take().expect("some");
-                    out.push(done);
-                    current = Some((c.pose, c, motion));
+                    if let Some((_, done, _)) = current.replace((c.pose, c, motion)) {
+                        out.push(done);
+                    }
                 } else if motion < *best_motion {
                     *best = c;
                     *best_motion = motion;

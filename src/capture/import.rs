@@ -169,7 +169,10 @@ pub fn import(
         },
     );
     for (k, (f, pose)) in files.iter().zip(&poses).enumerate() {
-        let name = format!("rgb/{}", f.file_name().expect("a file").to_string_lossy());
+        let file = f
+            .file_name()
+            .ok_or_else(|| Error::invalid(f.display().to_string(), "is not a file name"))?;
+        let name = format!("rgb/{}", file.to_string_lossy());
         let dest = out.join(&name);
         crate::io::check_output(&dest, force)?;
         std::fs::copy(f, &dest).map_err(|e| Error::io(f, e))?;

@@ -244,7 +244,7 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
                 },
             )?;
         }
-        Ok(())
+        camreg::Result::Ok(())
     })?;
     let moved = reg.target_from_source * init.inverse();
     println!("registration  {}", a.out.display());

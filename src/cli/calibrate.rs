@@ -468,10 +468,7 @@ fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {
     }
     let kept: Vec<usize> = (0..views.len()).filter(|&i| views[i].is_some()).collect();
     let station_poses: Vec<Iso3> = kept.iter().map(|&i| poses[i]).collect();
-    let station_views: Vec<&BoardView> = kept
-        .iter()
-        .map(|&i| views[i].as_ref().expect("kept"))
-        .collect();
+    let station_views: Vec<&BoardView> = views.iter().flatten().collect();
     let t = std::time::Instant::now();
     let opts = handeye::RefineOptions {
         robot_sigma_mm: a.robot_sigma_mm,

@@ -166,7 +166,7 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         Backend::Bag => return capture_bag(a, g),
         Backend::Realsense => return capture_realsense(a, g),
         Backend::Middlebury => {
-            let par = a.par.as_ref().expect("clap requires it");
+            let par = a.par.as_ref().context("--backend middlebury needs --par")?;
             let m = camreg::capture::middlebury::import_par(par, &a.out, a.force)?;
             println!(
                 "capture {}: {} calibrated RGB views of {}×{} from {}",
@@ -179,9 +179,9 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
             return Ok(0);
         }
         Backend::Files => (
-            a.images.clone().expect("clap requires it"),
-            a.poses.clone().expect("clap requires it"),
-            a.camera.clone().expect("clap requires it"),
+            a.images.clone().context("--backend files needs --images")?,
+            a.poses.clone().context("--backend files needs --poses")?,
+            a.camera.clone().context("--backend files needs --camera")?,
         ),
     };
     let (intr, camera_cov) = super::calibrate::read_camera(&camera)?;
@@ -251,7 +251,7 @@ fn calibration(
 
 fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
     use camreg::capture::bag::{import_bag, BagOptions, PoseSource};
-    let bag = a.bag.as_ref().expect("clap requires it");
+    let bag = a.bag.as_ref().context("--backend bag needs --bag")?;
     let poses = match (&a.poses, &a.pose_topic) {
         (Some(log), None) => PoseSource::Log(camreg::capture::timing::read_pose_log(
             log,

@@ -60,30 +60,33 @@ pub fn run(a: CaseArgs) -> Result<i32> {
         ascii: false,
         force: a.force,
     };
-    io::write_cloud(&a.out.join("ct_skin.ply"), &case.ct_cloud, opts)?;
-    io::write_cloud(&a.out.join("intraop.ply"), &case.intraop, opts)?;
-    io::write_mesh(&a.out.join("ct_skin_mesh.ply"), &case.ct_mesh, opts)?;
-    io::points::write_csv(
-        &a.out.join("targets_ct.csv"),
-        &io::points::numbered(&case.targets_ct),
-        a.force,
-    )?;
-    let t = json!({
-        "T_ct_from_intraop": iso_rows(&case.ct_from_intraop),
-        "T_init": iso_rows(&case.ct_from_intraop_init),
-        "table_plane_in_intraop_frame": case.table_plane_intraop(),
-        "units": "mm",
-        "seed": a.seed,
-        "noise_mm": a.noise_mm,
-    });
-    io::json::write_json(&a.out.join("transform.json"), &t, a.force)?;
-    println!(
-        "case {}: {} CT points, {} intra-operative points ({} head), truth in transform.json",
-        a.out.display(),
-        case.ct_cloud.len(),
-        case.intraop.len(),
-        case.indices_with(camreg::sim::surface_case::LABEL_HEAD)
-            .len()
-    );
-    Ok(0)
+    // every output, or none of them
+    camreg::io::all_or_nothing(|| {
+        io::write_cloud(&a.out.join("ct_skin.ply"), &case.ct_cloud, opts)?;
+        io::write_cloud(&a.out.join("intraop.ply"), &case.intraop, opts)?;
+        io::write_mesh(&a.out.join("ct_skin_mesh.ply"), &case.ct_mesh, opts)?;
+        io::points::write_csv(
+            &a.out.join("targets_ct.csv"),
+            &io::points::numbered(&case.targets_ct),
+            a.force,
+        )?;
+        let t = json!({
+            "T_ct_from_intraop": iso_rows(&case.ct_from_intraop),
+            "T_init": iso_rows(&case.ct_from_intraop_init),
+            "table_plane_in_intraop_frame": case.table_plane_intraop(),
+            "units": "mm",
+            "seed": a.seed,
+            "noise_mm": a.noise_mm,
+        });
+        io::json::write_json(&a.out.join("transform.json"), &t, a.force)?;
+        println!(
+            "case {}: {} CT points, {} intra-operative points ({} head), truth in transform.json",
+            a.out.display(),
+            case.ct_cloud.len(),
+            case.intraop.len(),
+            case.indices_with(camreg::sim::surface_case::LABEL_HEAD)
+                .len()
+        );
+        Ok(0)
+    })
 }

@@ -182,6 +182,21 @@ pub fn run(cmd: CloudCommand, _g: &Global) -> Result<i32> {
         io::check_output(&o.out, o.force)?;
         io::format_of(&o.out)?;
     }
+    let source = match &cmd {
+        CloudCommand::Info(i) => i.input.clone(),
+        CloudCommand::Downsample { input, .. }
+        | CloudCommand::Outliers { input, .. }
+        | CloudCommand::Normals { input, .. }
+        | CloudCommand::Plane { input, .. }
+        | CloudCommand::Sphere { input, .. }
+        | CloudCommand::Cluster { input, .. }
+        | CloudCommand::Crop { input, .. }
+        | CloudCommand::Convert { input, .. } => input.input.clone(),
+    };
+    run_on(cmd).map_err(|e| super::naming(e, &source))
+}
+
+fn run_on(cmd: CloudCommand) -> Result<i32> {
     match cmd {
         CloudCommand::Info(i) => {
             let c = read_cloud(&i.input, i.unit)?;
@@ -257,10 +272,12 @@ pub fn run(cmd: CloudCommand, _g: &Global) -> Result<i32> {
             );
             let mut keep = vec![true; c.len()];
             fit.inliers.iter().for_each(|&i| keep[i] = false);
-            if let Some(p) = inliers_out {
-                io::write_cloud(&p, &c.select(&fit.inliers), output.options())?;
-            }
-            save(&c.filter(&keep), &output, "plane removed")?;
+            io::all_or_nothing(|| {
+                if let Some(p) = inliers_out {
+                    io::write_cloud(&p, &c.select(&fit.inliers), output.options())?;
+                }
+                save(&c.filter(&keep), &output, "plane removed")
+            })?;
         }
         CloudCommand::Sphere {
             input,

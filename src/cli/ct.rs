@@ -90,7 +90,8 @@ pub fn run(cmd: CtCommand) -> Result<i32> {
                     smoothing_iterations,
                     resolution_mm,
                 },
-            )?;
+            )
+            .with_context(|| format!("extracting the skin of {}", volume.display()))?;
             io::write_mesh(
                 &out,
                 &mesh,

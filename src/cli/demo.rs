@@ -125,51 +125,53 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     let extra = serde_json::json!({
         "score_against_truth": { "tre_rms_mm": tre.rms_mm, "tre_max_mm": tre.stats.max_mm, "tre_per_target_mm": tre.per_target_mm },
     });
-    io::write_cloud(
-        &a.out.join("head.ply"),
-        &cloud,
-        WriteOptions {
-            ascii: false,
-            force: a.force,
-        },
-    )?;
-    io::json::write_json(
-        &a.out.join("result.json"),
-        &super::register::result_json(&reg, budget.as_ref(), reg.sre_mm, extra),
-        a.force,
-    )?;
-    let cx = camreg::eval::pages::Context {
-        truth: Some((targets_ct.as_slice(), *truth.base_from_ct.iso())),
-        cameras: truth
-            .base_from_cam
-            .iter()
-            .map(|c| Point3::from(c.iso().translation.vector))
-            .collect(),
-        budget: budget.as_ref(),
-        notes: vec![format!(
-            "camreg demo, seed {}: a simulated RGB-D capture of a supine head, 20 views",
-            a.seed
-        )],
-    };
-    let report = camreg::eval::pages::registration_page(&cloud, &skin, &reg, &cx)?
-        .write(&a.out.join("report"), a.force)?;
-    pb.finish_and_clear();
+    // every output, or none of them
+    camreg::io::all_or_nothing(|| {
+        io::write_cloud(
+            &a.out.join("head.ply"),
+            &cloud,
+            WriteOptions {
+                ascii: false,
+                force: a.force,
+            },
+        )?;
+        io::json::write_json(
+            &a.out.join("result.json"),
+            &super::register::result_json(&reg, budget.as_ref(), reg.sre_mm, extra),
+            a.force,
+        )?;
+        let cx = camreg::eval::pages::Context {
+            truth: Some((targets_ct.as_slice(), *truth.base_from_ct.iso())),
+            cameras: truth
+                .base_from_cam
+                .iter()
+                .map(|c| Point3::from(c.iso().translation.vector))
+                .collect(),
+            budget: budget.as_ref(),
+            notes: vec![format!(
+                "camreg demo, seed {}: a simulated RGB-D capture of a supine head, 20 views",
+                a.seed
+            )],
+        };
+        let report = camreg::eval::pages::registration_page(&cloud, &skin, &reg, &cx)?
+            .write(&a.out.join("report"), a.force)?;
+        pb.finish_and_clear();
 
-    println!(
-        "camreg demo (seed {}): RGB-D capture of a supine head, 20 views → CT registration",
-        a.seed
-    );
-    println!("  {:<12} {:>7}", "stage", "time s");
-    for (s, secs) in &rows {
-        println!("  {s:<12} {secs:>7.2}");
-    }
-    println!("  {:<12} {:>7.2}", "total", t0.elapsed().as_secs_f64());
-    println!(
-        "  cloud: {} points, {} on the head after table removal",
-        cloud.len(),
-        reg.points_head
-    );
-    println!(
+        println!(
+            "camreg demo (seed {}): RGB-D capture of a supine head, 20 views → CT registration",
+            a.seed
+        );
+        println!("  {:<12} {:>7}", "stage", "time s");
+        for (s, secs) in &rows {
+            println!("  {s:<12} {secs:>7.2}");
+        }
+        println!("  {:<12} {:>7.2}", "total", t0.elapsed().as_secs_f64());
+        println!(
+            "  cloud: {} points, {} on the head after table removal",
+            cloud.len(),
+            reg.points_head
+        );
+        println!(
         "  registration: fitness {:.3}, inlier RMSE {:.3} mm, {} iterations, {}, {} coarse candidate(s)",
         reg.fine.fitness,
         reg.fine.inlier_rmse_mm,
@@ -177,27 +179,28 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         reg.fine.convergence(),
         reg.candidates.len()
     );
-    println!(
-        "  TRE (13 internal targets, vs truth.json): {:.3} mm RMS, {:.3} mm max",
-        tre.rms_mm, tre.stats.max_mm
-    );
-    if let Some(b) = &budget {
-        println!("  predicted TRE: {}", b.summary());
-    }
-    println!(
-        "  coarse: {}{}",
-        reg.method.name(),
-        reg.template
-            .map(|n| format!(" (the drawn mark on template {n})"))
-            .unwrap_or_default()
-    );
-    println!("  SRE: {:.3} mm", reg.sre_mm);
-    println!("  verdict: {}", reg.verdict);
-    println!("  files: {} (result.json holds T_base_ct)", a.out.display());
-    println!("  report: {}", report.display());
-    Ok(if reg.verdict == "ok" && tre.rms_mm < 1.5 {
-        0
-    } else {
-        1
+        println!(
+            "  TRE (13 internal targets, vs truth.json): {:.3} mm RMS, {:.3} mm max",
+            tre.rms_mm, tre.stats.max_mm
+        );
+        if let Some(b) = &budget {
+            println!("  predicted TRE: {}", b.summary());
+        }
+        println!(
+            "  coarse: {}{}",
+            reg.method.name(),
+            reg.template
+                .map(|n| format!(" (the drawn mark on template {n})"))
+                .unwrap_or_default()
+        );
+        println!("  SRE: {:.3} mm", reg.sre_mm);
+        println!("  verdict: {}", reg.verdict);
+        println!("  files: {} (result.json holds T_base_ct)", a.out.display());
+        println!("  report: {}", report.display());
+        Ok(if reg.verdict == "ok" && tre.rms_mm < 1.5 {
+            0
+        } else {
+            1
+        })
     })
 }

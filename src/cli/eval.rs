@@ -197,59 +197,62 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
     );
     let rows = camreg::eval::positions(&placements, &a.methods, a.out.seed, |_| pb.inc(1))?;
     pb.finish_and_clear();
-    write_json(
-        &a.out.out.join("positions.json"),
-        &json!({ "rows": rows, "seed": a.out.seed }),
-        a.out.force,
-    )?;
-    let lines: Vec<String> = rows
-        .iter()
-        .map(|r| {
-            format!(
-                "{},{},{},{},{},{},{},{},{},{},{},{:.3}",
-                r.placement.position.name(),
-                r.placement.roll_deg,
-                r.placement.yaw_deg,
-                r.method.name(),
-                r.verdict,
-                r.template.map(|t| t.to_string()).unwrap_or_default(),
-                f(r.coarse_tre_mm),
-                f(r.fine_tre_mm),
-                f(r.fine_tre_max_mm),
-                r.predicted_tre_mm.map(f).unwrap_or_default(),
-                f(r.sre_mm),
-                r.time_s
-            )
-        })
-        .collect();
-    write_csv(
+    // every output of the experiment, or none of them
+    camreg::io::all_or_nothing(|| {
+        write_json(
+            &a.out.out.join("positions.json"),
+            &json!({ "rows": rows, "seed": a.out.seed }),
+            a.out.force,
+        )?;
+        let lines: Vec<String> = rows
+            .iter()
+            .map(|r| {
+                format!(
+                    "{},{},{},{},{},{},{},{},{},{},{},{:.3}",
+                    r.placement.position.name(),
+                    r.placement.roll_deg,
+                    r.placement.yaw_deg,
+                    r.method.name(),
+                    r.verdict,
+                    r.template.map(|t| t.to_string()).unwrap_or_default(),
+                    f(r.coarse_tre_mm),
+                    f(r.fine_tre_mm),
+                    f(r.fine_tre_max_mm),
+                    r.predicted_tre_mm.map(f).unwrap_or_default(),
+                    f(r.sre_mm),
+                    r.time_s
+                )
+            })
+            .collect();
+        write_csv(
         &a.out.out.join("positions.csv"),
         "position,roll_deg,yaw_deg,method,verdict,template,coarse_tre_mm,fine_tre_mm,fine_tre_max_mm,predicted_tre_mm,sre_mm,time_s",
         &lines,
         a.out.force,
     )?;
-    println!(
-        "{:<14} {:>5} {:>5} {:<10} {:>9} {:>9} {:>9}  verdict",
-        "position", "roll", "yaw", "method", "coarse mm", "fine mm", "pred mm"
-    );
-    for r in &rows {
         println!(
-            "{:<14} {:>5} {:>5} {:<10} {:>9.3} {:>9.3} {:>9.3}  {}",
-            r.placement.position.name(),
-            r.placement.roll_deg,
-            r.placement.yaw_deg,
-            r.method.name(),
-            r.coarse_tre_mm,
-            r.fine_tre_mm,
-            r.predicted_tre_mm.unwrap_or(f64::NAN),
-            r.error.as_deref().unwrap_or(&r.verdict)
+            "{:<14} {:>5} {:>5} {:<10} {:>9} {:>9} {:>9}  verdict",
+            "position", "roll", "yaw", "method", "coarse mm", "fine mm", "pred mm"
         );
-    }
-    println!("-> {}", a.out.out.display());
-    Ok(if rows.iter().all(|r| r.verdict == "ok") {
-        0
-    } else {
-        1
+        for r in &rows {
+            println!(
+                "{:<14} {:>5} {:>5} {:<10} {:>9.3} {:>9.3} {:>9.3}  {}",
+                r.placement.position.name(),
+                r.placement.roll_deg,
+                r.placement.yaw_deg,
+                r.method.name(),
+                r.coarse_tre_mm,
+                r.fine_tre_mm,
+                r.predicted_tre_mm.unwrap_or(f64::NAN),
+                r.error.as_deref().unwrap_or(&r.verdict)
+            );
+        }
+        println!("-> {}", a.out.out.display());
+        Ok(if rows.iter().all(|r| r.verdict == "ok") {
+            0
+        } else {
+            1
+        })
     })
 }
 
@@ -265,58 +268,61 @@ fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
     );
     let rows = camreg::eval::stability(&a.positions, a.runs, a.out.seed, || pb.inc(1))?;
     pb.finish_and_clear();
-    write_json(
-        &a.out.out.join("stability.json"),
-        &json!({ "rows": rows, "seed": a.out.seed }),
-        a.out.force,
-    )?;
-    let mut lines = Vec::new();
-    for r in &rows {
-        for s in &r.samples {
-            lines.push(format!(
-                "{},{:.2},{:.2},{:.2},{:.2},{:.3},{},{},{}",
-                r.position.name(),
-                s.strip.along_mm[0],
-                s.strip.along_mm[1],
-                s.strip.across_mm[0],
-                s.strip.across_mm[1],
-                s.strip.deflection_rad.to_degrees(),
-                f(s.coarse_tre_mm),
-                f(s.fine_tre_mm),
-                s.verdict_ok
-            ));
+    // every output of the experiment, or none of them
+    camreg::io::all_or_nothing(|| {
+        write_json(
+            &a.out.out.join("stability.json"),
+            &json!({ "rows": rows, "seed": a.out.seed }),
+            a.out.force,
+        )?;
+        let mut lines = Vec::new();
+        for r in &rows {
+            for s in &r.samples {
+                lines.push(format!(
+                    "{},{:.2},{:.2},{:.2},{:.2},{:.3},{},{},{}",
+                    r.position.name(),
+                    s.strip.along_mm[0],
+                    s.strip.along_mm[1],
+                    s.strip.across_mm[0],
+                    s.strip.across_mm[1],
+                    s.strip.deflection_rad.to_degrees(),
+                    f(s.coarse_tre_mm),
+                    f(s.fine_tre_mm),
+                    s.verdict_ok
+                ));
+            }
         }
-    }
-    write_csv(
+        write_csv(
         &a.out.out.join("stability.csv"),
         "position,along_minus_mm,along_plus_mm,across_minus_mm,across_plus_mm,deflection_deg,coarse_tre_mm,fine_tre_mm,verdict_ok",
         &lines,
         a.out.force,
     )?;
-    println!(
-        "{:<14} {:>4} {:>4} {:>6}  fine TRE min / q1 / median / q3 / max (mm)",
-        "position", "runs", "ok", "failed"
-    );
-    for r in &rows {
-        let q = r.fine_tre_mm;
         println!(
-            "{:<14} {:>4} {:>4} {:>6}  {}",
-            r.position.name(),
-            r.runs,
-            r.ok,
-            r.failed,
-            q.map(|q| format!(
-                "{:.3} / {:.3} / {:.3} / {:.3} / {:.3}",
-                q.min, q.q1, q.median, q.q3, q.max
-            ))
-            .unwrap_or_else(|| "-".into())
+            "{:<14} {:>4} {:>4} {:>6}  fine TRE min / q1 / median / q3 / max (mm)",
+            "position", "runs", "ok", "failed"
         );
-    }
-    println!("-> {}", a.out.out.display());
-    Ok(if rows.iter().all(|r| r.ok == r.runs) {
-        0
-    } else {
-        1
+        for r in &rows {
+            let q = r.fine_tre_mm;
+            println!(
+                "{:<14} {:>4} {:>4} {:>6}  {}",
+                r.position.name(),
+                r.runs,
+                r.ok,
+                r.failed,
+                q.map(|q| format!(
+                    "{:.3} / {:.3} / {:.3} / {:.3} / {:.3}",
+                    q.min, q.q1, q.median, q.q3, q.max
+                ))
+                .unwrap_or_else(|| "-".into())
+            );
+        }
+        println!("-> {}", a.out.out.display());
+        Ok(if rows.iter().all(|r| r.ok == r.runs) {
+            0
+        } else {
+            1
+        })
     })
 }
 
@@ -338,46 +344,49 @@ fn images(a: ImagesArgs, g: &super::Global) -> Result<i32> {
     let pb = camreg::progress::bar((a.views.len() * a.repeats) as u64, "captures", g.quiet);
     let rows = camreg::eval::images(&a.views, &p, || pb.inc(1))?;
     pb.finish_and_clear();
-    write_json(
-        &a.out.out.join("images.json"),
-        &json!({ "rows": rows, "seed": a.out.seed }),
-        a.out.force,
-    )?;
-    let lines: Vec<String> = rows
-        .iter()
-        .map(|r| {
-            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-            format!(
-                "{},{},{},{},{},{}",
-                r.views,
-                r.repeats,
-                r.tre.map(|q| f(q.mean)).unwrap_or_default(),
-                r.tre.map(|q| f(q.max)).unwrap_or_default(),
-                f(r.repeatability_mm),
-                f(mean(&r.completeness))
-            )
-        })
-        .collect();
-    write_csv(
-        &a.out.out.join("images.csv"),
-        "views,repeats,tre_mean_mm,tre_max_mm,repeatability_mm,completeness",
-        &lines,
-        a.out.force,
-    )?;
-    println!(
-        "{:>5} {:>12} {:>12} {:>16} {:>12}",
-        "views", "TRE mean mm", "TRE max mm", "repeatability mm", "completeness"
-    );
-    for l in &lines {
-        let c: Vec<&str> = l.split(',').collect();
+    // every output of the experiment, or none of them
+    camreg::io::all_or_nothing(|| {
+        write_json(
+            &a.out.out.join("images.json"),
+            &json!({ "rows": rows, "seed": a.out.seed }),
+            a.out.force,
+        )?;
+        let lines: Vec<String> = rows
+            .iter()
+            .map(|r| {
+                let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+                format!(
+                    "{},{},{},{},{},{}",
+                    r.views,
+                    r.repeats,
+                    r.tre.map(|q| f(q.mean)).unwrap_or_default(),
+                    r.tre.map(|q| f(q.max)).unwrap_or_default(),
+                    f(r.repeatability_mm),
+                    f(mean(&r.completeness))
+                )
+            })
+            .collect();
+        write_csv(
+            &a.out.out.join("images.csv"),
+            "views,repeats,tre_mean_mm,tre_max_mm,repeatability_mm,completeness",
+            &lines,
+            a.out.force,
+        )?;
         println!(
             "{:>5} {:>12} {:>12} {:>16} {:>12}",
-            c[0], c[2], c[3], c[4], c[5]
+            "views", "TRE mean mm", "TRE max mm", "repeatability mm", "completeness"
         );
-    }
-    camreg::eval::pages::images_page(&rows)?.write(&a.out.out, a.out.force)?;
-    println!("-> {} (index.html: the report)", a.out.out.display());
-    Ok(0)
+        for l in &lines {
+            let c: Vec<&str> = l.split(',').collect();
+            println!(
+                "{:>5} {:>12} {:>12} {:>16} {:>12}",
+                c[0], c[2], c[3], c[4], c[5]
+            );
+        }
+        camreg::eval::pages::images_page(&rows)?.write(&a.out.out, a.out.force)?;
+        println!("-> {} (index.html: the report)", a.out.out.display());
+        Ok(0)
+    })
 }
 
 fn placement(a: PlacementArgs) -> Result<i32> {
@@ -435,20 +444,23 @@ fn placement(a: PlacementArgs) -> Result<i32> {
         "target_base": target_b.coords.as_slice(),
         "standoff_mm": standoff_mm,
     });
-    write_json(&a.out, &out, a.force)?;
-    let mean = |f: fn(&camreg::metrics::PlacementError) -> f64| {
-        rows.iter().map(f).sum::<f64>() / rows.len() as f64
-    };
-    println!(
-        "{} placements: e_p {:.2} mm, e_v {:.2}°, e_t {:.2} mm, e_r {:.2}° (means) -> {}",
-        rows.len(),
-        mean(|r| r.e_p_mm),
-        mean(|r| r.e_v_deg),
-        mean(|r| r.e_t_mm),
-        mean(|r| r.e_r_deg),
-        a.out.display()
-    );
-    Ok(0)
+    // every output of the experiment, or none of them
+    camreg::io::all_or_nothing(|| {
+        write_json(&a.out, &out, a.force)?;
+        let mean = |f: fn(&camreg::metrics::PlacementError) -> f64| {
+            rows.iter().map(f).sum::<f64>() / rows.len() as f64
+        };
+        println!(
+            "{} placements: e_p {:.2} mm, e_v {:.2}°, e_t {:.2} mm, e_r {:.2}° (means) -> {}",
+            rows.len(),
+            mean(|r| r.e_p_mm),
+            mean(|r| r.e_v_deg),
+            mean(|r| r.e_t_mm),
+            mean(|r| r.e_r_deg),
+            a.out.display()
+        );
+        Ok(0)
+    })
 }
 
 fn representation(a: RepresentationArgs, g: &super::Global) -> Result<i32> {
@@ -476,52 +488,55 @@ fn representation(a: RepresentationArgs, g: &super::Global) -> Result<i32> {
     let pb = camreg::progress::bar(levels.len() as u64, "captures", g.quiet);
     let rows = camreg::eval::representation(&levels, &capture, a.out.seed, || pb.inc(1))?;
     pb.finish_and_clear();
-    write_json(
-        &a.out.out.join("representation.json"),
-        &json!({ "rows": rows, "seed": a.out.seed }),
-        a.out.force,
-    )?;
-    let lines: Vec<String> = rows
-        .iter()
-        .map(|r| {
-            format!(
-                "{},{},{},{},{},{},{},{},{},{},{}",
-                r.hand_eye_error_mm,
-                r.hand_eye_error_deg,
-                r.robot_noise_mm,
-                r.robot_noise_deg,
-                r.points,
-                f(r.representation.rms_mm),
-                f(r.representation.mean_mm),
-                f(r.representation.sd_mm),
-                f(r.localisation.rms_mm),
-                f(r.localisation.mean_mm),
-                f(r.localisation.sd_mm)
-            )
-        })
-        .collect();
-    write_csv(
+    // every output of the experiment, or none of them
+    camreg::io::all_or_nothing(|| {
+        write_json(
+            &a.out.out.join("representation.json"),
+            &json!({ "rows": rows, "seed": a.out.seed }),
+            a.out.force,
+        )?;
+        let lines: Vec<String> = rows
+            .iter()
+            .map(|r| {
+                format!(
+                    "{},{},{},{},{},{},{},{},{},{},{}",
+                    r.hand_eye_error_mm,
+                    r.hand_eye_error_deg,
+                    r.robot_noise_mm,
+                    r.robot_noise_deg,
+                    r.points,
+                    f(r.representation.rms_mm),
+                    f(r.representation.mean_mm),
+                    f(r.representation.sd_mm),
+                    f(r.localisation.rms_mm),
+                    f(r.localisation.mean_mm),
+                    f(r.localisation.sd_mm)
+                )
+            })
+            .collect();
+        write_csv(
         &a.out.out.join("representation.csv"),
         "hand_eye_error_mm,hand_eye_error_deg,robot_noise_mm,robot_noise_deg,points,representation_rmse_mm,representation_mean_mm,representation_sd_mm,localisation_rmse_mm,localisation_mean_mm,localisation_sd_mm",
         &lines,
         a.out.force,
     )?;
-    camreg::eval::pages::representation_page(&rows)?.write(&a.out.out, a.out.force)?;
-    println!(
-        "{:>16} {:>16} {:>18} {:>18}",
-        "hand-eye mm/°", "points", "representation mm", "localisation mm"
-    );
-    for r in &rows {
+        camreg::eval::pages::representation_page(&rows)?.write(&a.out.out, a.out.force)?;
         println!(
-            "{:>16} {:>16} {:>18.3} {:>18.3}",
-            format!("{:.2}/{:.3}", r.hand_eye_error_mm, r.hand_eye_error_deg),
-            r.points,
-            r.representation.rms_mm,
-            r.localisation.rms_mm
+            "{:>16} {:>16} {:>18} {:>18}",
+            "hand-eye mm/°", "points", "representation mm", "localisation mm"
         );
-    }
-    println!("-> {} (index.html: the report)", a.out.out.display());
-    Ok(0)
+        for r in &rows {
+            println!(
+                "{:>16} {:>16} {:>18.3} {:>18.3}",
+                format!("{:.2}/{:.3}", r.hand_eye_error_mm, r.hand_eye_error_deg),
+                r.points,
+                r.representation.rms_mm,
+                r.localisation.rms_mm
+            );
+        }
+        println!("-> {} (index.html: the report)", a.out.out.display());
+        Ok(0)
+    })
 }
 
 fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
@@ -553,19 +568,21 @@ fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
             })
         })
         .collect();
-    write_csv(
-        &a.out.out.join("runs.csv"),
-        "run,target,predicted_mm,bound95_mm,true_mm,median_mm",
-        &lines,
-        a.out.force,
-    )?;
-    write_json(
-        &a.out.out.join("summary.json"),
-        &json!({ "summary": summary, "params": p, "runs": runs }),
-        a.out.force,
-    )?;
-    camreg::eval::pages::error_budget_page(&runs, &summary)?.write(&a.out.out, a.out.force)?;
-    println!(
+    // every output of the experiment, or none of them
+    camreg::io::all_or_nothing(|| {
+        write_csv(
+            &a.out.out.join("runs.csv"),
+            "run,target,predicted_mm,bound95_mm,true_mm,median_mm",
+            &lines,
+            a.out.force,
+        )?;
+        write_json(
+            &a.out.out.join("summary.json"),
+            &json!({ "summary": summary, "params": p, "runs": runs }),
+            a.out.force,
+        )?;
+        camreg::eval::pages::error_budget_page(&runs, &summary)?.write(&a.out.out, a.out.force)?;
+        println!(
         "{} runs ({} failed, {} rejected by their verdict), {} targets: median true/predicted {:.3} (true/predicted median {:.3}, RMS ratio {:.3}), 95 % bound covers {:.1} %, Spearman {:.3} (a perfect predictor: {:.3}, 5–95 % {:.3}–{:.3}); true RMS TRE {:.2}–{:.2} mm",
         summary.runs,
         summary.failed,
@@ -582,6 +599,7 @@ fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
         summary.true_rms_min_mm,
         summary.true_rms_max_mm
     );
-    println!("-> {} (index.html: the report)", a.out.out.display());
-    Ok(0)
+        println!("-> {} (index.html: the report)", a.out.out.display());
+        Ok(0)
+    })
 }

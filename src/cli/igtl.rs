@@ -206,7 +206,7 @@ pub fn message_json(m: &Message) -> serde_json::Value {
         })).collect::<Vec<_>>()}),
         Body::Other { content, .. } => json!({"body_bytes": content.len()}),
     };
-    for (k, v) in body.as_object().expect("object") {
+    for (k, v) in body.as_object().into_iter().flatten() {
         o[k] = v.clone();
     }
     if !m.metadata.is_empty() {

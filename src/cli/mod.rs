@@ -164,6 +164,17 @@ pub fn run(cli: Cli) -> Result<i32> {
     }
 }
 
+/// `e`, with the input file named when its message does not already say which file it was
+/// (library errors speak of "the cloud"; a user needs to know which).
+pub fn naming(e: anyhow::Error, input: &std::path::Path) -> anyhow::Error {
+    let name = input.display().to_string();
+    if format!("{e:#}").contains(&name) {
+        e
+    } else {
+        e.context(format!("processing {name}"))
+    }
+}
+
 /// Reads a cloud and says which unit it assumed.
 pub fn read_cloud(path: &std::path::Path, unit: Unit) -> Result<camreg::cloud::PointCloud> {
     use anyhow::Context;
@@ -195,5 +206,6 @@ pub fn parse_numbers<const N: usize>(s: &str, what: &str) -> Result<[f64; N]> {
     if v.len() != N || v.iter().any(|x| !x.is_finite()) {
         anyhow::bail!("{what}: expected {N} finite numbers, got `{s}`");
     }
-    Ok(v.try_into().expect("length checked"))
+    v.try_into()
+        .map_err(|_| anyhow::anyhow!("{what}: expected {N} numbers, got `{s}`"))
 }

@@ -110,13 +110,14 @@ pub fn ct_skin(path: &Path, threshold: f32) -> Result<TriangleMesh> {
             v.dims,
             v.axis_codes()
         );
-        Ok(skin_surface(
+        skin_surface(
             &v,
             &SkinParams {
                 threshold,
                 ..Default::default()
             },
-        )?)
+        )
+        .with_context(|| format!("extracting the skin of CT {}", path.display()))
     } else {
         let m = io::read_mesh(path, Unit::Mm)
             .with_context(|| format!("reading CT skin mesh {}", path.display()))?;
@@ -169,9 +170,9 @@ pub fn result_json(
         "timings_s": r.timings_s,
         "units": "mm",
     });
-    v.as_object_mut()
-        .expect("object")
-        .extend(extra.as_object().cloned().unwrap_or_default());
+    if let (Some(o), Some(extra)) = (v.as_object_mut(), extra.as_object()) {
+        o.extend(extra.clone());
+    }
     v
 }
 
@@ -242,7 +243,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                 cloud
             }
         }
-        (None, None) => unreachable!("clap requires one"),
+        (None, None) => anyhow::bail!("register needs --capture or --cloud"),
     };
     let reconstruct_s = t.elapsed().as_secs_f64();
     let colour = MarkColour::parse(&a.mark_colour)?;
@@ -268,10 +269,18 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         },
         ..Default::default()
     };
+    let source = a.capture.as_ref().or(a.cloud.as_ref());
     let mut r = match &capture {
-        Some((cap, halves)) => register_capture_cloud(&cloud, halves, cap, &skin, &named, &pp)?,
-        None => register_head_at(&cloud, &skin, &positions, &pp)?,
-    };
+        Some((cap, halves)) => register_capture_cloud(&cloud, halves, cap, &skin, &named, &pp),
+        None => register_head_at(&cloud, &skin, &positions, &pp),
+    }
+    .with_context(|| {
+        format!(
+            "registering {} to CT {}",
+            source.map_or("the cloud".into(), |p| p.display().to_string()),
+            a.ct.display()
+        )
+    })?;
     let t_budget = Instant::now();
     let budget = budget::apply(
         &mut r,
@@ -325,7 +334,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
             let page = camreg::eval::pages::registration_page(&cloud, &skin, &r, &cx)?;
             return Ok(Some(page.write(dir, a.force)?));
         }
-        Ok(None)
+        camreg::Result::Ok(None)
     })?;
     println!("registration  {}", a.out.display());
     if let Some(p) = report {

@@ -212,8 +212,12 @@ pub fn run_simulation(
     }
     let t = Instant::now();
     let pb = camreg::progress::spinner("rendering", g.quiet);
-    let truth = simulate_rgbd_with(out, p, poses, force)?;
-    truth.write(out, p, force)?;
+    // the capture and its truth, all or none
+    let truth = io::all_or_nothing(|| {
+        let truth = simulate_rgbd_with(out, p, poses, force)?;
+        truth.write(out, p, force)?;
+        camreg::Result::Ok(truth)
+    })?;
     pb.finish_and_clear();
     println!(
         "simulated {} {} views of {}×{} in {:.2} s into {}",
@@ -262,48 +266,50 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
             stats.seeds
         );
     }
-    io::write_cloud(
-        &a.out,
-        &cloud,
-        io::WriteOptions {
-            ascii: false,
-            force: a.force,
-        },
-    )?;
-    if let Some(s) = &a.stats {
-        io::json::write_json(
-            s,
-            &serde_json::json!({"params": p, "stats": stats}),
-            a.force,
+    // every output, or none of them
+    camreg::io::all_or_nothing(|| {
+        io::write_cloud(
+            &a.out,
+            &cloud,
+            io::WriteOptions {
+                ascii: false,
+                force: a.force,
+            },
         )?;
-    }
-    if let Some(dir) = &a.report {
-        let cameras = (0..capture.manifest.frames.len())
-            .map(|i| capture.base_from_cam(i).map(|x| *x.iso()))
-            .collect::<camreg::Result<Vec<_>>>()?;
-        let notes = [format!(
-            "{} at level {}, csize {}, threshold {}, wsize {}, min images {}",
-            a.capture.display(),
-            p.level,
-            p.cell,
-            p.threshold,
-            p.window,
-            p.min_images
-        )];
-        let page = camreg::eval::pages::stereo_page(&cloud, &stats, &cameras, &notes)?;
-        let path = page.write(dir, a.force)?;
-        println!("report: {}", path.display());
-    }
-    let median = stats.median_consistency();
-    for &v in &stats.suspect_views {
-        tracing::warn!(
-            "view {v}: only {:.0} % of the patches it should see are photo-consistent in it \
+        if let Some(s) = &a.stats {
+            io::json::write_json(
+                s,
+                &serde_json::json!({"params": p, "stats": stats}),
+                a.force,
+            )?;
+        }
+        if let Some(dir) = &a.report {
+            let cameras = (0..capture.manifest.frames.len())
+                .map(|i| capture.base_from_cam(i).map(|x| *x.iso()))
+                .collect::<camreg::Result<Vec<_>>>()?;
+            let notes = [format!(
+                "{} at level {}, csize {}, threshold {}, wsize {}, min images {}",
+                a.capture.display(),
+                p.level,
+                p.cell,
+                p.threshold,
+                p.window,
+                p.min_images
+            )];
+            let page = camreg::eval::pages::stereo_page(&cloud, &stats, &cameras, &notes)?;
+            let path = page.write(dir, a.force)?;
+            println!("report: {}", path.display());
+        }
+        let median = stats.median_consistency();
+        for &v in &stats.suspect_views {
+            tracing::warn!(
+                "view {v}: only {:.0} % of the patches it should see are photo-consistent in it \
              (median {:.0} %): its pose or image is suspect",
-            100.0 * stats.view_consistency[v],
-            100.0 * median
-        );
-    }
-    println!(
+                100.0 * stats.view_consistency[v],
+                100.0 * median
+            );
+        }
+        println!(
         "stereo of {} views at level {}: {} features, {} seeds, patches per round {:?} → {:?}, \
          {} points in {secs:.2} s: {}{}",
         stats.views,
@@ -320,7 +326,8 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
             format!("; suspect views {:?}", stats.suspect_views)
         }
     );
-    Ok(0)
+        Ok(0)
+    })
 }
 
 #[derive(Debug, Args)]

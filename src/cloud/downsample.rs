@@ -28,11 +28,10 @@ pub fn leaf_centroids_counted(
         ));
     }
     cloud.validate("cloud")?;
-    if cloud.is_empty() {
+    let Some((lo, hi)) = cloud.bounds() else {
         return Ok((cloud.clone(), Vec::new()));
-    }
+    };
     let inv = 1.0 / leaf_mm;
-    let (lo, hi) = cloud.bounds().expect("non-empty");
     let dims = (hi - lo) * inv;
     // 21 bits per axis packs a key in a u64.
     if dims.max() >= (1u64 << 21) as f64 {

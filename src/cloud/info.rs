@@ -27,7 +27,7 @@ pub struct CloudInfo {
 /// Computes [`CloudInfo`]; errors on an empty or invalid cloud.
 pub fn info(cloud: &PointCloud) -> Result<CloudInfo> {
     cloud.require_points("cloud", 1)?;
-    let (lo, hi) = cloud.bounds().expect("non-empty");
+    let (lo, hi) = crate::cloud::require_bounds(&cloud.points, "cloud")?;
     let n = cloud.len() as f64;
     let c = cloud
         .points

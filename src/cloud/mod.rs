@@ -190,6 +190,11 @@ pub fn spatial_order(points: &[Point3]) -> Vec<usize> {
     keyed.into_iter().map(|(_, i)| i).collect()
 }
 
+/// [`bounds`], or an error naming `what` when there are no points.
+pub fn require_bounds(points: &[Point3], what: &str) -> Result<(Point3, Point3)> {
+    bounds(points).ok_or_else(|| Error::invalid(what.to_string(), "has no points"))
+}
+
 /// Axis-aligned bounds of points; `None` when empty.
 pub fn bounds(points: &[Point3]) -> Option<(Point3, Point3)> {
     let first = *points.first()?;

@@ -113,15 +113,22 @@ pub fn smallest_eigenvector(a: &Matrix3<f64>) -> Vector3 {
             m.row(1).transpose(),
             m.row(2).transpose(),
         );
-        let c = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
-        let best = c
-            .iter()
-            .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))
-            .expect("three");
+        let [c0, c1, c2] = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
+        let best = [c1, c2].into_iter().fold(c0, |a, b| {
+            if b.norm_squared() >= a.norm_squared() {
+                b
+            } else {
+                a
+            }
+        });
         let scale = m.norm_squared().max(1e-300);
         if best.norm_squared() > 1e-12 * scale * scale {
             return best.normalize();
         }
+    }
+    // a non-finite covariance has no eigenvector: say so with NaN rather than a made-up axis
+    if !a.iter().all(|v| v.is_finite()) {
+        return Vector3::repeat(f64::NAN);
     }
     let eig = SymmetricEigen::new(*a);
     let v: Vector3 = eig.eigenvectors.column(eig.eigenvalues.imin()).into();

@@ -86,7 +86,7 @@ pub fn read_series(path: &Path) -> Result<Volume> {
     }
     let files = match wanted_series {
         Some(uid) => series.remove(&uid).unwrap_or_default(),
-        None if series.len() == 1 => series.into_values().next().expect("one"),
+        None if series.len() == 1 => series.into_values().next().unwrap_or_default(),
         None => {
             return Err(Error::format(
                 &dir,
@@ -103,6 +103,9 @@ pub fn read_series(path: &Path) -> Result<Volume> {
 }
 
 fn open(path: &Path) -> Result<DefaultDicomObject> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    super::dicom_lengths::check(&bytes)
+        .map_err(|e| Error::format(path, format!("not a readable DICOM file: {e}")))?;
     open_file(path).map_err(|e| Error::format(path, format!("not a readable DICOM file: {e}")))
 }
 

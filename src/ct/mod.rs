@@ -4,6 +4,7 @@
 //! series ([`dicom`], a folder of slices or one file of the series).
 
 pub mod dicom;
+pub mod dicom_lengths;
 pub mod metaimage;
 pub mod nifti;
 pub mod nifti_write;

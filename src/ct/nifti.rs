@@ -129,6 +129,12 @@ pub fn read(path: &Path) -> Result<Volume> {
         )));
     }
     let vox_offset = vox_offset as usize;
+    if vox_offset > bytes.len() {
+        return Err(fe(format!(
+            "vox_offset {vox_offset} lies past the end of the file ({} bytes)",
+            bytes.len()
+        )));
+    }
     let (slope, inter) = (h.f32(112), h.f32(116));
     if !(slope.is_finite() && inter.is_finite()) {
         return Err(fe(format!(
@@ -144,7 +150,10 @@ pub fn read(path: &Path) -> Result<Volume> {
         other => return Err(fe(format!("datatype {other} is not supported"))),
     };
     let n = crate::limits::check_voxels(&path.display().to_string(), &dims, size)?;
-    if bytes.len() < vox_offset + n * size {
+    if vox_offset
+        .checked_add(n * size)
+        .is_none_or(|need| bytes.len() < need)
+    {
         return Err(fe(format!(
             "voxel data is truncated: {} bytes for {n} voxels of {size} bytes",
             bytes.len().saturating_sub(vox_offset)

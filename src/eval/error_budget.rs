@@ -6,7 +6,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 
 use crate::calib::handeye::{self, RefineOptions};
@@ -99,10 +99,9 @@ fn oracle_draws(
         .map(|t| crate::register::predict::target_map(t, centre))
         .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let n = Normal::new(0.0, 1.0).expect("unit normal");
     (0..draws)
         .map(|_| {
-            let z = nalgebra::Vector6::from_fn(|_, _| n.sample(&mut rng));
+            let z = nalgebra::Vector6::from_fn(|_, _| StandardNormal.sample(&mut rng));
             let d = root * z;
             let s: f64 = maps.iter().map(|a| (a * d).norm_squared()).sum();
             (s / maps.len().max(1) as f64).sqrt()
@@ -227,8 +226,11 @@ fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> Bu
         let set = crate::sim::handeye::handeye_set(seed, stations, 0.0, 0.0);
         let camera = crate::sim::rgbd::default_intrinsics(640, 480);
         let (nt, nr) = (
-            Normal::new(0.0, calib_robot_mm).expect("sd"),
-            Normal::new(0.0, calib_robot_deg.to_radians()).expect("sd"),
+            crate::sim::gaussian("calibration robot noise (mm)", calib_robot_mm)?,
+            crate::sim::gaussian(
+                "calibration robot noise (deg)",
+                calib_robot_deg.to_radians(),
+            )?,
         );
         let robot: Vec<Iso3> = set
             .base_from_flange

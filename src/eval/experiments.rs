@@ -327,16 +327,18 @@ pub fn images(
             };
             let truth = simulate_rgbd(&dir, &cp, false)?;
             let cloud = fuse_rgbd(&Capture::open(&dir)?, &FusionParams::default())?;
-            if prepared.is_none() {
-                let ct = synthesize_ct_tilted(
-                    &truth.head_ct,
-                    p.capture.ct_spacing_mm,
-                    p.capture.ct_tilt_deg,
-                )?;
-                let skin = skin_surface(&ct, &SkinParams::default())?;
-                prepared = Some((PreparedCt::new(&skin, &pp)?, truth.targets_ct.clone()));
-            }
-            let (ct, targets_ct) = prepared.as_ref().expect("prepared above");
+            let (ct, targets_ct) = match &prepared {
+                Some(p) => p,
+                None => {
+                    let ct = synthesize_ct_tilted(
+                        &truth.head_ct,
+                        p.capture.ct_spacing_mm,
+                        p.capture.ct_tilt_deg,
+                    )?;
+                    let skin = skin_surface(&ct, &SkinParams::default())?;
+                    prepared.insert((PreparedCt::new(&skin, &pp)?, truth.targets_ct.clone()))
+                }
+            };
             row.completeness.push(completeness(&cloud, &truth, 2.0)?);
             let r: HeadRegistration = register_prepared(&cloud, ct, &pp)?;
             let base_from_ct = r.ct_from_base.inverse();
@@ -388,7 +390,10 @@ pub fn completeness(cloud: &PointCloud, truth: &RgbdTruth, within_mm: f64) -> Re
     let samples = head_base.sample_surface(20_000, 3)?;
     let recon = KdTree::new(&cloud.points)?;
     let intr = &truth.intrinsics;
-    let normals = samples.normals.as_ref().expect("sampled with normals");
+    let normals = samples
+        .normals
+        .as_ref()
+        .ok_or_else(|| Error::invalid("surface sample", "has no normals"))?;
     let (mut visible, mut covered) = (0usize, 0usize);
     for (p, n) in samples.points.iter().zip(normals) {
         let seen = truth.base_from_cam.iter().any(|bc| {

@@ -350,7 +350,7 @@ pub fn stability_page(rows: &[StabilityRow]) -> Result<Report> {
                 &labels,
                 &with
                     .iter()
-                    .map(|r| r.fine_tre_mm.expect("filtered"))
+                    .filter_map(|r| r.fine_tre_mm)
                     .collect::<Vec<_>>(),
                 "fine TRE (mm)",
             )?,
@@ -589,10 +589,12 @@ pub fn stereo_page(
                 .map(|&j| axis(*i).dot(&axis(j)))
                 .fold(f64::NEG_INFINITY, f64::max)
         };
-        let next = (0..cameras.len())
+        let Some(next) = (0..cameras.len())
             .filter(|i| !shown.contains(i))
             .min_by(|a, b| unlike(a).total_cmp(&unlike(b)))
-            .expect("a view not shown yet");
+        else {
+            break;
+        };
         shown.push(next);
     }
     for i in shown {

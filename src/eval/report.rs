@@ -188,7 +188,7 @@ pub fn histogram_svg(values: &[f64], bins: usize, x_label: &str) -> Result<Strin
     for v in &finite {
         counts[(((v - lo) / w) as usize).min(bins - 1)] += 1;
     }
-    let top = *counts.iter().max().expect("bins") as f64 * 1.1;
+    let top = counts.iter().copied().max().unwrap_or(1) as f64 * 1.1;
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (520, 300)).into_drawing_area();

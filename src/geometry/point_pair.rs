@@ -99,18 +99,17 @@ pub fn point_pair_registration(
 }
 
 /// The rotation `R` maximising `tr(Rᵀ Σ)` for a cross-covariance `Σ = Σ (a−ā)(b−b̄)ᵀ`, with a
-/// proper determinant (Umeyama's reflection fix), and `tr(D S)` needed for the scale.
+/// proper determinant (Umeyama's reflection fix), and `tr(D S)` needed for the scale. A
+/// non-finite `Σ` gives NaN (never a hang: see [`super::rotation::svd_uv`]).
 pub fn rotation_from_cross_covariance(sigma: &Matrix3<f64>) -> (Matrix3<f64>, f64) {
-    let svd = sigma.svd(true, true);
-    let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+    let Some((u, sv, vt)) = super::rotation::svd3(sigma) else {
+        return (Matrix3::from_element(f64::NAN), f64::NAN);
+    };
     let mut s = Vector3::new(1.0, 1.0, 1.0);
     if (u * vt).determinant() < 0.0 {
         s[2] = -1.0;
     }
-    (
-        u * Matrix3::from_diagonal(&s) * vt,
-        svd.singular_values.dot(&s),
-    )
+    (u * Matrix3::from_diagonal(&s) * vt, sv.dot(&s))
 }
 
 #[cfg(test)]

@@ -99,10 +99,22 @@ pub fn average(
     )))
 }
 
-/// Nearest rotation matrix to `m` in the Frobenius sense (SVD projection, det +1).
+/// `U`, `σ` and `Vᵀ` of a 3×3 SVD; `None` for a non-finite matrix. The iteration count is bounded
+/// (nalgebra's `svd()` sets no limit), so no input can make it spin.
+pub(crate) fn svd3(m: &Matrix3<f64>) -> Option<(Matrix3<f64>, Vector3, Matrix3<f64>)> {
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let svd = m.try_svd(true, true, f64::EPSILON, 10_000)?;
+    Some((svd.u?, svd.singular_values, svd.v_t?))
+}
+
+/// Nearest rotation matrix to `m` in the Frobenius sense (SVD projection, det +1); NaN when `m`
+/// is not finite.
 pub fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
-    let svd = m.svd(true, true);
-    let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+    let Some((u, _, vt)) = svd3(m) else {
+        return Rotation3::from_matrix_unchecked(Matrix3::from_element(f64::NAN));
+    };
     let d = (u * vt).determinant().signum();
     let s = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
     Rotation3::from_matrix_unchecked(u * s * vt)
@@ -111,6 +123,17 @@ pub fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn non_finite_matrices_give_nan() {
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut m = Matrix3::identity();
+            m[(0, 1)] = bad;
+            assert!(nearest_rotation(&m).matrix().iter().all(|v| v.is_nan()));
+            let (r, s) = crate::geometry::point_pair::rotation_from_cross_covariance(&m);
+            assert!(r.iter().all(|v| v.is_nan()) && s.is_nan());
+        }
+    }
 
     #[test]
     fn axis_angle_round_trip() {

@@ -305,20 +305,22 @@ pub fn encode(m: &Message) -> Vec<u8> {
     out
 }
 
+// Big-endian fields at byte `at`; callers check the buffer's length first (a short buffer reads
+// as zero here rather than panicking, and the length checks name the error).
 fn be_u16(b: &[u8], at: usize) -> u16 {
-    u16::from_be_bytes([b[at], b[at + 1]])
+    crate::io::bytes_at(b, at).map_or(0, u16::from_be_bytes)
 }
 
 fn be_u32(b: &[u8], at: usize) -> u32 {
-    u32::from_be_bytes(b[at..at + 4].try_into().expect("4 bytes"))
+    crate::io::bytes_at(b, at).map_or(0, u32::from_be_bytes)
 }
 
 fn be_u64(b: &[u8], at: usize) -> u64 {
-    u64::from_be_bytes(b[at..at + 8].try_into().expect("8 bytes"))
+    crate::io::bytes_at(b, at).map_or(0, u64::from_be_bytes)
 }
 
 fn be_f32(b: &[u8], at: usize) -> f32 {
-    f32::from_be_bytes(b[at..at + 4].try_into().expect("4 bytes"))
+    crate::io::bytes_at(b, at).map_or(0.0, f32::from_be_bytes)
 }
 
 /// Parses and checks a header: version 1–3, a printable type name, a body within `max_body`.

@@ -292,7 +292,9 @@ fn stage(tmp: &Path, path: &Path) -> bool {
 /// written all or none: each goes to a temporary file beside its destination, and only when
 /// `body` succeeds are they renamed into place. On an error nothing is left behind: the
 /// temporaries are removed, and should a rename fail, the outputs already renamed are too.
-pub fn all_or_nothing<T>(body: impl FnOnce() -> Result<T>) -> Result<T> {
+pub fn all_or_nothing<T, E: From<Error>>(
+    body: impl FnOnce() -> std::result::Result<T, E>,
+) -> std::result::Result<T, E> {
     let outer = STAGED.with(|s| s.borrow_mut().replace(Vec::new()));
     if outer.is_some() {
         // nested: the outer transaction commits everything
@@ -318,10 +320,17 @@ pub fn all_or_nothing<T>(body: impl FnOnce() -> Result<T>) -> Result<T> {
             for (t, _) in &staged[k..] {
                 let _ = std::fs::remove_file(t);
             }
-            return Err(Error::io(path, e));
+            return Err(Error::io(path, e).into());
         }
     }
     Ok(value)
+}
+
+/// The `N` bytes of `b` at `at`, or `None` when the buffer ends first: the binary readers
+/// (PCD, ROS bag, OpenIGTLink) decode fixed-width fields through it, so a short buffer is an
+/// error they name instead of a panic.
+pub(crate) fn bytes_at<const N: usize>(b: &[u8], at: usize) -> Option<[u8; N]> {
+    b.get(at..at.checked_add(N)?)?.try_into().ok()
 }
 
 /// Maps an I/O error while writing to an [`Error`] naming `what`.

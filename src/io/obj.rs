@@ -15,8 +15,13 @@ pub fn read(path: &Path) -> Result<TriangleMesh> {
         single_index: true,
         ..Default::default()
     };
-    let (models, _) = tobj::load_obj(path, &opts)
-        .map_err(|e| Error::format(path, format!("not a valid OBJ file: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    check_indices(&bytes).map_err(|m| Error::format(path, m))?;
+    // materials are not used: a `mtllib` line is not followed
+    let (models, _) = tobj::load_obj_buf(&mut std::io::Cursor::new(bytes), &opts, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| Error::format(path, format!("not a valid OBJ file: {e}")))?;
     let mut mesh = TriangleMesh::default();
     let mut normals = Vec::new();
     let mut all_have_normals = true;
@@ -48,6 +53,48 @@ pub fn read(path: &Path) -> Result<TriangleMesh> {
         mesh.vertex_normals = Some(normals);
     }
     Ok(mesh)
+}
+
+/// Checks every index of every `f` line against the number of `v`, `vt` and `vn` lines before
+/// `tobj` sees them: it multiplies indices unchecked, so a huge one overflows (a panic in a
+/// debug build, a wrapped index in a release one).
+fn check_indices(bytes: &[u8]) -> std::result::Result<(), String> {
+    let text = String::from_utf8_lossy(bytes);
+    let mut counts = [0i64; 3];
+    for line in text.lines() {
+        let mut t = line.split_whitespace();
+        match t.next() {
+            Some("v") => counts[0] += 1,
+            Some("vt") => counts[1] += 1,
+            Some("vn") => counts[2] += 1,
+            _ => {}
+        }
+    }
+    for (n, line) in text.lines().enumerate() {
+        let mut t = line.split_whitespace();
+        if t.next() != Some("f") {
+            continue;
+        }
+        for corner in t {
+            for (k, part) in corner.split('/').take(3).enumerate() {
+                if part.is_empty() {
+                    continue;
+                }
+                let i: i64 = part.parse().map_err(|_| {
+                    format!("line {}: face index `{part}` is not an integer", n + 1)
+                })?;
+                if i == 0 || i.unsigned_abs() > counts[k].unsigned_abs() {
+                    let kind = ["v", "vt", "vn"][k];
+                    return Err(format!(
+                        "line {}: face index {i}, but the file has {} `{kind}` lines",
+                        n + 1,
+                        counts[k]
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Writes a mesh as OBJ.

@@ -21,27 +21,33 @@ struct Field {
 }
 
 impl Field {
+    /// The field's value from its bytes `b` (NaN for a type PCL does not define or a short `b`).
     fn read(&self, b: &[u8]) -> f64 {
-        match (self.kind, self.size) {
-            ('F', 4) => f32::from_le_bytes(b[..4].try_into().unwrap()) as f64,
-            ('F', 8) => f64::from_le_bytes(b[..8].try_into().unwrap()),
-            ('U', 1) => b[0] as f64,
-            ('U', 2) => u16::from_le_bytes(b[..2].try_into().unwrap()) as f64,
-            ('U', 4) => u32::from_le_bytes(b[..4].try_into().unwrap()) as f64,
-            ('I', 1) => b[0] as i8 as f64,
-            ('I', 2) => i16::from_le_bytes(b[..2].try_into().unwrap()) as f64,
-            ('I', 4) => i32::from_le_bytes(b[..4].try_into().unwrap()) as f64,
-            ('U', 8) => u64::from_le_bytes(b[..8].try_into().unwrap()) as f64,
-            ('I', 8) => i64::from_le_bytes(b[..8].try_into().unwrap()) as f64,
-            _ => f64::NAN,
-        }
+        use crate::io::bytes_at;
+        let v = match (self.kind, self.size) {
+            ('F', 4) => bytes_at(b, 0).map(|a| f32::from_le_bytes(a) as f64),
+            ('F', 8) => bytes_at(b, 0).map(f64::from_le_bytes),
+            ('U', 1) => b.first().map(|&v| v as f64),
+            ('U', 2) => bytes_at(b, 0).map(|a| u16::from_le_bytes(a) as f64),
+            ('U', 4) => bytes_at(b, 0).map(|a| u32::from_le_bytes(a) as f64),
+            ('I', 1) => b.first().map(|&v| v as i8 as f64),
+            ('I', 2) => bytes_at(b, 0).map(|a| i16::from_le_bytes(a) as f64),
+            ('I', 4) => bytes_at(b, 0).map(|a| i32::from_le_bytes(a) as f64),
+            ('U', 8) => bytes_at(b, 0).map(|a| u64::from_le_bytes(a) as f64),
+            ('I', 8) => bytes_at(b, 0).map(|a| i64::from_le_bytes(a) as f64),
+            _ => None,
+        };
+        v.unwrap_or(f64::NAN)
     }
     /// Packed colour: PCL stores 0x00RRGGBB in the bits of a float or an unsigned int.
     fn read_rgb(&self, b: &[u8]) -> [u8; 3] {
-        let v = u32::from_le_bytes(b[..4].try_into().unwrap());
+        let v = crate::io::bytes_at(b, 0).map_or(0, u32::from_le_bytes);
         [(v >> 16) as u8, (v >> 8) as u8, v as u8]
     }
 }
+
+/// Most values one field may hold per point (PCL's SHOT descriptor has 352).
+const MAX_COUNT: usize = 4096;
 
 /// Reads a PCD file (units as stored).
 pub fn read(path: &Path) -> Result<PointCloud> {
@@ -134,6 +140,13 @@ pub fn read(path: &Path) -> Result<PointCloud> {
             return Err(fe(format!(
                 "field `{}`: unsupported TYPE {} SIZE {}",
                 f.name, f.kind, f.size
+            )));
+        }
+        // a point's record is a few dozen bytes; PCL's largest descriptors (FPFH, SHOT) a few kB
+        if f.count == 0 || f.count > MAX_COUNT {
+            return Err(fe(format!(
+                "field `{}`: COUNT {} (1 to {MAX_COUNT} values per point)",
+                f.name, f.count
             )));
         }
     }
@@ -324,11 +337,13 @@ fn decompress_columns(
     fields: &[Field],
     stride: usize,
 ) -> std::result::Result<Vec<u8>, String> {
-    if b.len() < 8 {
+    let (Some(csize), Some(usize_)) = (crate::io::bytes_at(b, 0), crate::io::bytes_at(b, 4)) else {
         return Err("binary_compressed body is shorter than its 8-byte size header".into());
-    }
-    let csize = u32::from_le_bytes(b[0..4].try_into().unwrap()) as usize;
-    let usize_ = u32::from_le_bytes(b[4..8].try_into().unwrap()) as usize;
+    };
+    let (csize, usize_) = (
+        u32::from_le_bytes(csize) as usize,
+        u32::from_le_bytes(usize_) as usize,
+    );
     if usize_ != n * stride {
         return Err(format!(
             "binary_compressed raw size {usize_} ≠ {n} points × {stride} bytes"

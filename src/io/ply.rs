@@ -149,13 +149,19 @@ pub fn read_from(
     let mut faces = Vec::new();
     if let Some(fs) = ply.payload.get("face") {
         for (i, f) in fs.iter().enumerate() {
-            let idx = f
+            let list = f
                 .get("vertex_indices")
                 .or_else(|| f.get("vertex_index"))
-                .and_then(Property::to_u32_list)
                 .ok_or_else(|| {
                     Error::format(path, format!("face {i} has no vertex_indices list"))
                 })?;
+            let idx = list.to_u32_list().ok_or_else(|| {
+                let shown: String = format!("{list:?}").chars().take(80).collect();
+                Error::format(
+                    path,
+                    format!("face {i}: vertex_indices {shown} is not a list of indices ≥ 0"),
+                )
+            })?;
             if idx.len() < 3 {
                 return Err(Error::format(
                     path,

@@ -48,14 +48,19 @@ fn bad(path: &Path, at: u64, what: impl std::fmt::Display) -> Error {
 /// Header fields of a record, by name.
 type Fields = BTreeMap<String, Vec<u8>>;
 
+/// A little-endian `u32` at the start of `b` (callers took 4 bytes; shorter reads as 0).
+fn le_u32(b: &[u8]) -> u32 {
+    crate::io::bytes_at(b, 0).map_or(0, u32::from_le_bytes)
+}
+
 /// Header fields of a record.
 fn fields(path: &Path, at: u64, mut h: &[u8]) -> Result<Fields> {
     let mut out = BTreeMap::new();
     while !h.is_empty() {
-        if h.len() < 4 {
+        let Some(n) = crate::io::bytes_at(h, 0).map(u32::from_le_bytes) else {
             return Err(bad(path, at, "a header field is cut short"));
-        }
-        let n = u32::from_le_bytes(h[..4].try_into().expect("4 bytes")) as usize;
+        };
+        let n = n as usize;
         h = &h[4..];
         if n > h.len() {
             return Err(bad(
@@ -114,7 +119,7 @@ fn next_record(
         Ok(v)
     };
     let mut left = left;
-    let len = |b: Vec<u8>| u32::from_le_bytes(b.try_into().expect("4 bytes"));
+    let len = |b: Vec<u8>| le_u32(&b);
     let hl = len(take(4, &mut left)?);
     if hl > MAX_HEADER {
         return Err(bad(path, offset, format!("a record header of {hl} bytes")));
@@ -146,12 +151,12 @@ fn records<'a>(
             Ok(s)
         };
         let r = (|| {
-            let hl = u32::from_le_bytes(take(&mut pos, 4)?.try_into().expect("4"));
+            let hl = le_u32(take(&mut pos, 4)?);
             if hl > MAX_HEADER {
                 return Err(bad(path, at, format!("a record header of {hl} bytes")));
             }
             let h = fields(path, at, take(&mut pos, hl as usize)?)?;
-            let dl = u32::from_le_bytes(take(&mut pos, 4)?.try_into().expect("4"));
+            let dl = le_u32(take(&mut pos, 4)?);
             let d = take(&mut pos, dl as usize)?;
             Ok((h, d))
         })();
@@ -209,8 +214,7 @@ pub fn read_bag(
                     .get("time")
                     .filter(|v| v.len() == 8)
                     .ok_or_else(|| bad(path, at, "message without an 8-byte `time`"))?;
-                let sec = u32::from_le_bytes(t[..4].try_into().expect("4")) as u64;
-                let nsec = u32::from_le_bytes(t[4..].try_into().expect("4")) as u64;
+                let (sec, nsec) = (le_u32(t) as u64, le_u32(&t[4..]) as u64);
                 let t_ns = sec * 1_000_000_000 + nsec;
                 let c = conns
                     .get(&id)
@@ -237,7 +241,9 @@ pub fn read_bag(
                     return Err(bad(path, at, format!("a chunk of {size} bytes")));
                 }
                 let compression = field_str(&f, "compression");
-                let mut chunk = Vec::with_capacity(size as usize);
+                // reserved up to what the record could plausibly hold: a header may claim any
+                // size up to MAX_CHUNK, the decompressor fills (and take() bounds) the rest
+                let mut chunk = Vec::with_capacity((size as usize).min(d.len().max(1 << 16) * 4));
                 match compression.as_str() {
                     "none" => chunk.extend_from_slice(d),
                     "bz2" => {
@@ -319,11 +325,11 @@ impl<'a> Ros1<'a> {
     }
 
     pub fn u32(&mut self) -> Result<u32> {
-        Ok(u32::from_le_bytes(self.take(4)?.try_into().expect("4")))
+        Ok(le_u32(self.take(4)?))
     }
 
     pub fn f64(&mut self) -> Result<f64> {
-        Ok(f64::from_le_bytes(self.take(8)?.try_into().expect("8")))
+        Ok(crate::io::bytes_at(self.take(8)?, 0).map_or(f64::NAN, f64::from_le_bytes))
     }
 
     pub fn string(&mut self) -> Result<String> {

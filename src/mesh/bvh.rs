@@ -371,10 +371,10 @@ pub fn closest_on_triangle(p: &Point3, a: &Point3, b: &Point3, c: &Point3) -> Po
     let denom = va + vb + vc;
     if denom.abs() < 1e-300 {
         // degenerate triangle: nearest of its corners
-        return *[a, b, c]
+        let d = |x: &Point3| (*x - p).norm_squared();
+        return *[b, c]
             .into_iter()
-            .min_by(|x, y| (*x - p).norm_squared().total_cmp(&(*y - p).norm_squared()))
-            .unwrap();
+            .fold(a, |best, x| if d(x) < d(best) { x } else { best });
     }
     let (v, w) = (vb / denom, vc / denom);
     a + ab * v + ac * w

@@ -110,7 +110,15 @@ fn frame_samples(capture: &Capture, p: &FusionParams) -> Result<Vec<Vec<Sample>>
         .map(|i| {
             let f = &capture.manifest.frames[i];
             let base_from_cam = capture.base_from_cam(i)?;
-            let dpath = capture.dir.join(f.depth.as_ref().expect("rgbd"));
+            let depth_of = |what: &str| {
+                Error::invalid(
+                    format!("frame {i}"),
+                    format!("has no {what}; RGB-D fusion needs it"),
+                )
+            };
+            let dpath = capture
+                .dir
+                .join(f.depth.as_ref().ok_or_else(|| depth_of("depth image"))?);
             let depth = image::open(&dpath)
                 .map_err(|e| {
                     Error::invalid(
@@ -128,7 +136,7 @@ fn frame_samples(capture: &Capture, p: &FusionParams) -> Result<Vec<Vec<Sample>>
                 }
                 None => None,
             };
-            let unit = f.depth_unit_mm.expect("validated");
+            let unit = f.depth_unit_mm.ok_or_else(|| depth_of("depth_unit_mm"))?;
             let (w, h) = depth.dimensions();
             let z_at = |x: u32, y: u32| depth.get_pixel(x, y).0[0] as f64 * unit;
             // pass 1: validated camera-frame points (flying pixels and depth edges dropped)
@@ -203,18 +211,20 @@ fn fuse_samples<'a>(
     p: &FusionParams,
     capture: &Capture,
 ) -> Result<PointCloud> {
-    let mut cloud = PointCloud {
-        normals: Some(Vec::new()),
-        colors: Some(Vec::new()),
-        ..Default::default()
-    };
+    let (mut points, mut colors, mut normals) = (Vec::new(), Vec::new(), Vec::new());
     for frame in frames {
         for &(pt, c, v) in frame {
-            cloud.points.push(pt);
-            cloud.colors.as_mut().expect("set").push(c);
-            cloud.normals.as_mut().expect("set").push(v);
+            points.push(pt);
+            colors.push(c);
+            normals.push(v);
         }
     }
+    let cloud = PointCloud {
+        points,
+        normals: Some(normals),
+        colors: Some(colors),
+        ..Default::default()
+    };
     if cloud.len() < 3 {
         return Err(Error::invalid(
             capture.dir.display().to_string(),

@@ -209,7 +209,7 @@ impl MirroredCt {
         let step = (reflected.vertices.len() / 1500).max(1);
         let sample: Vec<Point3> = reflected.vertices.iter().step_by(step).copied().collect();
         let mut pose = Iso3::identity();
-        let mut last = None;
+        let mut asymmetry_mm = f64::NAN;
         for d in [30.0, 8.0] {
             let r = icp(
                 &sample,
@@ -226,14 +226,13 @@ impl MirroredCt {
                 },
             )?;
             pose = r.target_from_source;
-            last = Some(r);
+            asymmetry_mm = r.inlier_rmse_mm;
         }
-        let r = last.expect("two stages ran");
         let mirrored = reflected.transformed(&pose);
         let target = MeshTarget::new(&mirrored)?;
         Ok(MirroredCt {
             target,
-            asymmetry_mm: r.inlier_rmse_mm,
+            asymmetry_mm,
         })
     }
 }
@@ -573,7 +572,12 @@ pub fn view_groups(
             worst = Some((score, d, allowed, name.clone()));
         }
     }
-    let (score, disagreement_mm, allowed_mm, target) = worst.expect("targets non-empty");
+    let Some((score, disagreement_mm, allowed_mm, target)) = worst else {
+        return Err(Error::invalid(
+            "moved test",
+            "no targets to compare the halves at",
+        ));
+    };
     Ok(MovedTest {
         groups: [*na, *nb],
         disagreement_mm,

@@ -157,10 +157,7 @@ pub fn strip_hypothesis(
     };
     let pt = pca(template)?;
     let up = pt.axes[0] * pt.axes[0].z.signum();
-    let top = *template
-        .iter()
-        .max_by(|a, b| a.z.total_cmp(&b.z))
-        .expect("PCA checked the template region");
+    let top = farthest_along(template, &Vector3::z())?;
     let fs = patch_frame(vertex_end, &along, strip_normal)?;
     let fd = patch_frame(&top, &up, template_normal)?;
     Ok(align_frames(&fs, &fd))
@@ -172,6 +169,22 @@ pub fn mean_direction(vs: impl Iterator<Item = Vector3>) -> Vector3 {
 }
 
 /// Extent of `points` along `axis`: (min, max) of the projections.
+/// The point of `points` farthest along `axis` (the last of ties, as `max_by`); an error when
+/// there is none.
+pub fn farthest_along(points: &[Point3], axis: &Vector3) -> Result<Point3> {
+    points
+        .iter()
+        .copied()
+        .reduce(|a, b| {
+            if b.coords.dot(axis) >= a.coords.dot(axis) {
+                b
+            } else {
+                a
+            }
+        })
+        .ok_or_else(|| crate::Error::invalid("point set", "is empty: no farthest point"))
+}
+
 pub fn extent(points: &[Point3], axis: &Vector3) -> (f64, f64) {
     points
         .iter()

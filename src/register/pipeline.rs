@@ -26,7 +26,7 @@ use crate::cloud::downsample::leaf_centroids;
 use crate::cloud::normals::{estimate_normals, Orientation};
 use crate::cloud::ransac::{inside_sphere, ransac, Plane, RansacParams, Sphere};
 use crate::cloud::PointCloud;
-use crate::geometry::{Iso3, Point3};
+use crate::geometry::{Iso3, Point3, Vector3};
 use crate::mesh::TriangleMesh;
 use crate::{Error, Result};
 
@@ -292,7 +292,12 @@ fn mark_hypotheses(
 ) -> Result<(Mark, Vec<Hypothesis>)> {
     let mark = extract_mark(&head.fine, &head.inside, &p.mark)?;
     let pts = &head.coarse.points;
-    let normals = head.coarse.normals.as_deref().expect("with normals");
+    let without = |what: &str| Error::invalid(what.to_string(), "has no normals");
+    let normals = head
+        .coarse
+        .normals
+        .as_deref()
+        .ok_or_else(|| without("head cloud"))?;
     let templates: Vec<u8> = match (p.template, p.position) {
         (Some(n), _) => vec![n],
         (None, Some(pos)) => vec![pos.template().number],
@@ -312,23 +317,19 @@ fn mark_hypotheses(
         let t = Template::number(n)?;
         let region_idx = t.region(&ct_cloud.points, 30)?;
         let region: Vec<Point3> = region_idx.iter().map(|&i| ct_cloud.points[i]).collect();
-        let ct_normals = ct_cloud.normals.as_deref().expect("with normals");
+        let ct_normals = ct_cloud
+            .normals
+            .as_deref()
+            .ok_or_else(|| without("CT skin sample"))?;
         let region_normal = mean_direction(region_idx.iter().map(|&i| ct_normals[i]));
         let tf = super::coarse::principal_frame(&region)?;
-        let top = *region
-            .iter()
-            .max_by(|a, b| a.z.total_cmp(&b.z))
-            .expect("a template region has points");
+        let top = super::coarse::farthest_along(&region, &Vector3::z())?;
         let (lo0, hi0) = extent(&region, &tf.axes[0]);
         let (lo1, hi1) = extent(&region, &tf.axes[1]);
         for (k, sign) in [1.0, -1.0].into_iter().enumerate() {
             let toward = a0 * sign;
             let across = a2.cross(&toward);
-            let vertex_end = *mark
-                .ink
-                .iter()
-                .max_by(|a, b| a.coords.dot(&toward).total_cmp(&b.coords.dot(&toward)))
-                .expect("a mark has ink");
+            let vertex_end = super::coarse::farthest_along(&mark.ink, &toward)?;
             let idx: Vec<usize> = match &p.strip {
                 Some(strip) => mark.region(pts, normals, strip),
                 None => {
@@ -719,18 +720,23 @@ pub fn register_prepared(
         r.fitness * r.inlier_rmse_mm * r.inlier_rmse_mm + (1.0 - r.fitness) * tau2
     };
     let rank = |rs: &[Option<&Registration>]| {
-        (0..rs.len()).filter(|&i| rs[i].is_some()).min_by(|&a, &b| {
-            cost(rs[a].expect("some"))
-                .total_cmp(&cost(rs[b].expect("some")))
-                .then(a.cmp(&b))
-        })
+        rs.iter()
+            .enumerate()
+            .filter_map(|(i, r)| r.map(|r| (i, cost(r))))
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+            .map(|(i, _)| i)
     };
     let close = |r: &Registration, best: &Registration| {
         r.fitness >= best.fitness - 0.02
             && r.inlier_rmse_mm <= best.inlier_rmse_mm * p.ambiguity_rmse_ratio
     };
     let wides: Vec<Option<&Registration>> = candidates.iter().map(|c| Some(&c.wide)).collect();
-    let best_wide = candidates[rank(&wides).expect("non-empty")].wide.clone();
+    let Some(best_wide) = rank(&wides).map(|i| candidates[i].wide.clone()) else {
+        return Err(Error::Numerical {
+            what: "registration",
+            message: "no coarse candidate to refine".into(),
+        });
+    };
     // the final partners of each fine ICP give the chosen one's residuals without a new search
     let mut partners = vec![Vec::new(); candidates.len()];
     for (c, part) in candidates.iter_mut().zip(partners.iter_mut()) {
@@ -747,7 +753,9 @@ pub fn register_prepared(
         }
     }
     let fines: Vec<Option<&Registration>> = candidates.iter().map(|c| c.fine.as_ref()).collect();
-    let Some(chosen) = rank(&fines) else {
+    let Some((chosen, fine)) =
+        rank(&fines).and_then(|i| candidates[i].fine.clone().map(|f| (i, f)))
+    else {
         return Err(Error::Numerical {
             what: "registration",
             message: "fine ICP failed from every coarse candidate".into(),
@@ -755,7 +763,6 @@ pub fn register_prepared(
     };
     timings.push(("fine".to_string(), t.elapsed().as_secs_f64()));
     let best = &candidates[chosen];
-    let fine = best.fine.clone().expect("ranked among refined");
     let ambiguous = candidates.iter().filter_map(|c| c.fine.as_ref()).any(|r| {
         let apart = r
             .target_from_source

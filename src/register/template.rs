@@ -50,13 +50,12 @@ impl PatientPosition {
 
     /// The template whose strip faces up in this position.
     pub fn template(self) -> Template {
-        let number = match self {
+        Template::of(match self {
             PatientPosition::Supine => 1,
             PatientPosition::Prone => 2,
             PatientPosition::LeftLateral => 4,
             PatientPosition::RightLateral => 3,
-        };
-        Template::number(number).expect("1..=4")
+        })
     }
 
     pub fn name(self) -> &'static str {
@@ -85,25 +84,30 @@ pub struct Template {
 impl Template {
     /// Template 1 (anterior), 2 (posterior), 3 (left), 4 (right) by the rules of `002`.
     pub fn number(n: u8) -> Result<Template> {
+        if !(1..=4).contains(&n) {
+            return Err(Error::param(
+                "template",
+                n,
+                "templates are numbered 1 (anterior), 2 (posterior), 3 (left), 4 (right)",
+            ));
+        }
+        Ok(Self::of(n))
+    }
+
+    /// Template `n` of 1–4 (4 for anything above 3: callers check the range).
+    fn of(n: u8) -> Template {
         let (keep, thirds) = match n {
             1 => (-Vector3::y(), Vector3::x()),
             2 => (Vector3::y(), Vector3::x()),
             3 => (Vector3::x(), Vector3::y()),
-            4 => (-Vector3::x(), Vector3::y()),
-            _ => {
-                return Err(Error::param(
-                    "template",
-                    n,
-                    "templates are numbered 1 (anterior), 2 (posterior), 3 (left), 4 (right)",
-                ))
-            }
+            _ => (-Vector3::x(), Vector3::y()),
         };
-        Ok(Template {
+        Template {
             number: n,
             keep,
             thirds,
             length_mm: 100.0,
-        })
+        }
     }
 
     /// The side of the head the strip lies on, for messages.

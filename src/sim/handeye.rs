@@ -230,7 +230,9 @@ pub fn render_board_views(
                     (acc / (S * S) as f64 + noise * n).clamp(0.0, 255.0) as u8
                 })
                 .collect();
-            image::GrayImage::from_raw(camera.width, camera.height, data).expect("sized")
+            // `data` holds width × height pixels by construction: the blank fallback never runs
+            image::GrayImage::from_raw(camera.width, camera.height, data)
+                .unwrap_or_else(|| image::GrayImage::new(camera.width, camera.height))
         })
         .collect()
 }

@@ -7,7 +7,7 @@ use std::path::Path;
 use image::{ImageBuffer, Luma, Rgb};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::Distribution;
 use rayon::prelude::*;
 
 use super::scene::{Scene, SceneParams};
@@ -426,13 +426,13 @@ pub fn simulate_rgbd_with(
             .collect();
         let mut depth = ImageBuffer::<Luma<u16>, Vec<u16>>::new(p.width, p.height);
         let mut rgb = ImageBuffer::<Rgb<u8>, Vec<u8>>::new(p.width, p.height);
-        let pix_noise = Normal::new(0.0, 2.0).expect("sd");
+        let pix_noise = super::gaussian("pixel noise", 2.0)?;
         for (i, hit) in hits.iter().enumerate() {
             let (x, y) = ((i % w) as u32, (i / w) as u32);
             if let Some((z, col)) = hit {
                 let sd = p.depth_noise_base_mm + p.depth_noise_per_m2_mm * (z / 1000.0).powi(2);
                 let mut zn = z * (1.0 + p.depth_scale_error)
-                    + Normal::new(0.0, sd).expect("sd").sample(&mut rng);
+                    + super::gaussian("depth noise", sd)?.sample(&mut rng);
                 if rng.random::<f64>() < p.flying_pixel_fraction {
                     zn = z * rng.random_range(1.02..1.6);
                 }
@@ -456,8 +456,8 @@ pub fn simulate_rgbd_with(
         }
         // the pose the robot reports: the true one with a small random error
         let base_from_flange: Pose<Base, Flange> = *base_from_cam * flange_from_cam.inverse();
-        let nt = Normal::new(0.0, p.robot_noise_mm.max(1e-12)).expect("sd");
-        let nr = Normal::new(0.0, p.robot_noise_deg.max(1e-12).to_radians()).expect("sd");
+        let nt = super::gaussian("robot_noise_mm", p.robot_noise_mm)?;
+        let nr = super::gaussian("robot_noise_deg", p.robot_noise_deg.to_radians())?;
         let mut g = || {
             [
                 nt.sample(&mut rng),

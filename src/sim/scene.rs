@@ -5,7 +5,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::Distribution;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -75,7 +75,9 @@ impl Placement {
                 );
         let r = nalgebra::UnitQuaternion::from_rotation_matrix(&(turn * square));
         let rotated: Vec<Point3> = head.vertices.iter().map(|v| r * v).collect();
-        let (lo, hi) = crate::cloud::bounds(&rotated).expect("validated mesh");
+        // an empty mesh (refused by the scene builder) would sit at the origin
+        let (lo, hi) =
+            crate::cloud::bounds(&rotated).unwrap_or((Point3::origin(), Point3::origin()));
         let c = nalgebra::center(&lo, &hi);
         Pose::from_parts(r, Vector3::new(600.0 - c.x, -c.y, -lo.z))
     }
@@ -121,12 +123,12 @@ impl DrawnMark {
     /// the vertex; the short line across it through its `cross_at` point.
     pub fn draw(head: &TriangleMesh, template: &Template, drawing: &MarkDrawing) -> Result<Self> {
         let bvh = Bvh::new(head)?;
-        let (lo, hi) = crate::cloud::bounds(&head.vertices).expect("validated");
+        let (lo, hi) = crate::cloud::require_bounds(&head.vertices, "head mesh")?;
         let c = nalgebra::center(&lo, &hi);
         let (s, k) = (Vector3::z(), template.keep);
         // the long line: from the vertex (straight up from the centre) toward `keep`
         let long = surface_curve(&bvh, &c, &s, &k, drawing.long_mm)?;
-        let at = point_at_length(&long, drawing.cross_at * drawing.long_mm);
+        let at = point_at_length(&long, drawing.cross_at * drawing.long_mm)?;
         let out = (at - c).normalize();
         let across = nalgebra::Rotation3::from_axis_angle(
             &nalgebra::Unit::new_normalize(out),
@@ -193,16 +195,18 @@ fn surface_curve(
     Ok(pts)
 }
 
-fn point_at_length(line: &[Point3], length: f64) -> Point3 {
+fn point_at_length(line: &[Point3], length: f64) -> Result<Point3> {
     let mut acc = 0.0;
     for w in line.windows(2) {
         let l = (w[1] - w[0]).norm();
         if acc + l >= length {
-            return w[0] + (w[1] - w[0]) * ((length - acc) / l.max(1e-12));
+            return Ok(w[0] + (w[1] - w[0]) * ((length - acc) / l.max(1e-12)));
         }
         acc += l;
     }
-    *line.last().expect("non-empty line")
+    line.last()
+        .copied()
+        .ok_or_else(|| Error::invalid("mark drawing", "the line is empty (its length must be > 0)"))
 }
 
 fn distance_to_segment(p: &Point3, a: &Point3, b: &Point3) -> f64 {
@@ -278,7 +282,7 @@ impl Scene {
         let base_from_ct = p.placement.base_from_ct(&head);
         let mut mesh = head.transformed(base_from_ct.iso());
         let mut materials = vec![Material::Skin; mesh.faces.len()];
-        let (lo, hi) = crate::cloud::bounds(&mesh.vertices).expect("validated");
+        let (lo, hi) = crate::cloud::require_bounds(&mesh.vertices, "head mesh")?;
         let head_centre = nalgebra::center(&lo, &hi);
         if p.table {
             let v0 = mesh.vertices.len() as u32;
@@ -472,7 +476,10 @@ pub fn capture_points(scene: &Scene, p: &PointCaptureParams) -> Result<PointClou
     let near = |q: &Point3| (q - scene.head_centre).xy().norm() < 200.0;
     let n = (scene.mesh.area() * p.density_per_mm2) as usize;
     let samples = scene.mesh.sample_surface(n.max(1), p.seed)?;
-    let normals = samples.normals.as_ref().expect("sampled with normals");
+    let normals = samples
+        .normals
+        .as_ref()
+        .ok_or_else(|| Error::invalid("surface sample", "has no normals"))?;
     let face_of: Vec<usize> = samples
         .points
         .par_iter()
@@ -497,12 +504,9 @@ pub fn capture_points(scene: &Scene, p: &PointCaptureParams) -> Result<PointClou
         })
         .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(p.seed ^ 0x5eed);
-    let noise = Normal::new(0.0, p.noise_mm.max(1e-12)).expect("sd");
-    let mut cloud = PointCloud {
-        colors: Some(Vec::new()),
-        labels: Some(Vec::new()),
-        ..Default::default()
-    };
+    let noise = super::gaussian("noise_mm", p.noise_mm)?;
+    let (mut colors, mut labels) = (Vec::new(), Vec::new());
+    let mut cloud = PointCloud::default();
     for i in (0..samples.len()).filter(|&i| seen[i]) {
         let (q, f) = (samples.points[i], face_of[i]);
         let jitter = Vector3::new(
@@ -525,8 +529,8 @@ pub fn capture_points(scene: &Scene, p: &PointCaptureParams) -> Result<PointClou
                 Vector3::zeros()
             },
         );
-        cloud.colors.as_mut().expect("set").push(col);
-        cloud.labels.as_mut().expect("set").push(label);
+        colors.push(col);
+        labels.push(label);
     }
     let (lo, hi) = crate::cloud::bounds(&cloud.points)
         .ok_or_else(|| Error::invalid("scene", "no surface is seen from the viewpoints"))?;
@@ -538,13 +542,11 @@ pub fn capture_points(scene: &Scene, p: &PointCaptureParams) -> Result<PointClou
             rng.random_range(lo.z..=hi.z),
         );
         cloud.points.push(q);
-        cloud
-            .colors
-            .as_mut()
-            .expect("set")
-            .push([rng.random(), rng.random(), rng.random()]);
-        cloud.labels.as_mut().expect("set").push(LABEL_OUTLIER);
+        colors.push([rng.random(), rng.random(), rng.random()]);
+        labels.push(LABEL_OUTLIER);
     }
+    cloud.colors = Some(colors);
+    cloud.labels = Some(labels);
     Ok(cloud)
 }
 

@@ -5,7 +5,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::Distribution;
 
 use super::head::{fsaverage_head, internal_targets};
 use crate::cloud::PointCloud;
@@ -102,7 +102,7 @@ pub fn surface_case(p: &SurfaceCaseParams) -> Result<SurfaceCase> {
 
     // visible part: surface facing a camera above the face (LPS: anterior −y, superior +z)
     let view = Vector3::new(0.0, -1.0, 0.35).normalize();
-    let noise = Normal::new(0.0, p.noise_mm.max(1e-12)).expect("finite sd");
+    let noise = super::gaussian("noise_mm", p.noise_mm)?;
     let jitter = |rng: &mut ChaCha8Rng| {
         if p.noise_mm > 0.0 {
             Vector3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng))
@@ -116,11 +116,11 @@ pub fn surface_case(p: &SurfaceCaseParams) -> Result<SurfaceCase> {
     while points.len() < p.head_points {
         let s = mesh.sample_surface(p.head_points, batch_seed)?;
         batch_seed = batch_seed.wrapping_add(1);
-        for (q, n) in s
-            .points
-            .iter()
-            .zip(s.normals.as_ref().expect("sampled with normals"))
-        {
+        let normals = s
+            .normals
+            .as_ref()
+            .ok_or_else(|| Error::invalid("surface sample", "has no normals"))?;
+        for (q, n) in s.points.iter().zip(normals) {
             if points.len() < p.head_points && n.dot(&view) > 0.15 {
                 points.push(q + jitter(&mut rng));
                 labels.push(LABEL_HEAD);
@@ -128,7 +128,7 @@ pub fn surface_case(p: &SurfaceCaseParams) -> Result<SurfaceCase> {
         }
     }
     // table: the plane under the back of the head (LPS posterior = +y), touching it
-    let (lo, hi) = crate::cloud::bounds(&mesh.vertices).expect("validated");
+    let (lo, hi) = crate::cloud::require_bounds(&mesh.vertices, "head mesh")?;
     let table_y = hi.y + 1.0;
     let n_table = (p.head_points as f64 * p.table_fraction) as usize;
     for _ in 0..n_table {
@@ -209,7 +209,7 @@ impl SurfaceCase {
 
     /// Indices of the intra-operative points with `label`.
     pub fn indices_with(&self, label: i32) -> Vec<usize> {
-        let l = self.intraop.labels.as_ref().expect("labelled");
+        let l = self.intraop.labels.as_deref().unwrap_or_default();
         (0..l.len()).filter(|&i| l[i] == label).collect()
     }
 }

@@ -305,7 +305,9 @@ fn expand(
                     if !cells.grid[i][nk].is_empty() {
                         return (i, nk, None);
                     }
-                    let src = patches[id as usize].as_ref().expect("in the wave");
+                    let Some(src) = patches[id as usize].as_ref() else {
+                        return (i, nk, None);
+                    };
                     let gw = views[i].width.div_ceil(cells.cell);
                     let (nx, ny) = (nk % gw, nk / gw);
                     // the new centre: the ray through the cell centre meets the source's plane
@@ -518,21 +520,15 @@ fn filter(
     // 4: shape — a patch must face as the surface its neighbours in space sketch does; the
     // visual-hull fringes stereo grows along silhouettes are sheets edge-on to the cameras
     // whose patches face the cameras, square to the sheet
-    let alive: Vec<usize> = (0..patches.len())
-        .filter(|&i| patches[i].is_some())
+    let alive: Vec<(usize, Point3, Vector3)> = (0..patches.len())
+        .filter_map(|i| patches[i].as_ref().map(|a| (i, a.centre, a.normal)))
         .collect();
     if alive.len() > SHAPE_NEIGHBOURS {
-        let centres = PointCloud::from_points(
-            alive
-                .iter()
-                .map(|&i| patches[i].as_ref().expect("alive").centre)
-                .collect(),
-        );
+        let centres = PointCloud::from_points(alive.iter().map(|a| a.1).collect());
         if let Ok(shape) = estimate_normals(&centres, SHAPE_NEIGHBOURS + 1, Orientation::None) {
             let cos_shape = SHAPE_ANGLE_DEG.to_radians().cos();
-            for (&i, n) in alive.iter().zip(shape) {
-                let a = patches[i].as_ref().expect("alive");
-                if a.normal.dot(&n).abs() < cos_shape {
+            for (&(i, _, normal), n) in alive.iter().zip(shape) {
+                if normal.dot(&n).abs() < cos_shape {
                     dropped.extend(patches[i].take());
                 }
             }
