@@ -134,6 +134,7 @@ pub fn plan(
     flange_from_cam: &Pose<Flange, Cam>,
     opts: &PlanOptions,
 ) -> Result<(Vec<Preset>, Diagnosis)> {
+    crate::limits::check_count("stations", n, 3, crate::limits::MAX_FRAMES)?;
     if n < 3 || opts.distance_mm.is_nan() || opts.distance_mm <= 0.0 {
         return Err(Error::param(
             "stations/distance",

@@ -31,6 +31,7 @@ pub fn plan(
     flange_from_cam: &Pose<Flange, Cam>,
     max_reach_mm: f64,
 ) -> Result<Vec<Preset>> {
+    crate::limits::check_count("views", views, 1, crate::limits::MAX_FRAMES)?;
     if views == 0 || distance_mm.is_nan() || distance_mm <= 0.0 {
         return Err(Error::param(
             "views/distance",

@@ -128,13 +128,13 @@ pub fn read(path: &Path) -> Result<Volume> {
             "vox_offset is {vox_offset}: voxels must start at a whole byte past the 348-byte header"
         )));
     }
-    let vox_offset = vox_offset as usize;
-    if vox_offset > bytes.len() {
+    if vox_offset as f64 > bytes.len() as f64 {
         return Err(fe(format!(
             "vox_offset {vox_offset} lies past the end of the file ({} bytes)",
             bytes.len()
         )));
     }
+    let vox_offset = vox_offset as usize;
     let (slope, inter) = (h.f32(112), h.f32(116));
     if !(slope.is_finite() && inter.is_finite()) {
         return Err(fe(format!(

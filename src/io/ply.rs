@@ -38,6 +38,59 @@ fn scalar(e: &DefaultElement, key: &str) -> Option<f64> {
     }
 }
 
+/// Checks the header's element counts against the bytes after `end_header`: `ply-rs` reserves
+/// room for every declared element before reading one, so `element vertex 100000000` in a
+/// 1 kB file would cost gigabytes. Each record takes at least its fixed-size properties' bytes
+/// (binary) or one byte (ASCII).
+fn check_counts(
+    elements: &ply_rs_bw::ply::KeyMap<ElementDef>,
+    buf: &[u8],
+) -> std::result::Result<(), String> {
+    let body = buf
+        .windows(10)
+        .position(|w| w == b"end_header")
+        .and_then(|at| {
+            buf[at..]
+                .iter()
+                .position(|&c| c == b'\n')
+                .map(|n| at + n + 1)
+        })
+        .map_or(0, |start| buf.len() - start);
+    let ascii = buf.starts_with(b"ply") && {
+        let head = String::from_utf8_lossy(&buf[..buf.len().min(64)]).into_owned();
+        head.contains("format ascii")
+    };
+    let size = |t: &ScalarType| match t {
+        ScalarType::Char | ScalarType::UChar => 1,
+        ScalarType::Short | ScalarType::UShort => 2,
+        ScalarType::Int | ScalarType::UInt | ScalarType::Float => 4,
+        ScalarType::Double => 8,
+    };
+    let mut need: u128 = 0;
+    for (name, e) in elements {
+        let record: u128 = if ascii {
+            1
+        } else {
+            e.properties
+                .values()
+                .map(|p| match &p.data_type {
+                    PropertyType::Scalar(t) => size(t),
+                    PropertyType::List(count, _) => size(count),
+                })
+                .sum::<u128>()
+                .max(1)
+        };
+        need += e.count as u128 * record;
+        if need > body as u128 {
+            return Err(format!(
+                "element `{name}` declares {} records: more than the {body} bytes after the header hold",
+                e.count
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Reads a PLY file: the vertex element as a cloud (units as stored) and any faces.
 pub fn read(path: &Path) -> Result<(PointCloud, Vec<[u32; 3]>)> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
@@ -49,10 +102,17 @@ pub fn read_from(
     reader: &mut impl std::io::Read,
     path: &Path,
 ) -> Result<(PointCloud, Vec<[u32; 3]>)> {
-    let mut reader = std::io::BufReader::new(reader);
-    let ply = Parser::<DefaultElement>::new()
-        .read_ply(&mut reader)
-        .map_err(|e| Error::format(path, format!("not a valid PLY file: {e}")))?;
+    let mut buf = Vec::new();
+    reader
+        .read_to_end(&mut buf)
+        .map_err(|e| Error::io(path, e))?;
+    let parser = Parser::<DefaultElement>::new();
+    let invalid = |e: ply_rs_bw::parser::ParseError| {
+        Error::format(path, format!("not a valid PLY file: {e}"))
+    };
+    let header = parser.read_ply_header(&mut &buf[..]).map_err(invalid)?;
+    check_counts(&header.elements, &buf).map_err(|m| Error::format(path, m))?;
+    let ply = parser.read_ply(&mut &buf[..]).map_err(invalid)?;
     let def = ply
         .header
         .elements

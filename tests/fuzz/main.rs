@@ -21,8 +21,9 @@ const DEFAULT_INPUTS: u64 = 1500;
 /// Live heap one input may reach: the seeds are a few kB, so more is a blow-up.
 const PEAK_LIMIT: usize = 512 << 20;
 /// An allocation larger than this is refused outright (fallible reservations see an error,
-/// infallible ones abort with the input on disk), so a bomb cannot take the machine down.
-const REFUSE_ABOVE: usize = 2 << 30;
+/// infallible ones abort with the input on disk), so a bomb cannot take the machine down;
+/// below it, a large allocation is recorded as a finding and the run goes on.
+const REFUSE_ABOVE: usize = 12 << 30;
 /// One input running this long is a hang (no timing is asserted below this).
 const HANG: Duration = Duration::from_secs(120);
 
@@ -280,7 +281,15 @@ fn what_the_fuzzing_found_stays_fixed() {
     let bag = target("ROS bag");
     let mut nii = nifti.seeds[0].bytes.clone();
     nii[108..112].copy_from_slice(&1.744e28f32.to_le_bytes());
+    let ply = target("PLY");
     let cases: Vec<(&str, &targets::Target, &str, Vec<u8>)> = vec![
+        // ply-rs reserved every declared record before reading one
+        (
+            "PLY element vertex 10⁸",
+            ply,
+            "ply",
+            patched(ply, 1, b"element vertex 24", b"element vertex 100000000"),
+        ),
         // COUNT × SIZE overflowed the record stride
         (
             "PCD COUNT 2⁶²",
