@@ -169,6 +169,60 @@ fn a_patient_who_moved_during_the_capture_is_named() {
     assert_eq!(m["groups"], serde_json::json!([10, 10]));
 }
 
+/// The same test on an RGB capture: its stereo patches are split by their reference view, so
+/// the halves need no second reconstruction. A still patient stays `ok`; one who moved is named.
+#[test]
+fn a_patient_who_moved_during_an_rgb_capture_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, extra) in [
+        ("still", &[][..]),
+        (
+            "moved",
+            &[
+                "--moves-at-view",
+                "8",
+                "--motion-mm",
+                "1.5,-1,0",
+                "--motion-deg",
+                "0,0,1",
+            ][..],
+        ),
+    ] {
+        let d = dir.path().join(name);
+        let mut args = vec![
+            "simulate",
+            "--out",
+            s(&d),
+            "--seed",
+            "4",
+            "--views",
+            "16",
+            "--width",
+            "480",
+            "--height",
+            "360",
+            "-q",
+        ];
+        args.extend(extra);
+        let o = camreg(&args);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let (code, r) = register(&d, &d.join("ct_skin.ply"), name);
+        let m = &r["anatomy"]["moved"];
+        assert_eq!(m["groups"], serde_json::json!([8, 8]), "{name}: {m}");
+        let (dis, allowed) = (
+            m["disagreement_mm"].as_f64().unwrap(),
+            m["allowed_mm"].as_f64().unwrap(),
+        );
+        if name == "still" {
+            assert_eq!((code, r["verdict"].as_str()), (0, Some("ok")), "{m}");
+            assert!(dis < allowed, "{m}");
+        } else {
+            assert_eq!((code, r["verdict"].as_str()), (1, Some("moved")), "{m}");
+            assert!(dis > allowed, "{m}");
+        }
+    }
+}
+
 /// Real other heads (the VTK headsq CT, the MNI avg152 T1 MRI) registered to a simulated
 /// patient's capture: never `ok`.
 #[test]

@@ -313,3 +313,82 @@ fn a_table_only_cloud_is_named() {
     .to_string();
     assert!(e.contains("table plane"), "{e}");
 }
+
+#[test]
+fn messages_name_the_file_and_what_is_wrong_with_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("out.ply");
+    // a cloud too small for its operation: the error names the file, not just "cloud"
+    let two = d.join("two_points.ply");
+    std::fs::write(
+        &two,
+        "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 0 0\n",
+    )
+    .unwrap();
+    refused(
+        &[
+            "cloud",
+            "normals",
+            s(&two),
+            "--k",
+            "10",
+            "--out",
+            s(&out),
+            "-q",
+        ],
+        &out,
+        "two_points.ply",
+    );
+    // a negative face index is named as such, not as a missing list
+    let neg = d.join("negative_face.ply");
+    std::fs::write(
+        &neg,
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 -1 2\n",
+    )
+    .unwrap();
+    refused(
+        &[
+            "align",
+            "--source",
+            s(&two),
+            "--target",
+            s(&neg),
+            "--out",
+            s(&d.join("r.json")),
+            "-q",
+        ],
+        &d.join("r.json"),
+        "face 0: vertex_indices",
+    );
+    let e = stderr(&camreg(&[
+        "align",
+        "--source",
+        s(&two),
+        "--target",
+        s(&neg),
+        "--out",
+        s(&d.join("r.json")),
+        "-q",
+    ]));
+    assert!(
+        e.contains("indices ≥ 0") && e.contains("negative_face.ply"),
+        "{e}"
+    );
+    // a CT with no skin: the message names the volume
+    let air = d.join("air.nii");
+    let v = camreg::ct::Volume::from_affine(
+        [8, 8, 8],
+        &nalgebra::Matrix3::identity(),
+        camreg::geometry::Point3::origin(),
+        vec![-1000.0; 512],
+        "air",
+    )
+    .unwrap();
+    camreg::ct::nifti_write::write(&air, &v, false).unwrap();
+    refused(
+        &["ct", "skin", s(&air), "--out", s(&out), "-q"],
+        &out,
+        "air.nii",
+    );
+}

@@ -233,6 +233,11 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                 let p = camreg::reconstruct::mvs::MvsParams::default();
                 let (cloud, stats) = camreg::reconstruct::mvs::reconstruct(&cap, &p)?;
                 pb.finish_and_clear();
+                // each half's patches by their reference view, for the moved-patient test
+                let halves = match cap.halves() {
+                    Some(h) => camreg::reconstruct::mvs::split_by_reference(&cloud, &h)?,
+                    None => Vec::new(),
+                };
                 if !stats.suspect_views.is_empty() {
                     tracing::warn!(
                         "views {:?}: few of the patches they should see are photo-consistent \
@@ -240,6 +245,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                         stats.suspect_views
                     );
                 }
+                capture = Some((cap, halves));
                 cloud
             }
         }

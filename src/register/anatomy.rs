@@ -590,8 +590,9 @@ pub fn view_groups(
 }
 
 /// The moved-patient test of a capture whose halves ([`crate::capture::Capture::halves`]) were
-/// fused into `clouds` (see
-/// [`view_groups`]), recorded in `r.anatomy.moved`; a capture too short or a test that cannot
+/// reconstructed into `clouds` (RGB-D: `fuse_rgbd_halves`; RGB: the stereo patches split by
+/// reference view, `mvs::split_by_reference`; see [`view_groups`]), recorded in
+/// `r.anatomy.moved`; a capture too short or a test that cannot
 /// run is said in the warnings (the verdict is then not changed).
 pub fn test_halves(
     r: &mut super::pipeline::HeadRegistration,

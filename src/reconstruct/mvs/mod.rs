@@ -688,7 +688,36 @@ fn to_cloud(views: &[View], kept: &[Patch]) -> PointCloud {
         "confidence".into(),
         kept.iter().map(|a| 1.0 - a.score).collect(),
     ));
+    cloud.scalars.push((
+        REFERENCE_VIEW.into(),
+        kept.iter().map(|a| a.views[0] as f64).collect(),
+    ));
     cloud
+}
+
+/// The scalar of a reconstructed cloud holding each patch's reference view (its frame index).
+pub const REFERENCE_VIEW: &str = "reference_view";
+
+/// The patches of `cloud` (from [`reconstruct`]) whose reference view lies in each of `parts`
+/// (frame ranges): the early and late views' own surfaces, for the moved-patient test, without
+/// a second reconstruction.
+pub fn split_by_reference(
+    cloud: &PointCloud,
+    parts: &[std::ops::Range<usize>],
+) -> Result<Vec<PointCloud>> {
+    let refs = cloud.scalar(REFERENCE_VIEW).ok_or_else(|| {
+        Error::invalid(
+            "reconstructed cloud",
+            format!("has no `{REFERENCE_VIEW}` scalar: it was not made by camreg's stereo"),
+        )
+    })?;
+    Ok(parts
+        .iter()
+        .map(|r| {
+            let keep: Vec<bool> = refs.iter().map(|&v| r.contains(&(v as usize))).collect();
+            cloud.filter(&keep)
+        })
+        .collect())
 }
 
 /// Loads an RGB capture at `p.level` and reconstructs it.
