@@ -116,3 +116,32 @@ fn bad_manifests_name_the_frame_and_write_nothing() {
         .to_string()
         .contains("exists"));
 }
+
+/// A capture too large to hold is fused in two streamed passes: the same clouds, bit for bit,
+/// for the whole capture and for its halves.
+#[test]
+fn streamed_fusion_is_the_held_fusion() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = RgbdParams {
+        views: 8,
+        width: 320,
+        height: 240,
+        ..Default::default()
+    };
+    simulate_rgbd(dir.path(), &params, false).unwrap();
+    let capture = Capture::open(dir.path()).unwrap();
+    let halves = capture.halves().unwrap();
+    let p = FusionParams::default();
+    let (held, held_parts) = camreg::reconstruct::fuse_rgbd_parts(&capture, &p, &halves).unwrap();
+    let (streamed, streamed_parts) =
+        camreg::reconstruct::fuse_rgbd_streamed(&capture, &p, &halves).unwrap();
+    assert!(held.len() > 10_000, "{} points", held.len());
+    for (a, b) in std::iter::once((&held, &streamed)).chain(held_parts.iter().zip(&streamed_parts))
+    {
+        assert_eq!(a.points, b.points);
+        assert_eq!(a.normals, b.normals);
+        assert_eq!(a.colors, b.colors);
+    }
+    assert_eq!(held_parts.len(), 2);
+    assert!(held_parts[0].len() < held.len());
+}

@@ -4,4 +4,4 @@
 pub mod mvs;
 pub mod rgbd;
 
-pub use rgbd::{fuse_rgbd, fuse_rgbd_halves, fuse_rgbd_parts, FusionParams};
+pub use rgbd::{fuse_rgbd, fuse_rgbd_halves, fuse_rgbd_parts, fuse_rgbd_streamed, FusionParams};

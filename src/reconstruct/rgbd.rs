@@ -49,8 +49,7 @@ impl Default for FusionParams {
 /// Fuses every frame of an RGB-D capture into one cloud in the base frame (mm), with colours
 /// and normals. Errors when the capture has no depth or no hand-eye calibration.
 pub fn fuse_rgbd(capture: &Capture, p: &FusionParams) -> Result<PointCloud> {
-    let frames = frame_samples(capture, p)?;
-    fuse_samples(frames.iter(), p, capture)
+    fuse_rgbd_parts(capture, p, &[]).map(|(whole, _)| whole)
 }
 
 /// [`fuse_rgbd`], and the capture's two halves ([`Capture::halves`]) fused apart from the same
@@ -64,12 +63,25 @@ pub fn fuse_rgbd_halves(
 }
 
 /// [`fuse_rgbd`], and also each of `parts` (ranges of frames, capture order) fused on its own,
-/// from one pass over the images.
+/// from one pass over the images. A capture whose samples would not fit under
+/// [`crate::limits::MEMORY_BYTES`] is fused by [`fuse_rgbd_streamed`] instead (same result).
 pub fn fuse_rgbd_parts(
     capture: &Capture,
     p: &FusionParams,
     parts: &[std::ops::Range<usize>],
 ) -> Result<(PointCloud, Vec<PointCloud>)> {
+    require_rgbd(capture)?;
+    let k = &capture.manifest.intrinsics;
+    let pixels = capture.manifest.frames.len() as u64 * k.width as u64 * k.height as u64;
+    if crate::limits::check_memory("fusion", pixels, SAMPLE_BYTES).is_err() {
+        tracing::info!(
+            "{} frames of {}×{}: fused in two streamed passes",
+            capture.manifest.frames.len(),
+            k.width,
+            k.height
+        );
+        return fuse_rgbd_streamed(capture, p, parts);
+    }
     let frames = frame_samples(capture, p)?;
     let whole = fuse_samples(frames.iter(), p, capture)?;
     let each = parts
@@ -85,124 +97,304 @@ pub fn fuse_rgbd_parts(
     Ok((whole, each))
 }
 
-/// Every frame back-projected: validated base-frame samples with colour and normal.
-fn frame_samples(capture: &Capture, p: &FusionParams) -> Result<Vec<Vec<Sample>>> {
-    if !capture.manifest.is_rgbd() {
-        return Err(Error::invalid(
+/// Bytes a sample costs while every frame is held until the leaves are averaged.
+const SAMPLE_BYTES: u64 = (std::mem::size_of::<Sample>() + 16) as u64;
+
+fn require_rgbd(capture: &Capture) -> Result<()> {
+    if capture.manifest.is_rgbd() {
+        Ok(())
+    } else {
+        Err(Error::invalid(
             capture.dir.display().to_string(),
             "not an RGB-D capture: some frames have no depth",
-        ));
+        ))
     }
-    // every pixel of every frame is held as a sample until the leaves are averaged
-    let k = &capture.manifest.intrinsics;
-    crate::limits::check_memory(
-        &format!(
-            "fusing the {} frames of {}",
-            capture.manifest.frames.len(),
-            capture.dir.display()
-        ),
-        capture.manifest.frames.len() as u64 * k.width as u64 * k.height as u64,
-        (std::mem::size_of::<Sample>() + 16) as u64,
-    )?;
+}
+
+/// The fusion of [`fuse_rgbd_parts`] for a capture too large to hold: a first pass over the
+/// images finds each part's bounds (the leaf grid is anchored at them, as when held), a second
+/// folds batches of frames into per-leaf sums in frame order. Memory grows with the leaves, not
+/// the pixels, and the clouds are the held fusion's bit for bit (the same sums in the same
+/// order); it reads every image twice.
+pub fn fuse_rgbd_streamed(
+    capture: &Capture,
+    p: &FusionParams,
+    parts: &[std::ops::Range<usize>],
+) -> Result<(PointCloud, Vec<PointCloud>)> {
+    require_rgbd(capture)?;
+    let n = capture.manifest.frames.len();
     let table = capture.manifest.intrinsics.undistortion_table();
-    let per_frame: Vec<Result<Vec<Sample>>> = (0..capture.manifest.frames.len())
+    let groups: Vec<std::ops::Range<usize>> =
+        std::iter::once(0..n).chain(parts.iter().cloned()).collect();
+    for r in &groups {
+        if r.is_empty() || r.end > n {
+            return Err(Error::invalid(
+                capture.dir.display().to_string(),
+                format!("frames {r:?} of a capture of {n}"),
+            ));
+        }
+    }
+    // pass 1: each frame's bounds
+    let frame_bounds: Vec<Option<(Point3, Point3)>> = (0..n)
         .into_par_iter()
         .map(|i| {
-            let f = &capture.manifest.frames[i];
-            let base_from_cam = capture.base_from_cam(i)?;
-            let depth_of = |what: &str| {
-                Error::invalid(
-                    format!("frame {i}"),
-                    format!("has no {what}; RGB-D fusion needs it"),
-                )
-            };
-            let dpath = capture
-                .dir
-                .join(f.depth.as_ref().ok_or_else(|| depth_of("depth image"))?);
-            let depth = image::open(&dpath)
-                .map_err(|e| {
-                    Error::invalid(
-                        format!("frame {i} depth"),
-                        format!("{}: {e}", dpath.display()),
-                    )
-                })?
-                .into_luma16();
-            let rgb = match &f.rgb {
-                Some(r) => {
-                    let rp = capture.dir.join(r);
-                    Some(image::open(&rp).map_err(|e| {
-                        Error::invalid(format!("frame {i} rgb"), format!("{}: {e}", rp.display()))
-                    })?)
-                }
-                None => None,
-            };
-            let unit = f.depth_unit_mm.ok_or_else(|| depth_of("depth_unit_mm"))?;
-            let (w, h) = depth.dimensions();
-            let z_at = |x: u32, y: u32| depth.get_pixel(x, y).0[0] as f64 * unit;
-            // pass 1: validated camera-frame points (flying pixels and depth edges dropped)
-            let mut pts: Vec<Option<Point3>> = vec![None; (w * h) as usize];
-            let mut neigh = Vec::with_capacity(9);
-            for y in 0..h {
-                for x in 0..w {
-                    let z = z_at(x, y);
-                    if !(z >= p.min_depth_mm && z <= p.max_depth_mm) {
-                        continue;
-                    }
-                    neigh.clear();
-                    for yy in y.saturating_sub(1)..(y + 2).min(h) {
-                        for xx in x.saturating_sub(1)..(x + 2).min(w) {
-                            let zz = z_at(xx, yy);
-                            if zz > 0.0 {
-                                neigh.push(zz);
-                            }
-                        }
-                    }
-                    let mid = neigh.len() / 2;
-                    neigh.select_nth_unstable_by(mid, f64::total_cmp);
-                    if neigh.len() < 5 || (z - neigh[mid]).abs() > p.edge_abs_mm + p.edge_rel * z {
-                        continue;
-                    }
-                    let (xn, yn) = table[(y * w + x) as usize];
-                    pts[(y * w + x) as usize] = Some(Point3::new(xn * z, yn * z, z));
-                }
-            }
-            // pass 2: normals from the image neighbours two pixels away (central differences),
-            // facing the camera; pixels without a full stencil get none and are skipped
-            let at = |x: i64, y: i64| -> Option<Point3> {
-                (x >= 0 && y >= 0 && x < w as i64 && y < h as i64)
-                    .then(|| pts[(y as u32 * w + x as u32) as usize])
-                    .flatten()
-            };
-            let mut out = Vec::new();
-            for y in 0..h as i64 {
-                for x in 0..w as i64 {
-                    let Some(pc) = at(x, y) else { continue };
-                    let (Some(l), Some(r), Some(u), Some(d)) =
-                        (at(x - 2, y), at(x + 2, y), at(x, y - 2), at(x, y + 2))
-                    else {
-                        continue;
-                    };
-                    let Some(mut n) = (r - l).cross(&(d - u)).try_normalize(1e-12) else {
-                        continue;
-                    };
-                    if n.dot(&pc.coords) > 0.0 {
-                        n = -n;
-                    }
-                    let col = rgb.as_ref().map_or([200, 200, 200], |im| {
-                        let px = im.get_pixel(x as u32, y as u32).0;
-                        [px[0], px[1], px[2]]
-                    });
-                    out.push((
-                        base_from_cam.transform_point(&pc),
-                        col,
-                        base_from_cam.transform_vector(&n),
-                    ));
-                }
-            }
-            Ok(out)
+            let s = frame_sample(capture, p, &table, i)?;
+            Ok(s.iter()
+                .fold(None, |b: Option<(Point3, Point3)>, &(q, _, _)| {
+                    Some(b.map_or((q, q), |(lo, hi)| (lo.inf(&q), hi.sup(&q))))
+                }))
         })
-        .collect();
-    per_frame.into_iter().collect()
+        .collect::<Result<_>>()?;
+    let mut leaves: Vec<Leaves> = groups
+        .iter()
+        .map(|r| {
+            let b = frame_bounds[r.clone()]
+                .iter()
+                .flatten()
+                .fold(None, |acc, &(lo, hi)| {
+                    Some(match acc {
+                        None => (lo, hi),
+                        Some((a, b)) => (lo.inf(&a), hi.sup(&b)),
+                    })
+                });
+            Leaves::new(b, p.voxel_mm)
+        })
+        .collect::<Result<_>>()?;
+    // pass 2: batches of frames back-projected in parallel, summed in frame order
+    let batch = 2 * rayon::current_num_threads().max(1);
+    for start in (0..n).step_by(batch) {
+        let samples: Vec<Vec<Sample>> = (start..(start + batch).min(n))
+            .into_par_iter()
+            .map(|i| frame_sample(capture, p, &table, i))
+            .collect::<Result<_>>()?;
+        for (k, s) in samples.iter().enumerate() {
+            for (r, l) in groups.iter().zip(leaves.iter_mut()) {
+                if r.contains(&(start + k)) {
+                    l.add(s);
+                }
+            }
+        }
+    }
+    let mut clouds = leaves
+        .into_iter()
+        .map(|l| l.finish(p.min_support, capture))
+        .collect::<Result<Vec<_>>>()?;
+    let whole = clouds.remove(0);
+    Ok((whole, clouds))
+}
+
+/// Running sums of one leaf.
+#[derive(Clone, Copy)]
+struct Leaf {
+    point: Vector3,
+    normal: Vector3,
+    first_normal: Vector3,
+    colour: [u32; 3],
+    count: u32,
+}
+
+/// The leaves of a streamed fusion, keyed as `leaf_centroids_counted` keys them.
+struct Leaves {
+    lo: Point3,
+    inv: f64,
+    sums: std::collections::HashMap<u64, Leaf>,
+    samples: usize,
+}
+
+impl Leaves {
+    fn new(bounds: Option<(Point3, Point3)>, leaf_mm: f64) -> Result<Self> {
+        if !(leaf_mm.is_finite() && leaf_mm > 0.0) {
+            return Err(Error::param(
+                "leaf_mm",
+                leaf_mm,
+                "must be a positive length",
+            ));
+        }
+        let inv = 1.0 / leaf_mm;
+        let (lo, hi) = bounds.unwrap_or((Point3::origin(), Point3::origin()));
+        if ((hi - lo) * inv).max() >= (1u64 << 21) as f64 {
+            return Err(Error::param(
+                "leaf_mm",
+                leaf_mm,
+                format!(
+                    "too small for a cloud {:.1} mm across (over 2²¹ leaves per axis)",
+                    (hi - lo).max()
+                ),
+            ));
+        }
+        Ok(Leaves {
+            lo,
+            inv,
+            sums: Default::default(),
+            samples: 0,
+        })
+    }
+
+    fn add(&mut self, samples: &[Sample]) {
+        for &(q, c, v) in samples {
+            let k = (q - self.lo) * self.inv;
+            let key = ((k.x as u64) << 42) | ((k.y as u64) << 21) | (k.z as u64);
+            let l = self.sums.entry(key).or_insert(Leaf {
+                point: Vector3::zeros(),
+                normal: Vector3::zeros(),
+                first_normal: v,
+                colour: [0; 3],
+                count: 0,
+            });
+            l.point += q.coords;
+            l.normal += v;
+            for (s, c) in l.colour.iter_mut().zip(c) {
+                *s += c as u32;
+            }
+            l.count += 1;
+        }
+        self.samples += samples.len();
+    }
+
+    /// The leaves backed by at least `min_support` pixels, in key order.
+    fn finish(self, min_support: usize, capture: &Capture) -> Result<PointCloud> {
+        if self.samples < 3 {
+            return Err(Error::invalid(
+                capture.dir.display().to_string(),
+                "no valid depth pixels in any frame",
+            ));
+        }
+        let mut leaves: Vec<(u64, Leaf)> = self
+            .sums
+            .into_iter()
+            .filter(|(_, l)| l.count as usize >= min_support)
+            .collect();
+        leaves.sort_unstable_by_key(|(k, _)| *k);
+        Ok(PointCloud {
+            points: leaves
+                .iter()
+                .map(|(_, l)| Point3::from(l.point / l.count as f64))
+                .collect(),
+            normals: Some(
+                leaves
+                    .iter()
+                    .map(|(_, l)| l.normal.try_normalize(1e-12).unwrap_or(l.first_normal))
+                    .collect(),
+            ),
+            colors: Some(
+                leaves
+                    .iter()
+                    .map(|(_, l)| l.colour.map(|v| ((v + l.count / 2) / l.count) as u8))
+                    .collect(),
+            ),
+            ..Default::default()
+        })
+    }
+}
+
+/// Every frame back-projected: validated base-frame samples with colour and normal.
+fn frame_samples(capture: &Capture, p: &FusionParams) -> Result<Vec<Vec<Sample>>> {
+    let table = capture.manifest.intrinsics.undistortion_table();
+    (0..capture.manifest.frames.len())
+        .into_par_iter()
+        .map(|i| frame_sample(capture, p, &table, i))
+        .collect()
+}
+
+/// Frame `i` back-projected (see [`frame_samples`]); `table` is the intrinsics' undistortion.
+fn frame_sample(
+    capture: &Capture,
+    p: &FusionParams,
+    table: &[(f64, f64)],
+    i: usize,
+) -> Result<Vec<Sample>> {
+    let f = &capture.manifest.frames[i];
+    let base_from_cam = capture.base_from_cam(i)?;
+    let depth_of = |what: &str| {
+        Error::invalid(
+            format!("frame {i}"),
+            format!("has no {what}; RGB-D fusion needs it"),
+        )
+    };
+    let dpath = capture
+        .dir
+        .join(f.depth.as_ref().ok_or_else(|| depth_of("depth image"))?);
+    let depth = image::open(&dpath)
+        .map_err(|e| {
+            Error::invalid(
+                format!("frame {i} depth"),
+                format!("{}: {e}", dpath.display()),
+            )
+        })?
+        .into_luma16();
+    let rgb = match &f.rgb {
+        Some(r) => {
+            let rp = capture.dir.join(r);
+            Some(image::open(&rp).map_err(|e| {
+                Error::invalid(format!("frame {i} rgb"), format!("{}: {e}", rp.display()))
+            })?)
+        }
+        None => None,
+    };
+    let unit = f.depth_unit_mm.ok_or_else(|| depth_of("depth_unit_mm"))?;
+    let (w, h) = depth.dimensions();
+    let z_at = |x: u32, y: u32| depth.get_pixel(x, y).0[0] as f64 * unit;
+    // pass 1: validated camera-frame points (flying pixels and depth edges dropped)
+    let mut pts: Vec<Option<Point3>> = vec![None; (w * h) as usize];
+    let mut neigh = Vec::with_capacity(9);
+    for y in 0..h {
+        for x in 0..w {
+            let z = z_at(x, y);
+            if !(z >= p.min_depth_mm && z <= p.max_depth_mm) {
+                continue;
+            }
+            neigh.clear();
+            for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                    let zz = z_at(xx, yy);
+                    if zz > 0.0 {
+                        neigh.push(zz);
+                    }
+                }
+            }
+            let mid = neigh.len() / 2;
+            neigh.select_nth_unstable_by(mid, f64::total_cmp);
+            if neigh.len() < 5 || (z - neigh[mid]).abs() > p.edge_abs_mm + p.edge_rel * z {
+                continue;
+            }
+            let (xn, yn) = table[(y * w + x) as usize];
+            pts[(y * w + x) as usize] = Some(Point3::new(xn * z, yn * z, z));
+        }
+    }
+    // pass 2: normals from the image neighbours two pixels away (central differences),
+    // facing the camera; pixels without a full stencil get none and are skipped
+    let at = |x: i64, y: i64| -> Option<Point3> {
+        (x >= 0 && y >= 0 && x < w as i64 && y < h as i64)
+            .then(|| pts[(y as u32 * w + x as u32) as usize])
+            .flatten()
+    };
+    let mut out = Vec::new();
+    for y in 0..h as i64 {
+        for x in 0..w as i64 {
+            let Some(pc) = at(x, y) else { continue };
+            let (Some(l), Some(r), Some(u), Some(d)) =
+                (at(x - 2, y), at(x + 2, y), at(x, y - 2), at(x, y + 2))
+            else {
+                continue;
+            };
+            let Some(mut n) = (r - l).cross(&(d - u)).try_normalize(1e-12) else {
+                continue;
+            };
+            if n.dot(&pc.coords) > 0.0 {
+                n = -n;
+            }
+            let col = rgb.as_ref().map_or([200, 200, 200], |im| {
+                let px = im.get_pixel(x as u32, y as u32).0;
+                [px[0], px[1], px[2]]
+            });
+            out.push((
+                base_from_cam.transform_point(&pc),
+                col,
+                base_from_cam.transform_vector(&n),
+            ));
+        }
+    }
+    Ok(out)
 }
 
 /// Leaf averaging of the samples of `frames` (see [`fuse_rgbd`]).
