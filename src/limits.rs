@@ -22,6 +22,8 @@ pub const MAX_RANSAC_ITERATIONS: usize = 10_000_000;
 pub const MAX_NEIGHBOURS: usize = 1000;
 /// Iterations of a smoothing or refinement loop.
 pub const MAX_ITERATIONS: usize = 10_000;
+/// Worker threads one run may start (0 asks for one per core).
+pub const MAX_THREADS: usize = 1024;
 
 /// `value` of parameter `name` must lie in `lo..=hi`.
 pub fn check_count(name: &'static str, value: usize, lo: usize, hi: usize) -> Result<()> {

@@ -75,14 +75,15 @@ fn run(args: &[String], cwd: &Path) -> Option<std::process::Output> {
     }
 }
 
-/// `base` with `--opt value` set (replaced when the base gives it).
+/// `base` with `--opt=value` set (replacing the base's own value); the `=` form lets clap take
+/// a negative number as the value rather than as a flag.
 fn with(base: &[String], opt: &str, value: &str) -> Vec<String> {
     let flag = format!("--{opt}");
     let mut a = base.to_vec();
-    match a.iter().position(|x| *x == flag) {
-        Some(i) => a[i + 1] = value.to_string(),
-        None => a.extend([flag, value.to_string()]),
+    if let Some(i) = a.iter().position(|x| *x == flag) {
+        a.drain(i..i + 2);
     }
+    a.push(format!("{flag}={value}"));
     a
 }
 
@@ -151,6 +152,21 @@ fn every_value_option_of_every_file_command_ends_cleanly() {
     );
     let board =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("calib-targets/chessboard-9x6-25mm.toml");
+    // an RGB and an RGB-D capture, small, for reconstruct's stereo and fusion options
+    let (rgb, rgbd) = (d.join("rgb"), d.join("rgbd"));
+    for (dir, extra) in [
+        (
+            &rgb,
+            &["--width", "128", "--height", "96", "--views", "4"][..],
+        ),
+        (
+            &rgbd,
+            &["--rgbd", "--width", "64", "--height", "48", "--views", "3"][..],
+        ),
+    ] {
+        let o = common::camreg(&[&["simulate", "--out", s(dir), "-q"][..], extra].concat());
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
     let out = |ext: &str| d.join(format!("out.{ext}"));
     let c = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
     let commands: Vec<(Vec<&str>, Vec<String>, PathBuf)> = vec![
@@ -282,6 +298,16 @@ fn every_value_option_of_every_file_command_ends_cleanly() {
                 s(&out("json")),
             ]),
             out("json"),
+        ),
+        (
+            vec!["reconstruct"],
+            c(&[s(&rgb), "--out", s(&out("ply"))]),
+            out("ply"),
+        ),
+        (
+            vec!["reconstruct"],
+            c(&[s(&rgbd), "--out", s(&out("ply"))]),
+            out("ply"),
         ),
         (
             vec!["simulate"],

@@ -7,12 +7,13 @@ cd "$(dirname "$0")/.."
 n="${1:-1000000}"
 seed="${2:-1}"
 out="$(mktemp)"
+commit="$(git rev-parse --short HEAD)"
 CAMREG_FUZZ_INPUTS="$n" CAMREG_FUZZ_SEED="$seed" CAMREG_FUZZ_REPORT="$out" \
   cargo test --test fuzz -- --nocapture
 {
   sed '/^## Latest run/q' FUZZING.md
   echo
-  echo "$(date -u +%Y-%m-%d), \`tools/fuzz.sh $n $seed\`, $(nproc) cores, commit $(git rev-parse --short HEAD)."
+  echo "$(date -u +%Y-%m-%d), \`tools/fuzz.sh $n $seed\`, $(nproc) cores, commit $commit."
   echo
   cat "$out"
 } > FUZZING.md.new

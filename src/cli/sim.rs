@@ -248,6 +248,7 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
         min_images: a.min_images,
         ..Default::default()
     };
+    camreg::limits::check_count("threads", a.threads, 0, camreg::limits::MAX_THREADS)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(a.threads)
         .build()
