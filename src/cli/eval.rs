@@ -258,9 +258,8 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
 
 fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
     prepare(&a.out, &["stability.json", "stability.csv", "index.html"])?;
-    if a.runs == 0 {
-        anyhow::bail!("--runs must be at least 1");
-    }
+    // an experiment of more runs than a week holds is a typo
+    camreg::limits::check_count("runs", a.runs, 1, 100_000)?;
     let pb = camreg::progress::bar(
         (a.runs * a.positions.len()) as u64,
         "mark variations",
@@ -341,6 +340,8 @@ fn images(a: ImagesArgs, g: &super::Global) -> Result<i32> {
         repeats: a.repeats,
         seed: a.out.seed,
     };
+    camreg::limits::check_count("repeats", a.repeats, 1, 1000)?;
+    camreg::limits::check_count("views", a.views.len(), 1, 1000)?;
     let pb = camreg::progress::bar((a.views.len() * a.repeats) as u64, "captures", g.quiet);
     let rows = camreg::eval::images(&a.views, &p, || pb.inc(1))?;
     pb.finish_and_clear();
