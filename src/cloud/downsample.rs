@@ -15,39 +15,61 @@ pub fn leaf_centroids(cloud: &PointCloud, leaf_mm: f64) -> Result<PointCloud> {
     leaf_centroids_counted(cloud, leaf_mm).map(|(c, _)| c)
 }
 
+fn check_leaf(leaf_mm: f64) -> Result<()> {
+    if leaf_mm.is_finite() && leaf_mm > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::param(
+            "leaf_mm",
+            leaf_mm,
+            "must be a positive length",
+        ))
+    }
+}
+
+/// The leaf grid of points within `lo..hi`: anchored at `lo`, 21 bits per axis packed in a u64
+/// key (the streamed RGB-D fusion keys its leaves the same way).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LeafGrid {
+    lo: Point3,
+    inv: f64,
+}
+
+impl LeafGrid {
+    pub(crate) fn new(lo: Point3, hi: Point3, leaf_mm: f64) -> Result<Self> {
+        check_leaf(leaf_mm)?;
+        let inv = 1.0 / leaf_mm;
+        if ((hi - lo) * inv).max() >= (1u64 << 21) as f64 {
+            return Err(Error::param(
+                "leaf_mm",
+                leaf_mm,
+                format!(
+                    "too small for a cloud {:.1} mm across (over 2²¹ leaves per axis)",
+                    (hi - lo).max()
+                ),
+            ));
+        }
+        Ok(LeafGrid { lo, inv })
+    }
+
+    pub(crate) fn key(&self, p: &Point3) -> u64 {
+        let c = (p - self.lo) * self.inv;
+        ((c.x as u64) << 42) | ((c.y as u64) << 21) | (c.z as u64)
+    }
+}
+
 /// [`leaf_centroids`], with the number of input points behind each output point (its support).
 pub fn leaf_centroids_counted(
     cloud: &PointCloud,
     leaf_mm: f64,
 ) -> Result<(PointCloud, Vec<usize>)> {
-    if !(leaf_mm.is_finite() && leaf_mm > 0.0) {
-        return Err(Error::param(
-            "leaf_mm",
-            leaf_mm,
-            "must be a positive length",
-        ));
-    }
+    check_leaf(leaf_mm)?;
     cloud.validate("cloud")?;
     let Some((lo, hi)) = cloud.bounds() else {
         return Ok((cloud.clone(), Vec::new()));
     };
-    let inv = 1.0 / leaf_mm;
-    let dims = (hi - lo) * inv;
-    // 21 bits per axis packs a key in a u64.
-    if dims.max() >= (1u64 << 21) as f64 {
-        return Err(Error::param(
-            "leaf_mm",
-            leaf_mm,
-            format!(
-                "too small for a cloud {:.1} mm across (over 2²¹ leaves per axis)",
-                (hi - lo).max()
-            ),
-        ));
-    }
-    let key = |p: &Point3| {
-        let c = (p - lo) * inv;
-        ((c.x as u64) << 42) | ((c.y as u64) << 21) | (c.z as u64)
-    };
+    let grid = LeafGrid::new(lo, hi, leaf_mm)?;
+    let key = |p: &Point3| grid.key(p);
     let mut order: Vec<(u64, u32)> = cloud
         .points
         .par_iter()

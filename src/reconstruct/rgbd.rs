@@ -8,7 +8,7 @@ use image::GenericImageView;
 use rayon::prelude::*;
 
 use crate::capture::Capture;
-use crate::cloud::downsample::leaf_centroids_counted;
+use crate::cloud::downsample::{leaf_centroids_counted, LeafGrid};
 use crate::cloud::PointCloud;
 use crate::geometry::{Point3, Vector3};
 
@@ -195,36 +195,16 @@ struct Leaf {
 
 /// The leaves of a streamed fusion, keyed as `leaf_centroids_counted` keys them.
 struct Leaves {
-    lo: Point3,
-    inv: f64,
+    grid: LeafGrid,
     sums: std::collections::HashMap<u64, Leaf>,
     samples: usize,
 }
 
 impl Leaves {
     fn new(bounds: Option<(Point3, Point3)>, leaf_mm: f64) -> Result<Self> {
-        if !(leaf_mm.is_finite() && leaf_mm > 0.0) {
-            return Err(Error::param(
-                "leaf_mm",
-                leaf_mm,
-                "must be a positive length",
-            ));
-        }
-        let inv = 1.0 / leaf_mm;
         let (lo, hi) = bounds.unwrap_or((Point3::origin(), Point3::origin()));
-        if ((hi - lo) * inv).max() >= (1u64 << 21) as f64 {
-            return Err(Error::param(
-                "leaf_mm",
-                leaf_mm,
-                format!(
-                    "too small for a cloud {:.1} mm across (over 2²¹ leaves per axis)",
-                    (hi - lo).max()
-                ),
-            ));
-        }
         Ok(Leaves {
-            lo,
-            inv,
+            grid: LeafGrid::new(lo, hi, leaf_mm)?,
             sums: Default::default(),
             samples: 0,
         })
@@ -232,9 +212,7 @@ impl Leaves {
 
     fn add(&mut self, samples: &[Sample]) {
         for &(q, c, v) in samples {
-            let k = (q - self.lo) * self.inv;
-            let key = ((k.x as u64) << 42) | ((k.y as u64) << 21) | (k.z as u64);
-            let l = self.sums.entry(key).or_insert(Leaf {
+            let l = self.sums.entry(self.grid.key(&q)).or_insert(Leaf {
                 point: Vector3::zeros(),
                 normal: Vector3::zeros(),
                 first_normal: v,
