@@ -1,5 +1,5 @@
 //! Criterion benchmarks of calibration on deterministic simulated data: chessboard detection in
-//! one VGA view, the intrinsics bundle on 13 VGA views (detection done beforehand), the five
+//! one VGA view, ChArUco detection in OpenCV's tutorial photo (when `../shared/data` is there), the intrinsics bundle on 13 VGA views (detection done beforehand), the five
 //! hand-eye solvers on 20 noisy stations, and the whole hand-eye (board poses, solvers,
 //! refinement) on 15 rendered views. `cargo bench --bench calibration`; the figures and
 //! OpenCV's are in BENCHMARKS.md.
@@ -50,6 +50,20 @@ fn benches(c: &mut Criterion) {
     g.bench_function("detect chessboard 640x480", |b| {
         b.iter(|| calib::detect(&images[0], &board, "view").expect("board"))
     });
+    // ChArUco: OpenCV's tutorial photo when the shared data is beside the clone
+    let photo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/opencv-charuco/choriginal.jpg");
+    if let Ok(img) = image::open(&photo) {
+        let grey = img.to_luma8();
+        let charuco = Board::read(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("calib-targets/charuco-5x7-40mm-6x6.toml"),
+        )
+        .expect("board");
+        g.bench_function("detect charuco choriginal.jpg 640x480", |b| {
+            b.iter(|| calib::detect::charuco_corners(&grey, &charuco, "photo").expect("board"))
+        });
+    }
     g.bench_function("intrinsics bundle 13 views", |b| {
         b.iter(|| {
             calib::calibrate(&views, &names, &IntrinsicsOptions::default()).expect("calibrated")

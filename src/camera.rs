@@ -23,6 +23,60 @@ pub struct Intrinsics {
 }
 
 impl Intrinsics {
+    /// Intrinsics from a ROS `CameraInfo` (message or calibration file): `k` the row-major
+    /// 3×3 camera matrix, `d` the coefficients of distortion `model`. Plumb-bob (and
+    /// rational-polynomial whose k4–k6 are zero) is OpenCV's `k1 k2 p1 p2 k3`; any model
+    /// whose coefficients are all zero is a pinhole; other models are refused rather than read
+    /// wrongly. `what` names the source in errors.
+    pub fn from_ros(
+        width: u32,
+        height: u32,
+        model: &str,
+        d: &[f64],
+        k: &[f64],
+        what: &str,
+    ) -> Result<Intrinsics> {
+        if k.len() != 9 {
+            return Err(Error::invalid(
+                what,
+                format!("the camera matrix has {} numbers, not 9", k.len()),
+            ));
+        }
+        let mut distortion = [0.0; 5];
+        match model {
+            "plumb_bob" | "rational_polynomial" if d.len() >= 5 => {
+                if d[5..].iter().any(|&c| c != 0.0) {
+                    return Err(Error::invalid(
+                        what,
+                        "rational-polynomial coefficients k4–k6 are not zero: not a Brown–Conrady camera",
+                    ));
+                }
+                distortion.copy_from_slice(&d[..5]);
+            }
+            _ if d.iter().all(|&c| c == 0.0) => {}
+            other => {
+                return Err(Error::invalid(
+                    what,
+                    format!(
+                        "distortion model `{other}` with {} coefficients is not supported",
+                        d.len()
+                    ),
+                ))
+            }
+        }
+        let intr = Intrinsics {
+            width,
+            height,
+            fx: k[0],
+            fy: k[4],
+            cx: k[2],
+            cy: k[5],
+            distortion,
+        };
+        intr.validate(what)?;
+        Ok(intr)
+    }
+
     /// Checks sizes and focal lengths; `what` names the camera in errors.
     pub fn validate(&self, what: &str) -> Result<()> {
         if self.width == 0 || self.height == 0 {

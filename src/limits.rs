@@ -24,6 +24,22 @@ pub const MAX_NEIGHBOURS: usize = 1000;
 pub const MAX_ITERATIONS: usize = 10_000;
 /// Worker threads one run may start (0 asks for one per core).
 pub const MAX_THREADS: usize = 1024;
+/// Longest wait (s) for a network peer or a timeout: a day; beyond it is a typo, not a wait.
+pub const MAX_WAIT_S: f64 = 86_400.0;
+
+/// A wait of `seconds` given as parameter `name`: finite, positive and at most
+/// [`MAX_WAIT_S`] (`Duration::from_secs_f64` panics on NaN, negative or huge values).
+pub fn wait(name: &'static str, seconds: f64) -> Result<std::time::Duration> {
+    if seconds.is_finite() && seconds > 0.0 && seconds <= MAX_WAIT_S {
+        Ok(std::time::Duration::from_secs_f64(seconds))
+    } else {
+        Err(Error::param(
+            name,
+            seconds,
+            format!("must be a number of seconds above 0 and at most {MAX_WAIT_S} (a day)"),
+        ))
+    }
+}
 
 /// `value` of parameter `name` must lie in `lo..=hi`.
 pub fn check_count(name: &'static str, value: usize, lo: usize, hi: usize) -> Result<()> {

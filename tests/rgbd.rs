@@ -1,5 +1,7 @@
 //! Simulated RGB-D capture → fusion, scored against the true head surface.
 
+mod common;
+
 use camreg::capture::Capture;
 use camreg::geometry::Point3;
 use camreg::mesh::Bvh;
@@ -144,4 +146,65 @@ fn streamed_fusion_is_the_held_fusion() {
     }
     assert_eq!(held_parts.len(), 2);
     assert!(held_parts[0].len() < held.len());
+}
+
+/// The demo's capture (20 RGB-D views, seed 1) with a D4xx-style depth camera instead of the
+/// Gaussian model: the left band, holes and disparity steps are there, and the registration's
+/// TRE stays within 0.2 mm of the Gaussian model's (issue 17).
+#[test]
+fn a_d4xx_depth_camera_registers_as_the_gaussian_model_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut tre = Vec::new();
+    for model in ["gaussian", "d4xx"] {
+        let cap = dir.path().join(model);
+        let o = common::camreg(&[
+            "simulate",
+            "--rgbd",
+            "--depth-model",
+            model,
+            "--out",
+            common::s(&cap),
+            "-q",
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", common::stderr(&o));
+        let out = dir.path().join(format!("{model}.json"));
+        let o = common::camreg(&[
+            "register",
+            "--capture",
+            common::s(&cap),
+            "--ct",
+            common::s(&cap.join("ct_skin.ply")),
+            "--out",
+            common::s(&out),
+            "-q",
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{model}: {}", common::stderr(&o));
+        let r = common::read_json(&out);
+        let truth = common::read_json(&cap.join("truth.json"));
+        let est = camreg::io::json::iso_from_value(&r["T_base_ct"], "result").unwrap();
+        let tru = camreg::io::json::iso_from_value(&truth["T_base_ct"], "truth").unwrap();
+        let targets = camreg::io::points::read_points(&cap.join("targets_ct.csv")).unwrap();
+        let mean = targets
+            .iter()
+            .map(|t| (est * t.position - tru * t.position).norm())
+            .sum::<f64>()
+            / targets.len() as f64;
+        if model == "d4xx" {
+            assert!(
+                truth["noise"]["depth_model"]["d4xx"]["baseline_mm"] == 50.0,
+                "{truth}"
+            );
+            // the band the right imager does not see: f·B/z px at the left edge
+            let d = image::open(cap.join("depth/000.png"))
+                .unwrap()
+                .into_luma16();
+            let first = (0..d.width())
+                .find(|&x| (0..d.height()).any(|y| d.get_pixel(x, y).0[0] > 0))
+                .unwrap();
+            assert!(first > 40, "depth from column {first}");
+        }
+        eprintln!("{model}: mean TRE {mean:.3} mm");
+        tre.push(mean);
+    }
+    assert!((tre[0] - tre[1]).abs() <= 0.2, "TRE {tre:?}");
 }

@@ -28,6 +28,10 @@ const SKIP: &[&str] = &[
     "init-key",
     "key",
 ];
+/// Options that only seed a long run (eval positions; `demo`, whose only option is its seed, is
+/// left out): a `u64` parse, and
+/// each accepted value would repeat a run of many seconds.
+const SEED_ONLY_SLOW: &[&str] = &["seed"];
 /// A run still going after this is a hang (no timing is asserted below it).
 const HANG: Duration = Duration::from_secs(120);
 
@@ -85,6 +89,35 @@ fn with(base: &[String], opt: &str, value: &str) -> Vec<String> {
     }
     a.push(format!("{flag}={value}"));
     a
+}
+
+/// A pose as the 16 row-major numbers of a pose-file line.
+fn rows(p: &camreg::geometry::Iso3) -> String {
+    let m = p.to_homogeneous();
+    (0..4)
+        .flat_map(|r| (0..4).map(move |c| format!("{:.9}", m[(r, c)])))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// A loopback port nobody listens on when this returns.
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
+
+/// A peer that accepts every connection and reads it to the end (for `igtl send`).
+fn drain() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = l.local_addr().unwrap().port();
+    std::thread::spawn(move || {
+        for c in l.incoming().flatten() {
+            std::thread::spawn(move || {
+                let _ = std::io::copy(&mut &c, &mut std::io::sink());
+            });
+        }
+    });
+    port
 }
 
 fn json(p: &Path, v: serde_json::Value) -> PathBuf {
@@ -167,6 +200,87 @@ fn every_value_option_of_every_file_command_ends_cleanly() {
         let o = common::camreg(&[&["simulate", "--out", s(dir), "-q"][..], extra].concat());
         assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     }
+    // a head capture that registers, for register's options
+    let head = d.join("head");
+    let o = common::camreg(&[
+        "simulate",
+        "--out",
+        s(&head),
+        "--rgbd",
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--views",
+        "6",
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // hand-eye pose pairs, pivot poses and a bracket cloud for the other calibrations
+    let set = camreg::sim::handeye::handeye_set(5, 12, 0.0, 0.0);
+    let (robot, target) = (d.join("robot.txt"), d.join("target.txt"));
+    let lines = |v: &[camreg::geometry::Iso3]| v.iter().map(rows).collect::<Vec<_>>().join("\n");
+    std::fs::write(&robot, lines(&set.base_from_flange)).unwrap();
+    std::fs::write(&target, lines(&set.cam_from_target)).unwrap();
+    let pivot = d.join("pivot.txt");
+    let tip = nalgebra::Vector3::new(2.0, -1.0, 120.0);
+    let pivot_poses: Vec<_> = (0..10)
+        .map(|i| {
+            let r = nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(
+                0.3 * ((i % 3) as f64 - 1.0),
+                0.25 * ((i % 4) as f64 - 1.5),
+                0.4 * i as f64,
+            ));
+            camreg::geometry::Iso3::from_parts(
+                (nalgebra::Vector3::new(500.0, 20.0, 100.0) - r * tip).into(),
+                r,
+            )
+        })
+        .collect();
+    std::fs::write(&pivot, lines(&pivot_poses)).unwrap();
+    let bracket = d.join("bracket.ply");
+    let arms = [90.0, 60.0, 40.0];
+    let mut pts = Vec::new();
+    for face in 0..3 {
+        let (a, b) = ((face + 1) % 3, (face + 2) % 3);
+        for i in 0..30 {
+            for j in 0..30 {
+                let mut p = nalgebra::Vector3::new(10.0, -5.0, 500.0);
+                p[a] += arms[a] * (i as f64 + 0.5) / 30.0;
+                p[b] += arms[b] * (j as f64 + 0.5) / 30.0;
+                pts.push(camreg::geometry::Point3::from(p));
+            }
+        }
+    }
+    camreg::io::write_cloud(
+        &bracket,
+        &camreg::cloud::PointCloud::from_points(pts),
+        camreg::io::WriteOptions::default(),
+    )
+    .unwrap();
+    let measured = d.join("measured.txt");
+    std::fs::write(
+        &measured,
+        "1 0 0 400  0 -1 0 0  0 0 -1 210  0 0 0 1\n1 0 0 401  0 -1 0 0  0 0 -1 210  0 0 0 1\n",
+    )
+    .unwrap();
+    // the small RGB-D capture as a folder import: its images, a pose file and a camera file
+    let m = camreg::capture::Capture::open(&rgbd).unwrap();
+    let poses = d.join("poses.txt");
+    std::fs::write(
+        &poses,
+        lines(
+            &m.base_from_flange
+                .iter()
+                .map(|p| *p.iso())
+                .collect::<Vec<_>>(),
+        ),
+    )
+    .unwrap();
+    let camera = d.join("camera.json");
+    std::fs::write(&camera, serde_json::to_vec(&m.manifest.intrinsics).unwrap()).unwrap();
+    let sink = drain().to_string();
+    let quiet_port = free_port().to_string();
     let out = |ext: &str| d.join(format!("out.{ext}"));
     let c = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
     let commands: Vec<(Vec<&str>, Vec<String>, PathBuf)> = vec![
@@ -336,6 +450,201 @@ fn every_value_option_of_every_file_command_ends_cleanly() {
             ]),
             d.join("case2/transform.json"),
         ),
+        (
+            vec!["capture"],
+            c(&[
+                "--backend",
+                "sim",
+                "--rgbd",
+                "--views",
+                "3",
+                "--width",
+                "64",
+                "--height",
+                "48",
+                "--out",
+                s(&d.join("sim")),
+            ]),
+            d.join("sim/manifest.json"),
+        ),
+        (
+            vec!["capture"],
+            c(&[
+                "--backend",
+                "files",
+                "--images",
+                s(&rgbd.join("rgb")),
+                "--depth",
+                s(&rgbd.join("depth")),
+                "--depth-unit-mm",
+                "0.1",
+                "--poses",
+                s(&poses),
+                "--camera",
+                s(&camera),
+                "--hand-eye",
+                s(&hand_eye),
+                "--out",
+                s(&d.join("sim")),
+            ]),
+            d.join("sim/manifest.json"),
+        ),
+        (
+            vec!["calibrate", "detect"],
+            c(&[
+                "--board",
+                s(&Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("calib-targets/charuco-5x7-40mm-6x6.toml")),
+                "--images",
+                s(&rgb.join("rgb/000.png")),
+                "--out",
+                s(&out("json")),
+            ]),
+            out("json"),
+        ),
+        (
+            vec!["register"],
+            c(&[
+                "--capture",
+                s(&head),
+                "--ct",
+                s(&head.join("ct_skin.ply")),
+                "--targets",
+                s(&head.join("targets_ct.csv")),
+                "--truth",
+                s(&head.join("truth.json")),
+                "--out",
+                s(&out("json")),
+            ]),
+            out("json"),
+        ),
+        (
+            vec!["calibrate", "hand-eye"],
+            c(&[
+                "--target-poses",
+                s(&target),
+                "--robot-poses",
+                s(&robot),
+                "--out",
+                s(&out("json")),
+            ]),
+            out("json"),
+        ),
+        (
+            vec!["calibrate", "pivot"],
+            c(&["--poses", s(&pivot), "--out", s(&out("json"))]),
+            out("json"),
+        ),
+        (
+            vec!["calibrate", "bracket"],
+            c(&[
+                "--cloud",
+                s(&bracket),
+                "--arms",
+                "90,60,40",
+                "--out",
+                s(&out("json")),
+            ]),
+            out("json"),
+        ),
+        (
+            vec!["igtl", "send"],
+            c(&["--device", "d", "--string", "hi", "--port", &sink]),
+            out("none"),
+        ),
+        (
+            vec!["igtl", "listen"],
+            c(&[
+                "--port",
+                &quiet_port,
+                "--timeout-s",
+                "0.2",
+                "--out",
+                s(&out("jsonl")),
+            ]),
+            out("jsonl"),
+        ),
+        (
+            vec!["eval", "placement"],
+            c(&[
+                "--registration",
+                s(&reg),
+                "--plan",
+                s(&plan),
+                "--measured",
+                s(&measured),
+                "--out",
+                s(&out("json")),
+            ]),
+            out("json"),
+        ),
+        (
+            vec!["eval", "stability"],
+            c(&[
+                "--runs",
+                "1",
+                "--positions",
+                "supine",
+                "--out",
+                s(&d.join("sim")),
+            ]),
+            d.join("sim/stability.json"),
+        ),
+        (
+            vec!["eval", "positions"],
+            c(&[
+                "--methods",
+                "mark",
+                "--untilted",
+                "--out",
+                s(&d.join("sim")),
+            ]),
+            d.join("sim/positions.json"),
+        ),
+        (
+            vec!["eval", "images"],
+            c(&[
+                "--views",
+                "6",
+                "--repeats",
+                "1",
+                "--width",
+                "160",
+                "--height",
+                "120",
+                "--out",
+                s(&d.join("sim")),
+            ]),
+            d.join("sim/images.json"),
+        ),
+        (
+            vec!["eval", "representation"],
+            c(&[
+                "--levels",
+                "1",
+                "--width",
+                "64",
+                "--height",
+                "48",
+                "--out",
+                s(&d.join("sim")),
+            ]),
+            d.join("sim/representation.json"),
+        ),
+        (
+            vec!["eval", "error-budget"],
+            c(&[
+                "--runs",
+                "1",
+                "--width",
+                "160",
+                "--height",
+                "120",
+                "--out",
+                s(&d.join("sim")),
+            ]),
+            d.join("sim/summary.json"),
+        ),
     ];
     let mut runs = 0;
     let mut bad = Vec::new();
@@ -356,7 +665,11 @@ fn every_value_option_of_every_file_command_ends_cleanly() {
         let _ = std::fs::remove_file(output);
         let _ = std::fs::remove_dir_all(d.join("case2"));
         let _ = std::fs::remove_dir_all(d.join("sim"));
+        let slow = matches!(cmd[..], ["eval", "positions"]);
         for opt in value_options(cmd) {
+            if slow && SEED_ONLY_SLOW.contains(&opt.as_str()) {
+                continue;
+            }
             for v in HOSTILE {
                 let args = with(&base, &opt, v);
                 runs += 1;

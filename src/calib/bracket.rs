@@ -55,7 +55,7 @@ pub fn bracket_pose(
         let fit = ransac::<Plane>(
             &pts,
             &RansacParams {
-                seed: params.seed + k,
+                seed: params.seed.wrapping_add(k),
                 ..*params
             },
         )

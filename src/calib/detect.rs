@@ -113,29 +113,57 @@ pub fn detect_files(
 }
 
 /// A ChArUco board: every corner carries its id, so partial views are fine (at least 6
-/// corners) and the origin never jumps. The board frame is the detector's: origin at the
-/// board's outer top-left corner, x along the columns, y along the rows.
+/// corners) and the origin never jumps. The board frame is OpenCV's: origin at the board's
+/// outer top-left corner, x along the columns, y along the rows.
 fn detect_charuco(img: &GrayImage, board: &Board, what: &str) -> Result<BoardView> {
-    let spec = board.charuco_spec(what)?;
-    let sweep = calib_targets::charuco::CharucoParams::sweep_for_board(&spec);
-    let det = calib_targets::detect::detect_charuco_best(img, &sweep)
-        .map_err(|e| Error::invalid(what, format!("no ChArUco board found ({e})")))?;
-    if det.corners.len() < 6 {
+    let found = charuco_corners(img, board, what)?;
+    if found.corners.len() < 6 {
         return Err(Error::invalid(
             what,
             format!(
-                "only {} ChArUco corners found; at least 6 are needed for a pose",
-                det.corners.len()
+                "only {} ChArUco corners found ({} markers); at least 6 are needed for a pose",
+                found.corners.len(),
+                found.markers.len()
             ),
         ));
     }
-    let mut corners: Vec<_> = det.corners.iter().collect();
-    corners.sort_by_key(|c| c.id);
-    // Square size in pixels: the median distance from a corner to its nearest neighbour.
-    let px: Vec<[f64; 2]> = corners
-        .iter()
-        .map(|c| [c.position.x as f64, c.position.y as f64])
-        .collect();
+    let layout = super::charuco::Layout::of(board);
+    Ok(BoardView {
+        image_px: found.corners.iter().map(|c| c.1).collect(),
+        board_mm: found
+            .corners
+            .iter()
+            .map(|c| {
+                let b = layout.corner_mm(c.0);
+                Point3::new(b[0], b[1], 0.0)
+            })
+            .collect(),
+        width: img.width(),
+        height: img.height(),
+        origin_ambiguous: false,
+        note: None,
+    })
+}
+
+/// Board corners of an image with their ids (OpenCV's numbering), and the ChArUco markers found.
+#[derive(Debug, Clone)]
+pub struct BoardCorners {
+    /// `(id, pixel)`, by id.
+    pub corners: Vec<(u32, [f64; 2])>,
+    pub markers: Vec<super::aruco::Marker>,
+}
+
+/// The corners of ChArUco `board` in `img`: predicted from the decoded markers
+/// ([`super::charuco::detect`]) and refined to the saddle point with the marker pixels (by the
+/// corner's local homography, 1 mm margin) masked out of the window. No corner at all is not an
+/// error here: the caller decides how many it needs.
+pub fn charuco_corners(img: &GrayImage, board: &Board, what: &str) -> Result<BoardCorners> {
+    let view = super::charuco::detect(img, board, what)?;
+    let layout = super::charuco::Layout::of(board);
+    let (sq, mk) = (board.square_mm, board.marker_mm.unwrap_or(0.0));
+    let (lo, hi) = ((sq - mk) / 2.0 - 1.0, (sq + mk) / 2.0 + 1.0);
+    let px: Vec<[f64; 2]> = view.corners.iter().map(|c| c.px).collect();
+    // the window: 30 % of the median corner spacing, within 2–11 px
     let mut nearest: Vec<f64> = px
         .iter()
         .enumerate()
@@ -146,59 +174,58 @@ fn detect_charuco(img: &GrayImage, board: &Board, what: &str) -> Result<BoardVie
                 .map(|(_, q)| (p[0] - q[0]).hypot(p[1] - q[1]))
                 .fold(f64::INFINITY, f64::min)
         })
+        .filter(|d| d.is_finite())
         .collect();
     nearest.sort_by(f64::total_cmp);
-    let cell = nearest[nearest.len() / 2];
-    let half = (0.3 * cell).clamp(2.0, 11.0).round() as i32;
-    // Marker edges in the window would pull the saddle: pixels whose board position (through a
-    // homography of the corners within two squares, so lens distortion stays small) falls on a
-    // marker, with a 1 mm margin, are left out.
-    let board_xy: Vec<[f64; 2]> = corners
+    let spacing = nearest.get(nearest.len() / 2).copied();
+    let corners = view
+        .corners
         .iter()
-        .map(|c| [c.target_position.x as f64, c.target_position.y as f64])
-        .collect();
-    let (sq, mk) = (board.square_mm, board.marker_mm.unwrap_or(0.0));
-    let (lo, hi) = ((sq - mk) / 2.0 - 1.0, (sq + mk) / 2.0 + 1.0);
-    let mut image_px = Vec::with_capacity(px.len());
-    for (k, p) in px.iter().enumerate() {
-        let near: Vec<usize> = (0..px.len())
-            .filter(|&j| {
-                (board_xy[j][0] - board_xy[k][0])
-                    .abs()
-                    .max((board_xy[j][1] - board_xy[k][1]).abs())
-                    <= 2.0 * sq + 1e-6
-            })
-            .collect();
-        let local = (near.len() >= 4)
-            .then(|| {
-                let (a, b): (Vec<[f64; 2]>, Vec<[f64; 2]>) =
-                    near.iter().map(|&j| (px[j], board_xy[j])).unzip();
-                super::intrinsics::homography(&a, &b).ok()
-            })
-            .flatten();
-        let q = match local {
-            Some(h) => {
-                let on_marker = |x: f64, y: f64| {
-                    let q = h * nalgebra::Vector3::new(x, y, 1.0);
-                    let (bx, by) = ((q.x / q.z).rem_euclid(sq), (q.y / q.z).rem_euclid(sq));
-                    bx > lo && bx < hi && by > lo && by < hi
-                };
-                refine_corner_masked(img, *p, half, &on_marker)
+        .filter_map(|c| {
+            // a lone corner: its square side through the markers' homography
+            let cell = spacing.unwrap_or_else(|| {
+                let b = layout.corner_mm(c.id);
+                let q = c.local * nalgebra::Vector3::new(b[0] + sq, b[1], 1.0);
+                (q.x / q.z - c.px[0]).hypot(q.y / q.z - c.px[1])
+            });
+            let half = (0.3 * cell).clamp(2.0, 11.0).round() as i32;
+            // a window that leaves the image pulls the saddle one way: such a corner is not kept
+            let m = half as f64 + 1.0;
+            if c.px[0] < m
+                || c.px[1] < m
+                || c.px[0] > img.width() as f64 - 1.0 - m
+                || c.px[1] > img.height() as f64 - 1.0 - m
+            {
+                return None;
             }
-            None => *p,
-        };
-        image_px.push(q);
-    }
-    Ok(BoardView {
-        image_px,
-        board_mm: corners
-            .iter()
-            .map(|c| Point3::new(c.target_position.x as f64, c.target_position.y as f64, 0.0))
-            .collect(),
-        width: img.width(),
-        height: img.height(),
-        origin_ambiguous: false,
-        note: None,
+            // the mask through the homography of the predicted corners within two squares (four
+            // at least), else of the markers beside the corner
+            let b = layout.corner_mm(c.id);
+            let (bm, ip): (Vec<[f64; 2]>, Vec<[f64; 2]>) = view
+                .corners
+                .iter()
+                .filter(|o| {
+                    let q = layout.corner_mm(o.id);
+                    (q[0] - b[0]).abs().max((q[1] - b[1]).abs()) <= 2.0 * sq + 1e-6
+                })
+                .map(|o| (layout.corner_mm(o.id), o.px))
+                .unzip();
+            let local = (bm.len() >= 4)
+                .then(|| super::intrinsics::homography(&bm, &ip).ok())
+                .flatten()
+                .unwrap_or(c.local);
+            let inv = local.try_inverse()?;
+            let on_marker = |x: f64, y: f64| {
+                let q = inv * nalgebra::Vector3::new(x, y, 1.0);
+                let (bx, by) = ((q.x / q.z).rem_euclid(sq), (q.y / q.z).rem_euclid(sq));
+                bx > lo && bx < hi && by > lo && by < hi
+            };
+            Some((c.id, refine_corner_masked(img, c.px, half, &on_marker)))
+        })
+        .collect();
+    Ok(BoardCorners {
+        corners,
+        markers: view.markers,
     })
 }
 

@@ -2,7 +2,9 @@
 //! adjustment), board poses, hand-eye `AX = XB` with several solvers and a refinement,
 //! calibration-pose planning, the RGB-D angle-bracket target and pivot calibration.
 
+pub mod aruco;
 pub mod board;
+pub mod charuco;
 pub mod detect;
 pub mod intrinsics;
 pub mod lm;

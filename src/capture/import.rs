@@ -1,13 +1,17 @@
-//! Importing a folder of images and a pose file into a capture folder (`camreg capture
-//! --backend files`): one `T_base_flange` per line as 16 numbers of a row-major 4×4 (the
-//! `RobotPosesVec.txt` layout), in metres or mm; line i goes with the i-th image in name order.
+//! Importing a folder of images (and depth) with a pose file into a capture folder (`camreg
+//! capture --backend files`). The frames come from [`frames`] (folders, TUM lists, association
+//! files), the poses from [`trajectory`]: camreg's pose file, one `T_base_flange` per line as 16
+//! numbers of a row-major 4×4 (the `RobotPosesVec.txt` layout), line i with frame i; Open3D's
+//! `trajectory.log`; TUM's `groundtruth.txt`.
 
 use std::path::{Path, PathBuf};
 
+use super::frames;
 use super::manifest::{self, Calibration, Frame, Manifest, Provenance};
+use super::trajectory::{self, PoseFormat, Trajectory};
 use crate::camera::Intrinsics;
-use crate::geometry::pose::{Base, Flange};
-use crate::geometry::Pose;
+use crate::geometry::pose::{Base, Cam, Flange};
+use crate::geometry::{Iso3, Pose};
 use crate::io::Unit;
 use crate::{Error, Result};
 
@@ -122,39 +126,117 @@ pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// Builds a capture folder at `out` from images and poses (copied in, names kept in order),
-/// with the hand-eye and uncertainty of `calibration`.
-pub fn import(
-    images: &Path,
-    poses: &Path,
-    pose_unit: Unit,
-    intrinsics: Intrinsics,
-    calibration: &Calibration,
-    out: &Path,
-    force: bool,
-) -> Result<Manifest> {
+/// What a folder import reads (`capture --backend files`).
+#[derive(Debug, Clone)]
+pub struct FilesImport {
+    /// A folder of colour images, a TUM list (`rgb.txt`) or an association file.
+    pub images: PathBuf,
+    /// A folder of 16-bit depth images or TUM's `depth.txt` (RGB-D imports).
+    pub depth: Option<PathBuf>,
+    /// Millimetres per depth count; the layout's own when not given (TUM 0.2, else 1).
+    pub depth_unit_mm: Option<f64>,
+    /// The pose file, or `-` for poses typed at a prompt.
+    pub poses: PathBuf,
+    /// The pose file's layout; told from the file when not given.
+    pub pose_format: Option<PoseFormat>,
+    /// Unit of the pose translations; the format's own when not given.
+    pub pose_unit: Option<Unit>,
+    pub intrinsics: Intrinsics,
+    pub calibration: Calibration,
+}
+
+/// An import done: the manifest written and what was assumed, in words, for the user.
+#[derive(Debug, Clone)]
+pub struct Imported {
+    pub manifest: Manifest,
+    pub statements: Vec<String>,
+}
+
+/// Builds a capture folder at `out` from images (and depth) with their poses: every input is
+/// checked (sizes against the intrinsics, depth 16-bit and of the colour's size, a pose per
+/// frame) before anything is written, and the folder is written all or nothing.
+pub fn import(spec: &FilesImport, out: &Path, force: bool) -> Result<Imported> {
+    let intrinsics = spec.intrinsics;
     intrinsics.validate("camera")?;
-    let files = list_images(images)?;
-    // `-`: typed at the prompt, one per image
-    let poses = if poses.as_os_str() == "-" {
-        let stdin = std::io::stdin();
-        read_poses_prompted(&files, pose_unit, &mut stdin.lock(), &mut std::io::stderr())?
-    } else {
-        read_pose_file(poses, pose_unit)?
-    };
-    if files.len() != poses.len() {
-        return Err(Error::invalid(
-            "capture import",
-            format!(
-                "{} images in {} but {} poses",
-                files.len(),
-                images.display(),
-                poses.len()
-            ),
+    let (frames, layout, dropped) = frames::frames(&spec.images, spec.depth.as_deref())?;
+    let rgbd = frames.iter().all(|f| f.depth.is_some());
+    let mut said = vec![format!(
+        "{} frames ({}{})",
+        frames.len(),
+        if rgbd {
+            "colour and depth, "
+        } else {
+            "colour, "
+        },
+        layout.name()
+    )];
+    if dropped > 0 {
+        said.push(format!(
+            "{dropped} colour frames had no depth frame within {} ms and were left out",
+            frames::MAX_PAIR_NS / 1_000_000
         ));
     }
-    crate::io::check_output(&out.join("manifest.json"), force)?;
-    std::fs::create_dir_all(out.join("rgb")).map_err(|e| Error::io(out.join("rgb"), e))?;
+    let mut calibration = spec.calibration.clone();
+    let flange_poses = if spec.poses.as_os_str() == "-" {
+        let files: Vec<PathBuf> = frames.iter().map(|f| f.rgb.clone()).collect();
+        let unit = spec.pose_unit.unwrap_or(Unit::Mm);
+        let stdin = std::io::stdin();
+        said.push(format!("poses typed, T_base_flange in {}", unit.name()));
+        read_poses_prompted(&files, unit, &mut stdin.lock(), &mut std::io::stderr())?
+    } else {
+        let format = match spec.pose_format {
+            Some(f) => f,
+            None => trajectory::detect(&spec.poses)?,
+        };
+        let unit = spec.pose_unit.unwrap_or(format.default_unit());
+        let traj = trajectory::read(&spec.poses, format, unit)?;
+        said.push(format!(
+            "poses: {}, translations in {}",
+            format.name(),
+            unit.name()
+        ));
+        let x = match (&traj, calibration.flange_from_cam) {
+            (Trajectory::Flange(_), _) => Iso3::identity(),
+            (_, Some(rows)) => {
+                said.push("camera poses turned into flange poses: T_base_flange = T_world_cam · T_flange_cam⁻¹".into());
+                *Pose::<Flange, Cam>::from_rows(&rows, "T_flange_cam")?.iso()
+            }
+            (_, None) => {
+                said.push(
+                    "camera poses with no hand-eye: the camera is its own flange (T_flange_cam = I), the trajectory's world is the base".into(),
+                );
+                calibration.flange_from_cam =
+                    Some(Pose::<Flange, Cam>::from_iso(Iso3::identity()).to_rows());
+                Iso3::identity()
+            }
+        };
+        let times: Vec<Option<i64>> = frames.iter().map(|f| f.t_ns).collect();
+        trajectory::flange_poses(&traj, &times, &x, MAX_POSE_GAP_NS, &spec.poses)?
+    };
+    let depth_unit_mm = match (rgbd, spec.depth_unit_mm) {
+        (false, _) => None,
+        (true, Some(u)) if u.is_finite() && u > 0.0 && u <= 100.0 => Some(u),
+        (true, Some(u)) => {
+            return Err(Error::param(
+                "depth-unit-mm",
+                u,
+                "must be above 0 and at most 100 mm per count",
+            ))
+        }
+        (true, None) => Some(layout.depth_unit_mm()),
+    };
+    if let Some(u) = depth_unit_mm {
+        said.push(format!("depth: {u} mm per count"));
+    }
+    for f in &frames {
+        check_frame(f, &intrinsics)?;
+    }
+    let named = |dir: &str, p: &Path| -> Result<String> {
+        let file = p
+            .file_name()
+            .ok_or_else(|| Error::invalid(p.display().to_string(), "is not a file name"))?;
+        Ok(format!("{dir}/{}", file.to_string_lossy()))
+    };
     let mut m = Manifest::new(
         intrinsics,
         Provenance {
@@ -162,31 +244,103 @@ pub fn import(
             created_by: format!("camreg {}", env!("CARGO_PKG_VERSION")),
             seed: None,
             notes: format!(
-                "imported from {} with poses in {}",
-                images.display(),
-                pose_unit.name()
+                "imported from {}: {}",
+                spec.images.display(),
+                said.join("; ")
             ),
         },
     );
-    for (k, (f, pose)) in files.iter().zip(&poses).enumerate() {
-        let file = f
-            .file_name()
-            .ok_or_else(|| Error::invalid(f.display().to_string(), "is not a file name"))?;
-        let name = format!("rgb/{}", file.to_string_lossy());
-        let dest = out.join(&name);
-        crate::io::check_output(&dest, force)?;
-        std::fs::copy(f, &dest).map_err(|e| Error::io(f, e))?;
+    let mut copies = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    for (k, (f, pose)) in frames.iter().zip(&flange_poses).enumerate() {
+        let rgb = named("rgb", &f.rgb)?;
+        let depth = f.depth.as_deref().map(|d| named("depth", d)).transpose()?;
+        for (name, src) in
+            std::iter::once((&rgb, &f.rgb)).chain(depth.as_ref().zip(f.depth.as_ref()))
+        {
+            if !seen.insert(name.clone()) {
+                return Err(Error::invalid(
+                    src.display().to_string(),
+                    format!(
+                        "a second frame would be stored as {name}: frame files need distinct names"
+                    ),
+                ));
+            }
+            copies.push((src.clone(), out.join(name)));
+        }
         m.frames.push(Frame {
-            rgb: Some(name),
-            depth: None,
-            depth_unit_mm: None,
+            rgb: Some(rgb),
+            depth,
+            depth_unit_mm,
             base_from_flange: pose.to_rows(),
-            t_ns: k as u64,
+            t_ns: f.t_ns.map_or(k as u64, |t| t.max(0) as u64),
         });
     }
     calibration.apply(&mut m);
-    manifest::write(out, &m, force)?;
-    Ok(m)
+    crate::io::check_output(&out.join("manifest.json"), force)?;
+    crate::io::all_or_nothing(|| {
+        for sub in ["rgb", "depth"] {
+            if rgbd || sub == "rgb" {
+                std::fs::create_dir_all(out.join(sub)).map_err(|e| Error::io(out.join(sub), e))?;
+            }
+        }
+        for (src, dest) in &copies {
+            crate::io::atomic_write(dest, force, |w| {
+                let mut r = std::fs::File::open(src).map_err(|e| Error::io(src, e))?;
+                std::io::copy(&mut r, w).map_err(|e| Error::io(src, e))?;
+                Ok(())
+            })?;
+        }
+        manifest::write(out, &m, force)
+    })?;
+    Ok(Imported {
+        manifest: m,
+        statements: said,
+    })
+}
+
+/// A frame more than this from every timed pose has no pose (TUM's ground truth is 100 Hz).
+const MAX_POSE_GAP_NS: i64 = 100_000_000;
+
+/// A frame's images exist, the colour at the camera's size, the depth 16-bit at the same size.
+fn check_frame(f: &frames::FramePair, k: &Intrinsics) -> Result<()> {
+    use image::ImageDecoder;
+    let dims = |p: &Path| {
+        image::image_dimensions(p)
+            .map_err(|e| Error::invalid(p.display().to_string(), e.to_string()))
+    };
+    let (w, h) = dims(&f.rgb)?;
+    if (w, h) != (k.width, k.height) {
+        return Err(Error::invalid(
+            f.rgb.display().to_string(),
+            format!(
+                "is {w}×{h} but the camera's intrinsics are for {}×{}",
+                k.width, k.height
+            ),
+        ));
+    }
+    let Some(d) = &f.depth else { return Ok(()) };
+    let bad = |m: String| Error::invalid(d.display().to_string(), m);
+    let dec = image::ImageReader::open(d)
+        .map_err(|e| Error::io(d, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(d, e))?
+        .into_decoder()
+        .map_err(|e| bad(e.to_string()))?;
+    let (dw, dh) = dec.dimensions();
+    if (dw, dh) != (w, h) {
+        return Err(bad(format!(
+            "depth is {dw}×{dh} but its colour image {} is {w}×{h}: depth must be registered to the colour camera",
+            f.rgb.display()
+        )));
+    }
+    if dec.color_type() != image::ColorType::L16 {
+        return Err(bad(format!(
+            "depth is {:?}, not 16-bit single-channel: an 8-bit or colour image is not a depth map",
+            dec.color_type()
+        )));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -9,6 +9,8 @@
 
 pub mod align;
 pub mod bag;
+pub mod camera_file;
+pub mod frames;
 pub mod import;
 pub mod manifest;
 pub mod middlebury;
@@ -17,5 +19,6 @@ pub mod plan;
 pub mod realsense;
 pub mod robot;
 pub mod timing;
+pub mod trajectory;
 
 pub use manifest::{Capture, Frame, Manifest, Provenance, FORMAT, FORMAT_VERSION};

@@ -29,6 +29,9 @@ pub enum CalibrateCommand {
     Board(BoardArgs),
     /// Camera intrinsics (Zhang + bundle adjustment) from board images.
     Intrinsics(IntrinsicsArgs),
+    /// Board corners found in each image (ids and pixels; ChArUco markers too) as JSON, to
+    /// compare detectors or plot: {"images": [{"path", "corners": [{"id", "x", "y"}], "markers"}]}.
+    Detect(DetectArgs),
     /// Eye-in-hand calibration T_flange_cam: five solvers compared, then refined.
     HandEye(HandEyeArgs),
     /// Propose calibration stations around a board, or diagnose a robot pose file.
@@ -167,6 +170,16 @@ pub struct Images {
 }
 
 #[derive(Debug, Args)]
+pub struct DetectArgs {
+    #[command(flatten)]
+    images: Images,
+    #[arg(long, short)]
+    out: PathBuf,
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Debug, Args)]
 pub struct IntrinsicsArgs {
     #[command(flatten)]
     images: Images,
@@ -189,6 +202,7 @@ pub fn run(c: CalibrateCommand, g: &Global) -> Result<i32> {
     match c {
         CalibrateCommand::Board(a) => board_svg(a),
         CalibrateCommand::Intrinsics(a) => intrinsics(a, g),
+        CalibrateCommand::Detect(a) => detect(a, g),
         CalibrateCommand::HandEye(a) => hand_eye(a, g),
         CalibrateCommand::Plan(a) => plan(a),
         CalibrateCommand::Pivot(a) => pivot(a),
@@ -209,6 +223,71 @@ fn board_svg(a: BoardArgs) -> Result<i32> {
         b.rows(),
         b.square_mm
     );
+    Ok(0)
+}
+
+/// `calibrate detect`: per image, the corner ids (OpenCV's numbering: row by row from the
+/// board's origin) and pixels (pixel centres at integers), and the ChArUco marker ids. An image
+/// without the board is listed with no corners and the reason.
+fn detect(a: DetectArgs, g: &Global) -> Result<i32> {
+    use rayon::prelude::*;
+    check_output(&a.out, a.force)?;
+    let board = Board::read(&a.images.board)?;
+    let paths = expand_images(&a.images.images)?;
+    let pb = camreg::progress::bar(paths.len() as u64, "detecting", g.quiet);
+    let per_image: Vec<serde_json::Value> = paths
+        .par_iter()
+        .map(|p| {
+            let what = p.display().to_string();
+            let img = image::open(p)
+                .map_err(|e| camreg::Error::format(p, format!("cannot read the image: {e}")))?
+                .to_luma8();
+            let found: camreg::Result<calib::detect::BoardCorners> =
+                if board.kind == camreg::calib::BoardKind::Charuco {
+                    calib::detect::charuco_corners(&img, &board, &what).map(|mut c| {
+                        c.markers.sort_by_key(|m| m.id);
+                        c
+                    })
+                } else {
+                    // a chessboard's corners numbered row by row from its origin corner
+                    calib::detect(&img, &board, &what).map(|v| {
+                        let cols = board.cols() as f64;
+                        let ids = v.board_mm.iter().map(|b| {
+                            ((b.y / board.square_mm).round() * cols + (b.x / board.square_mm).round()) as u32
+                        });
+                        calib::detect::BoardCorners {
+                            corners: ids.zip(v.image_px).collect(),
+                            markers: Vec::new(),
+                        }
+                    })
+                };
+            pb.inc(1);
+            let entry = match found {
+                Ok(calib::detect::BoardCorners { corners, markers }) => json!({
+                    "path": what,
+                    "corners": corners.iter().map(|(id, p)| json!({"id": id, "x": p[0], "y": p[1]})).collect::<Vec<_>>(),
+                    "markers": markers.iter().map(|m| m.id).collect::<Vec<_>>(),
+                    "marker_corners": markers.iter().map(|m| json!({"id": m.id, "corners": m.corners, "corrected_bits": m.hamming})).collect::<Vec<_>>(),
+                }),
+                Err(e) => json!({"path": what, "corners": [], "markers": [], "error": e.to_string()}),
+            };
+            camreg::Result::Ok(entry)
+        })
+        .collect::<camreg::Result<_>>()?;
+    pb.finish_and_clear();
+    for e in &per_image {
+        println!(
+            "{}: {} corners, {} markers",
+            e["path"].as_str().unwrap_or(""),
+            e["corners"].as_array().map_or(0, Vec::len),
+            e["markers"].as_array().map_or(0, Vec::len)
+        );
+    }
+    cjson::write_json(
+        &a.out,
+        &json!({"board": a.images.board.display().to_string(), "images": per_image}),
+        a.force,
+    )?;
     Ok(0)
 }
 
@@ -336,33 +415,9 @@ pub fn read_camera(
     Intrinsics,
     Option<camreg::uncertainty::IntrinsicsCovariance>,
 )> {
-    let v = cjson::read_value(path)?;
-    let c: Intrinsics = serde_json::from_value(v.clone()).with_context(|| {
-        format!(
-            "{}: not a camera file (fx, fy, cx, cy, dist, width, height)",
-            path.display()
-        )
-    })?;
-    c.validate(&path.display().to_string())?;
-    let cov = match v.get("uncertainty").filter(|u| !u.is_null()) {
-        None => None,
-        Some(u) => {
-            let k: camreg::uncertainty::IntrinsicsCovariance = serde_json::from_value(u.clone())
-                .with_context(|| {
-                    format!(
-                        "{}: \"uncertainty\" is not a 9×9 covariance",
-                        path.display()
-                    )
-                })?;
-            camreg::uncertainty::CaptureUncertainty {
-                intrinsics: Some(k.clone()),
-                ..Default::default()
-            }
-            .validate(&path.display().to_string())?;
-            Some(k)
-        }
-    };
-    Ok((c, cov))
+    let c = camreg::capture::camera_file::read(path)?;
+    tracing::debug!("{}: {} intrinsics", path.display(), c.format);
+    Ok((c.intrinsics, c.covariance))
 }
 
 fn hand_eye(a: HandEyeArgs, g: &Global) -> Result<i32> {

@@ -16,6 +16,10 @@ use camreg::io::{json, Unit};
 pub const CAPTURE_EXAMPLE: &str = "Examples:
   camreg capture --backend files --images kuka_2/images --poses kuka_2/RobotPosesVec.txt \\
       --pose-unit m --camera camera.json --out cap
+  camreg capture --backend files --images open3d-rgbd/color --depth open3d-rgbd/depth \\
+      --camera open3d-rgbd/camera_primesense.json --poses open3d-rgbd/trajectory.log --out cap
+  camreg capture --backend files --images tum/rgb.txt --depth tum/depth.txt \\
+      --camera camera_info.yaml --poses tum/groundtruth.txt --out cap
   camreg capture --backend sim --rgbd --position prone --out cap
   camreg capture --backend sim --rgbd --presets presets.json --out cap
   camreg capture --backend sim --rgbd --presets presets.json --robot 192.168.1.10:49001 --out cap
@@ -57,15 +61,26 @@ enum Backend {
 pub struct CaptureArgs {
     #[arg(long, value_enum)]
     backend: Backend,
-    /// Folder of images (.png, .jpg, .bmp), taken in name order (files).
+    /// Colour frames (files): a folder of images (.png, .jpg, .bmp) taken in name order, TUM's
+    /// rgb.txt, or a file pairing colour with depth (TUM's associations, Open3D's rgbd.match).
     #[arg(long, required_if_eq("backend", "files"))]
     images: Option<PathBuf>,
-    /// Pose file: one row-major 4x4 T_base_flange per line (files); `-` to type them at a
-    /// prompt, one per image (a robot guided by hand). With --backend bag: a timed pose log,
-    /// what `camreg igtl listen` wrote (.jsonl) or lines of seconds and 16 numbers.
+    /// Depth frames (files; RGB-D): a folder of 16-bit PNGs paired with --images by name (or by
+    /// timestamp names), or TUM's depth.txt paired by time (within 20 ms).
+    #[arg(long)]
+    depth: Option<PathBuf>,
+    /// Layout of --poses (files) [default: told from the file: `.log` Open3D, 8 numbers a line
+    /// TUM, 16 camreg].
+    #[arg(long, value_enum)]
+    pose_format: Option<camreg::capture::trajectory::PoseFormat>,
+    /// Pose file (files): one row-major 4x4 T_base_flange per line; Open3D's trajectory.log or
+    /// TUM's groundtruth.txt (camera poses T_world_cam; flange poses through --hand-eye, else the
+    /// camera is the flange); `-` to type them at a prompt, one per image (a robot guided by
+    /// hand). With --backend bag: a timed pose log, what `camreg igtl listen` wrote (.jsonl) or
+    /// lines of seconds and 16 numbers.
     #[arg(long, required_if_eq("backend", "files"))]
     poses: Option<PathBuf>,
-    /// Unit of the pose translations [default: mm; m for --pose-topic].
+    /// Unit of the pose translations [default: mm; m for --pose-topic, Open3D and TUM files].
     #[arg(long, value_enum)]
     pose_unit: Option<Unit>,
     /// The Middlebury camera file, `NAME_par.txt` beside its images (middlebury).
@@ -83,7 +98,8 @@ pub struct CaptureArgs {
     color_topic: Option<String>,
     #[arg(long)]
     depth_topic: Option<String>,
-    /// Millimetres per depth count (bag; default: the recorded `Depth Units` option, else 1).
+    /// Millimetres per depth count (bag: default the recorded `Depth Units` option, else 1;
+    /// files: default 0.2 for TUM lists (5000 per metre), else 1).
     #[arg(long)]
     depth_unit_mm: Option<f64>,
     /// Keep every frame taken while the robot stood still, not one per station (bag).
@@ -95,7 +111,8 @@ pub struct CaptureArgs {
     /// RealSense colour and depth stream, WIDTHxHEIGHT@FPS (realsense).
     #[arg(long, default_value = "1280x720@30")]
     stream: String,
-    /// Camera intrinsics (JSON; files).
+    /// Camera intrinsics (files): camreg's camera JSON, Open3D's PinholeCameraIntrinsic JSON or
+    /// a ROS CameraInfo YAML (calibration file or message).
     #[arg(long, required_if_eq("backend", "files"))]
     camera: Option<PathBuf>,
     /// Hand-eye calibration: a JSON file with "T_flange_cam" (mm).
@@ -132,6 +149,20 @@ pub struct CaptureArgs {
     force: bool,
 }
 
+/// `--latency-ms` as nanoseconds: finite and within a minute (a clock offset larger than that
+/// pairs every image with the wrong pose).
+fn latency_ns(ms: f64) -> camreg::Result<i64> {
+    if ms.is_finite() && ms.abs() <= 60_000.0 {
+        Ok((ms * 1e6).round() as i64)
+    } else {
+        Err(camreg::Error::param(
+            "latency-ms",
+            ms,
+            "must be a clock offset between -60000 and 60000 ms",
+        ))
+    }
+}
+
 pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
     use camreg::sim::rgbd::Poses;
     let (images, poses, camera) = match a.backend {
@@ -144,7 +175,7 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
                     let mut robot = IgtlRobot::connect(host, port, &a.robot_device)?;
                     let pb = camreg::progress::spinner("driving the robot", g.quiet);
                     let opts = PairingOptions {
-                        latency_ns: (a.latency_ms * 1e6).round() as i64,
+                        latency_ns: latency_ns(a.latency_ms)?,
                         ..Default::default()
                     };
                     let (stations, warnings) =
@@ -186,20 +217,32 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
     };
     let (intr, camera_cov) = super::calibrate::read_camera(&camera)?;
     let cal = calibration(&a, camera_cov)?;
-    let x = cal.flange_from_cam;
-    let unit = a.pose_unit.unwrap_or(Unit::Mm);
-    let m = import::import(&images, &poses, unit, intr, &cal, &a.out, a.force)?;
+    let spec = import::FilesImport {
+        images,
+        depth: a.depth.clone(),
+        depth_unit_mm: a.depth_unit_mm,
+        poses,
+        pose_format: a.pose_format,
+        pose_unit: a.pose_unit,
+        intrinsics: intr,
+        calibration: cal,
+    };
+    let done = import::import(&spec, &a.out, a.force)?;
+    let m = &done.manifest;
     println!(
-        "capture {}: {} frames, poses taken as {}{}",
+        "capture {}: {} {} frames{}",
         a.out.display(),
         m.frames.len(),
-        unit.name(),
-        if x.is_some() {
+        if m.is_rgbd() { "RGB-D" } else { "RGB" },
+        if m.flange_from_cam.is_some() {
             ", with T_flange_cam"
         } else {
             ", no hand-eye yet"
         }
     );
+    for line in &done.statements {
+        println!("  {line}");
+    }
     Ok(0)
 }
 
@@ -277,7 +320,7 @@ fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         depth_unit_mm: a.depth_unit_mm,
         all_frames: a.all_frames,
         pairing: PairingOptions {
-            latency_ns: (a.latency_ms * 1e6).round() as i64,
+            latency_ns: latency_ns(a.latency_ms)?,
             ..Default::default()
         },
         ..Default::default()
@@ -355,7 +398,7 @@ fn capture_realsense(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         std::fs::create_dir_all(a.out.join(sub))?;
     }
     let opts = PairingOptions {
-        latency_ns: (a.latency_ms * 1e6).round() as i64,
+        latency_ns: latency_ns(a.latency_ms)?,
         ..Default::default()
     };
     let pb = camreg::progress::bar(goals.len() as u64, "stations", g.quiet);

@@ -342,6 +342,9 @@ fn images(a: ImagesArgs, g: &super::Global) -> Result<i32> {
     };
     camreg::limits::check_count("repeats", a.repeats, 1, 1000)?;
     camreg::limits::check_count("views", a.views.len(), 1, 1000)?;
+    for &v in &a.views {
+        camreg::limits::check_count("views", v, 1, camreg::limits::MAX_FRAMES)?;
+    }
     let pb = camreg::progress::bar((a.views.len() * a.repeats) as u64, "captures", g.quiet);
     let rows = camreg::eval::images(&a.views, &p, || pb.inc(1))?;
     pb.finish_and_clear();

@@ -1,7 +1,7 @@
 //! `camreg igtl send|listen`: OpenIGTLink messages to and from 3D Slicer, PLUS or a robot.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
@@ -160,7 +160,11 @@ fn send(a: SendArgs) -> Result<i32> {
     if bodies.is_empty() {
         bail!("give --transform and/or --string");
     }
-    let mut stream = net::connect(&a.host, a.port, Duration::from_secs_f64(a.timeout_s))?;
+    let mut stream = net::connect(
+        &a.host,
+        a.port,
+        camreg::limits::wait("timeout-s", a.timeout_s)?,
+    )?;
     for (device, body) in bodies {
         let mut m = Message::new(&device, body);
         if a.v2_header {
@@ -222,12 +226,14 @@ pub fn message_json(m: &Message) -> serde_json::Value {
 
 fn listen(a: ListenArgs) -> Result<i32> {
     check_output(&a.out, a.force)?;
+    let wait = a
+        .timeout_s
+        .map(|s| camreg::limits::wait("timeout-s", s))
+        .transpose()?;
     let listener = std::net::TcpListener::bind((a.bind.as_str(), a.port))
         .with_context(|| format!("cannot listen on {}:{}", a.bind, a.port))?;
     tracing::info!("listening on {}:{}", a.bind, a.port);
-    let deadline = a
-        .timeout_s
-        .map(|s| Instant::now() + Duration::from_secs_f64(s));
+    let deadline = wait.map(|w| Instant::now() + w);
     let mut lines = Vec::new();
     let report = net::listen(&listener, a.count, deadline, a.max_body, |m| {
         tracing::info!("received {} \"{}\"", m.body.kind(), m.device);

@@ -96,6 +96,14 @@ pub struct SimSceneArgs {
     /// Depth-scale bias of the depth images (relative, e.g. 0.002; recorded as its sd).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     depth_scale_error: f64,
+    /// Depth error model (RGB-D): `gaussian` (sd growing with z², flying pixels) or `d4xx`, a
+    /// RealSense D4xx-style active stereo pair: disparity noise and 1/32 px steps, edge
+    /// fattening, holes on dark or grazing surfaces, the invalid band at the left edge.
+    #[arg(long, value_enum, default_value = "gaussian")]
+    depth_model: DepthModelArg,
+    /// Stereo baseline of the d4xx model (mm; 50 for a D435/D455, 18 for a D405).
+    #[arg(long, default_value_t = 50.0)]
+    stereo_baseline_mm: f64,
     /// The patient moves during the capture: from this view on (0-based, capture order) the
     /// head is displaced by --motion-mm and turned by --motion-deg about its centre.
     #[arg(long)]
@@ -107,8 +115,31 @@ pub struct SimSceneArgs {
     motion_deg: Vec<f64>,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DepthModelArg {
+    Gaussian,
+    D4xx,
+}
+
 impl SimSceneArgs {
     pub fn params(&self) -> Result<RgbdParams> {
+        if !(self.stereo_baseline_mm.is_finite()
+            && (1.0..=500.0).contains(&self.stereo_baseline_mm))
+        {
+            anyhow::bail!(
+                "--stereo-baseline-mm must be between 1 and 500 mm, got {}",
+                self.stereo_baseline_mm
+            );
+        }
+        let depth_model = match self.depth_model {
+            DepthModelArg::Gaussian => camreg::sim::rgbd::DepthModel::Gaussian,
+            DepthModelArg::D4xx => {
+                camreg::sim::rgbd::DepthModel::D4xx(camreg::sim::rgbd::D4xxParams {
+                    baseline_mm: self.stereo_baseline_mm,
+                    ..Default::default()
+                })
+            }
+        };
         if self.ct_spacing.len() != 3
             || self
                 .ct_spacing
@@ -153,6 +184,7 @@ impl SimSceneArgs {
             None => None,
         };
         Ok(RgbdParams {
+            depth_model,
             patient_motion,
             robot_noise_mm: self.robot_noise_mm,
             robot_noise_deg: self.robot_noise_deg,
@@ -234,6 +266,12 @@ pub fn run_simulation(
 /// Multi-view stereo of an RGB capture.
 fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result<i32> {
     use camreg::reconstruct::mvs::{reconstruct, MvsParams};
+    if a.min_depth_mm.is_some() || a.max_depth_mm.is_some() || a.min_support.is_some() {
+        tracing::warn!(
+            "--min-depth-mm, --max-depth-mm and --min-support are depth fusion's: {} is an RGB capture, they are not used",
+            a.capture.display()
+        );
+    }
     if let Some(s) = &a.stats {
         io::check_output(s, a.force)?;
     }
@@ -269,21 +307,7 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
     }
     // every output, or none of them
     camreg::io::all_or_nothing(|| {
-        io::write_cloud(
-            &a.out,
-            &cloud,
-            io::WriteOptions {
-                ascii: false,
-                force: a.force,
-            },
-        )?;
-        if let Some(s) = &a.stats {
-            io::json::write_json(
-                s,
-                &serde_json::json!({"params": p, "stats": stats}),
-                a.force,
-            )?;
-        }
+        write_cloud_and_stats(a, &cloud, serde_json::json!({"params": p, "stats": stats}))?;
         if let Some(dir) = &a.report {
             let cameras = (0..capture.manifest.frames.len())
                 .map(|i| capture.base_from_cam(i).map(|x| *x.iso()))
@@ -331,6 +355,27 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
     })
 }
 
+/// The reconstructed cloud to `--out` and, when asked, `stats` to `--stats` (inside the
+/// caller's `all_or_nothing`).
+fn write_cloud_and_stats(
+    a: &ReconstructArgs,
+    cloud: &camreg::cloud::PointCloud,
+    stats: serde_json::Value,
+) -> camreg::Result<()> {
+    io::write_cloud(
+        &a.out,
+        cloud,
+        io::WriteOptions {
+            ascii: false,
+            force: a.force,
+        },
+    )?;
+    if let Some(s) = &a.stats {
+        io::json::write_json(s, &stats, a.force)?;
+    }
+    Ok(())
+}
+
 #[derive(Debug, Args)]
 pub struct ReconstructArgs {
     /// Capture folder (with manifest.json).
@@ -341,6 +386,16 @@ pub struct ReconstructArgs {
     /// Leaf size of the fused cloud (mm; RGB-D).
     #[arg(long, default_value_t = 1.0)]
     voxel_mm: f64,
+    /// Depth range fused (mm; RGB-D): nearer and farther pixels are ignored [default: 100 and
+    /// 1500].
+    #[arg(long)]
+    min_depth_mm: Option<f64>,
+    #[arg(long)]
+    max_depth_mm: Option<f64>,
+    /// Support a leaf needs (RGB-D): pixels behind it, each counted for the leaves its
+    /// footprint covers (so near the camera this many pixels, far from it one) [default: 2].
+    #[arg(long)]
+    min_support: Option<usize>,
     /// Multi-view stereo (RGB captures), PMVS's knobs: pyramid level (0 full, 1 half, …).
     #[arg(long, default_value_t = 1)]
     level: u32,
@@ -379,30 +434,45 @@ pub fn reconstruct(a: ReconstructArgs, g: &Global) -> Result<i32> {
     if !capture.manifest.is_rgbd() {
         return reconstruct_rgb(&a, &capture, g);
     }
+    if a.report.is_some() {
+        anyhow::bail!("--report is written for the multi-view stereo of RGB captures; {} is RGB-D (use --stats for the fusion's figures)", a.capture.display());
+    }
+    let d = FusionParams::default();
+    let p = FusionParams {
+        voxel_mm: a.voxel_mm,
+        min_depth_mm: a.min_depth_mm.unwrap_or(d.min_depth_mm),
+        max_depth_mm: a.max_depth_mm.unwrap_or(d.max_depth_mm),
+        min_support: a.min_support.unwrap_or(d.min_support),
+        ..d
+    };
+    p.validate()?;
+    if let Some(s) = &a.stats {
+        io::check_output(s, a.force)?;
+    }
     let t = Instant::now();
     let pb = camreg::progress::spinner("fusing depth", g.quiet);
-    let cloud = fuse_rgbd(
-        &capture,
-        &FusionParams {
-            voxel_mm: a.voxel_mm,
-            ..Default::default()
-        },
-    )?;
+    let cloud = fuse_rgbd(&capture, &p)?;
     pb.finish_and_clear();
     let fuse_s = t.elapsed().as_secs_f64();
-    io::write_cloud(
-        &a.out,
-        &cloud,
-        io::WriteOptions {
-            ascii: false,
-            force: a.force,
-        },
-    )?;
+    io::all_or_nothing(|| {
+        write_cloud_and_stats(
+            &a,
+            &cloud,
+            serde_json::json!({
+                "fusion": p,
+                "frames": capture.manifest.frames.len(),
+                "points": cloud.len(),
+                "seconds": fuse_s,
+            }),
+        )
+    })?;
     println!(
-        "fused {} frames into {} points ({} mm leaves) in {fuse_s:.2} s: {}",
+        "fused {} frames into {} points ({} mm leaves, depth {}–{} mm) in {fuse_s:.2} s: {}",
         capture.manifest.frames.len(),
         cloud.len(),
-        a.voxel_mm,
+        p.voxel_mm,
+        p.min_depth_mm,
+        p.max_depth_mm,
         a.out.display()
     );
     Ok(0)

@@ -115,7 +115,7 @@ pub fn positions(
     };
     let mut rows = Vec::new();
     for (k, &pl) in placements.iter().enumerate() {
-        let case = HeadCase::new(pl, seed + 1 + k as u64)?;
+        let case = HeadCase::new(pl, seed.wrapping_add(1 + k as u64))?;
         let ct = PreparedCt::new(&case.skin, &p0)?;
         for &method in methods {
             let t = Instant::now();
@@ -198,7 +198,7 @@ pub fn stability(
     };
     let mut rows = Vec::new();
     for (k, &pos) in positions.iter().enumerate() {
-        let case = HeadCase::new(Placement::new(pos), seed + 20 + k as u64)?;
+        let case = HeadCase::new(Placement::new(pos), seed.wrapping_add(20 + k as u64))?;
         let ct = PreparedCt::new(&case.skin, &p0)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(31).wrapping_add(k as u64));
         let mut row = StabilityRow {
@@ -322,7 +322,10 @@ pub fn images(
             let dir = work.path().join(format!("v{views}-r{rep}"));
             let cp = RgbdParams {
                 views,
-                seed: p.seed + 1000 * rep as u64 + views as u64,
+                seed: p
+                    .seed
+                    .wrapping_add(1000 * rep as u64)
+                    .wrapping_add(views as u64),
                 ..p.capture
             };
             let truth = simulate_rgbd(&dir, &cp, false)?;
@@ -388,6 +391,9 @@ pub fn completeness(cloud: &PointCloud, truth: &RgbdTruth, within_mm: f64) -> Re
     let head_base = truth.head_ct.transformed(truth.base_from_ct.iso());
     let rays = Bvh::new(&truth.scene_mesh)?;
     let samples = head_base.sample_surface(20_000, 3)?;
+    if cloud.is_empty() {
+        return Ok(0.0);
+    }
     let recon = KdTree::new(&cloud.points)?;
     let intr = &truth.intrinsics;
     let normals = samples

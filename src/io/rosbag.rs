@@ -409,9 +409,7 @@ pub fn decode_image(raw: &[u8]) -> Result<(u64, RosImage)> {
     Ok((stamp, img))
 }
 
-/// Decodes a `sensor_msgs/CameraInfo` into camreg intrinsics (`K` and the plumb-bob
-/// coefficients `k1 k2 p1 p2 k3`; a model without distortion gives zeros). Other models are
-/// refused rather than read wrongly.
+/// Decodes a `sensor_msgs/CameraInfo` into camreg intrinsics ([`crate::camera::Intrinsics::from_ros`]).
 pub fn decode_camera_info(raw: &[u8]) -> Result<crate::camera::Intrinsics> {
     let mut r = Ros1::new(raw);
     r.header()?;
@@ -426,40 +424,7 @@ pub fn decode_camera_info(raw: &[u8]) -> Result<crate::camera::Intrinsics> {
     }
     let d: Vec<f64> = (0..n).map(|_| r.f64()).collect::<Result<_>>()?;
     let k: Vec<f64> = (0..9).map(|_| r.f64()).collect::<Result<_>>()?;
-    let mut distortion = [0.0; 5];
-    match model.as_str() {
-        "plumb_bob" | "rational_polynomial" if d.len() >= 5 => {
-            // rational_polynomial's k4–k6 are dropped only when they are zero
-            if d[5..].iter().any(|&c| c != 0.0) {
-                return Err(Error::invalid(
-                    "sensor_msgs/CameraInfo",
-                    "rational-polynomial coefficients k4–k6 are not zero: not a Brown–Conrady camera",
-                ));
-            }
-            distortion.copy_from_slice(&d[..5]);
-        }
-        _ if d.iter().all(|&c| c == 0.0) => {}
-        other => {
-            return Err(Error::invalid(
-                "sensor_msgs/CameraInfo",
-                format!(
-                    "distortion model `{other}` with {} coefficients is not supported",
-                    d.len()
-                ),
-            ))
-        }
-    }
-    let intr = crate::camera::Intrinsics {
-        width,
-        height,
-        fx: k[0],
-        fy: k[4],
-        cx: k[2],
-        cy: k[5],
-        distortion,
-    };
-    intr.validate("sensor_msgs/CameraInfo")?;
-    Ok(intr)
+    crate::camera::Intrinsics::from_ros(width, height, &model, &d, &k, "sensor_msgs/CameraInfo")
 }
 
 /// A rigid transform read from a ROS geometry message: translation (metres, as ROS keeps them)

@@ -14,11 +14,28 @@ use crate::geometry::{Point3, Vector3};
 
 use crate::{Error, Result};
 
-/// A back-projected pixel: base-frame point, colour, normal.
-type Sample = (Point3, [u8; 3], Vector3);
+/// A back-projected pixel: base-frame point, colour, normal, and the leaves its footprint
+/// covers (see [`footprint_weight`]).
+type Sample = (Point3, [u8; 3], Vector3, f64);
+
+/// How many leaves of side `voxel_mm` the footprint of a pixel at depth `z_mm` covers (at least
+/// one): `(z / f / voxel)²`. A leaf's support is the sum of its samples' weights, so one pixel
+/// far away, whose footprint spans several leaves, backs its leaf as well as several near
+/// pixels do theirs: the minimum support follows the pixel footprint, not a fixed count, and
+/// far depth (1–3 m, where a pixel is 2–6 mm wide) is not thinned to what two views share.
+pub fn footprint_weight(z_mm: f64, f_px: f64, voxel_mm: f64) -> f64 {
+    let side = z_mm / f_px / voxel_mm;
+    (side * side).max(1.0)
+}
+
+/// The support test of a leaf of `count` samples whose weights average `mean_weight`, written
+/// once so the held and the streamed fusion keep the same leaves bit for bit.
+fn supported(mean_weight: f64, count: usize, min_support: usize) -> bool {
+    mean_weight * count as f64 >= min_support as f64
+}
 
 /// Fusion parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct FusionParams {
     /// Leaf size of the fused cloud (mm).
     pub voxel_mm: f64,
@@ -29,7 +46,8 @@ pub struct FusionParams {
     /// is a flying pixel or a depth edge and is dropped.
     pub edge_abs_mm: f64,
     pub edge_rel: f64,
-    /// Pixels a leaf needs behind it to be kept.
+    /// Support a leaf needs to be kept: pixels behind it, each weighted by the leaves its
+    /// footprint covers ([`footprint_weight`]), so near the camera two pixels, far from it one.
     pub min_support: usize,
 }
 
@@ -43,6 +61,67 @@ impl Default for FusionParams {
             edge_rel: 0.005,
             min_support: 2,
         }
+    }
+}
+
+impl FusionParams {
+    /// Every parameter finite and in its range; errors name the parameter.
+    pub fn validate(&self) -> Result<()> {
+        let finite = |name: &'static str, v: f64, lo: f64, hi: f64, why: &str| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(Error::param(name, v, why.to_string()))
+            }
+        };
+        finite(
+            "voxel-mm",
+            self.voxel_mm,
+            1e-3,
+            1e3,
+            "must be between 0.001 and 1000 mm",
+        )?;
+        finite(
+            "min-depth-mm",
+            self.min_depth_mm,
+            0.0,
+            1e6,
+            "must be between 0 and 10⁶ mm",
+        )?;
+        finite(
+            "max-depth-mm",
+            self.max_depth_mm,
+            0.0,
+            1e6,
+            "must be between 0 and 10⁶ mm",
+        )?;
+        if self.max_depth_mm <= self.min_depth_mm {
+            return Err(Error::param(
+                "max-depth-mm",
+                self.max_depth_mm,
+                format!("must be above the minimum depth {} mm", self.min_depth_mm),
+            ));
+        }
+        finite(
+            "edge-abs-mm",
+            self.edge_abs_mm,
+            0.0,
+            1e4,
+            "must be between 0 and 10⁴ mm",
+        )?;
+        finite(
+            "edge-rel",
+            self.edge_rel,
+            0.0,
+            1.0,
+            "must be between 0 and 1",
+        )?;
+        crate::limits::check_count(
+            "min-support",
+            self.min_support,
+            1,
+            crate::limits::MAX_NEIGHBOURS,
+        )
     }
 }
 
@@ -71,6 +150,7 @@ pub fn fuse_rgbd_parts(
     parts: &[std::ops::Range<usize>],
 ) -> Result<(PointCloud, Vec<PointCloud>)> {
     require_rgbd(capture)?;
+    p.validate()?;
     let k = &capture.manifest.intrinsics;
     let pixels = capture.manifest.frames.len() as u64 * k.width as u64 * k.height as u64;
     if crate::limits::check_memory("fusion", pixels, SAMPLE_BYTES).is_err() {
@@ -122,6 +202,7 @@ pub fn fuse_rgbd_streamed(
     parts: &[std::ops::Range<usize>],
 ) -> Result<(PointCloud, Vec<PointCloud>)> {
     require_rgbd(capture)?;
+    p.validate()?;
     let n = capture.manifest.frames.len();
     let table = capture.manifest.intrinsics.undistortion_table();
     let groups: Vec<std::ops::Range<usize>> =
@@ -140,7 +221,7 @@ pub fn fuse_rgbd_streamed(
         .map(|i| {
             let s = frame_sample(capture, p, &table, i)?;
             Ok(s.iter()
-                .fold(None, |b: Option<(Point3, Point3)>, &(q, _, _)| {
+                .fold(None, |b: Option<(Point3, Point3)>, &(q, _, _, _)| {
                     Some(b.map_or((q, q), |(lo, hi)| (lo.inf(&q), hi.sup(&q))))
                 }))
         })
@@ -190,6 +271,7 @@ struct Leaf {
     normal: Vector3,
     first_normal: Vector3,
     colour: [u32; 3],
+    weight: f64,
     count: u32,
 }
 
@@ -211,16 +293,18 @@ impl Leaves {
     }
 
     fn add(&mut self, samples: &[Sample]) {
-        for &(q, c, v) in samples {
+        for &(q, c, v, w) in samples {
             let l = self.sums.entry(self.grid.key(&q)).or_insert(Leaf {
                 point: Vector3::zeros(),
                 normal: Vector3::zeros(),
                 first_normal: v,
                 colour: [0; 3],
+                weight: -0.0,
                 count: 0,
             });
             l.point += q.coords;
             l.normal += v;
+            l.weight += w;
             for (s, c) in l.colour.iter_mut().zip(c) {
                 *s += c as u32;
             }
@@ -240,7 +324,7 @@ impl Leaves {
         let mut leaves: Vec<(u64, Leaf)> = self
             .sums
             .into_iter()
-            .filter(|(_, l)| l.count as usize >= min_support)
+            .filter(|(_, l)| supported(l.weight / l.count as f64, l.count as usize, min_support))
             .collect();
         leaves.sort_unstable_by_key(|(k, _)| *k);
         Ok(PointCloud {
@@ -311,6 +395,8 @@ fn frame_sample(
     };
     let unit = f.depth_unit_mm.ok_or_else(|| depth_of("depth_unit_mm"))?;
     let (w, h) = depth.dimensions();
+    let k = &capture.manifest.intrinsics;
+    let f_px = (k.fx * k.fy).sqrt();
     let z_at = |x: u32, y: u32| depth.get_pixel(x, y).0[0] as f64 * unit;
     // pass 1: validated camera-frame points (flying pixels and depth edges dropped)
     let mut pts: Vec<Option<Point3>> = vec![None; (w * h) as usize];
@@ -318,7 +404,8 @@ fn frame_sample(
     for y in 0..h {
         for x in 0..w {
             let z = z_at(x, y);
-            if !(z >= p.min_depth_mm && z <= p.max_depth_mm) {
+            // 0 is "no measurement", whatever the range
+            if !(z > 0.0 && z >= p.min_depth_mm && z <= p.max_depth_mm) {
                 continue;
             }
             neigh.clear();
@@ -330,9 +417,12 @@ fn frame_sample(
                     }
                 }
             }
+            if neigh.len() < 5 {
+                continue;
+            }
             let mid = neigh.len() / 2;
             neigh.select_nth_unstable_by(mid, f64::total_cmp);
-            if neigh.len() < 5 || (z - neigh[mid]).abs() > p.edge_abs_mm + p.edge_rel * z {
+            if (z - neigh[mid]).abs() > p.edge_abs_mm + p.edge_rel * z {
                 continue;
             }
             let (xn, yn) = table[(y * w + x) as usize];
@@ -369,6 +459,7 @@ fn frame_sample(
                 base_from_cam.transform_point(&pc),
                 col,
                 base_from_cam.transform_vector(&n),
+                footprint_weight(pc.z, f_px, p.voxel_mm),
             ));
         }
     }
@@ -381,18 +472,21 @@ fn fuse_samples<'a>(
     p: &FusionParams,
     capture: &Capture,
 ) -> Result<PointCloud> {
-    let (mut points, mut colors, mut normals) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut points, mut colors, mut normals, mut weights) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for frame in frames {
-        for &(pt, c, v) in frame {
+        for &(pt, c, v, w) in frame {
             points.push(pt);
             colors.push(c);
             normals.push(v);
+            weights.push(w);
         }
     }
     let cloud = PointCloud {
         points,
         normals: Some(normals),
         colors: Some(colors),
+        scalars: vec![("support".into(), weights)],
         ..Default::default()
     };
     if cloud.len() < 3 {
@@ -402,10 +496,15 @@ fn fuse_samples<'a>(
         ));
     }
     tracing::debug!("back-projected {} points", cloud.len());
-    // leaf averaging of points, colours and image normals; a leaf backed by one pixel only is a
-    // straggler (a flying pixel that passed the edge test, or a grazing view) and is dropped
-    let (fused, support) = leaf_centroids_counted(&cloud, p.voxel_mm)?;
-    let keep: Vec<bool> = support.iter().map(|&s| s >= p.min_support).collect();
-    let fused = fused.filter(&keep);
-    Ok(fused)
+    // leaf averaging of points, colours and image normals; a leaf with less support than
+    // `min_support` is a straggler (a flying pixel that passed the edge test, or a grazing
+    // view) and is dropped
+    let (mut fused, count) = leaf_centroids_counted(&cloud, p.voxel_mm)?;
+    let (_, mean_weight) = fused.scalars.remove(0);
+    let keep: Vec<bool> = mean_weight
+        .iter()
+        .zip(&count)
+        .map(|(&w, &n)| supported(w, n, p.min_support))
+        .collect();
+    Ok(fused.filter(&keep))
 }

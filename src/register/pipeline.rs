@@ -426,7 +426,7 @@ fn global_hypotheses(
     let features = FeatureMatches::new(&head.coarse, ct_cloud, &p.global)?;
     Ok((0..p.global_starts.max(1))
         .filter_map(|k| {
-            let seed = p.seed + k as u64;
+            let seed = p.seed.wrapping_add(k as u64);
             let g = features.ransac(&GlobalParams { seed, ..p.global }).ok()?;
             Some(Hypothesis {
                 method: CoarseMethod::Global,
@@ -454,7 +454,7 @@ fn curvature_hypotheses(
     let mut last_error = None;
     let hyps: Vec<Hypothesis> = (0..p.global_starts.max(1))
         .filter_map(|k| {
-            let seed = p.seed + k as u64;
+            let seed = p.seed.wrapping_add(k as u64);
             let cp = CurvatureParams {
                 voxel_mm: v,
                 seed,

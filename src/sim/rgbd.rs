@@ -33,6 +33,8 @@ pub struct RgbdParams {
     pub depth_noise_per_m2_mm: f64,
     /// Share of valid pixels replaced by a "flying pixel" between foreground and background.
     pub flying_pixel_fraction: f64,
+    /// How depth is measured: the Gaussian above, or an active-stereo camera's errors.
+    pub depth_model: DepthModel,
     /// Camera distance from the head centre (mm).
     pub distance_mm: f64,
     /// Error of each recorded flange pose: isotropic Gaussian sd of its translation (mm) and of
@@ -78,6 +80,7 @@ impl Default for RgbdParams {
             depth_noise_base_mm: 0.1,
             depth_noise_per_m2_mm: 1.5,
             flying_pixel_fraction: 0.01,
+            depth_model: DepthModel::Gaussian,
             distance_mm: 350.0,
             robot_noise_mm: 0.1,
             robot_noise_deg: 0.02,
@@ -97,6 +100,99 @@ impl Default for RgbdParams {
             seed: 1,
         }
     }
+}
+
+/// The depth sensor's error model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DepthModel {
+    /// Gaussian noise of sd `depth_noise_base_mm + depth_noise_per_m2_mm · z²` and flying pixels.
+    Gaussian,
+    /// An Intel RealSense D4xx-style active stereo pair (the depth camera is the left imager):
+    /// depth from a disparity `d = f·B/z` with sub-pixel noise and 1/32 px quantisation (so the
+    /// error grows with z²), edges fattened by the matching window (a background pixel next to
+    /// the foreground takes the foreground's depth), holes where the surface is dark or seen at
+    /// a grazing angle, and the band at the left edge that only the left imager sees.
+    D4xx(D4xxParams),
+}
+
+/// The D4xx model's parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct D4xxParams {
+    /// Stereo baseline (mm): 50 for a D435/D455-class camera, 18 for a D405.
+    pub baseline_mm: f64,
+    /// Sub-pixel disparity noise, RMS (px).
+    pub subpixel_rms_px: f64,
+    /// Disparity step (px).
+    pub disparity_step_px: f64,
+    /// Foreground depth bleeds this many pixels over a depth edge.
+    pub edge_fattening_px: usize,
+    /// No depth where the shaded albedo is below this (0–1) or the view is more grazing than
+    /// this angle (degrees).
+    pub dark_below: f64,
+    pub grazing_deg: f64,
+}
+
+impl Default for D4xxParams {
+    fn default() -> Self {
+        D4xxParams {
+            baseline_mm: 50.0,
+            subpixel_rms_px: 0.08,
+            disparity_step_px: 1.0 / 32.0,
+            edge_fattening_px: 1,
+            dark_below: 0.06,
+            grazing_deg: 80.0,
+        }
+    }
+}
+
+impl D4xxParams {
+    /// Depth (mm) the camera reports for true depth `z` with disparity noise `e` (px), or
+    /// `None` when the disparity is not positive.
+    fn measure(&self, z: f64, f_px: f64, e: f64) -> Option<f64> {
+        let d = f_px * self.baseline_mm / z + e;
+        let d = (d / self.disparity_step_px).round() * self.disparity_step_px;
+        (d > 0.0).then(|| f_px * self.baseline_mm / d)
+    }
+}
+
+/// The true depth a D4xx reports at each pixel before its disparity noise: foreground fattened
+/// over depth edges, holes on dark or grazing surfaces, nothing in the left band the right
+/// imager does not see (`f·B/z` px wide at the pixel's depth).
+fn d4xx_depth(
+    hits: &[Option<(f64, [f64; 3], f64)>],
+    w: usize,
+    intr: &crate::camera::Intrinsics,
+    m: &D4xxParams,
+) -> Vec<Option<f64>> {
+    let z = |i: usize| hits[i].map(|h| h.0);
+    let grazing = m.grazing_deg.to_radians().cos();
+    (0..hits.len())
+        .map(|i| {
+            let (x, _) = (i % w, i / w);
+            // the matching window: the nearest surface within the fattening reach wins when
+            // it stands clearly in front (5 %)
+            let r = m.edge_fattening_px;
+            let near = (x.saturating_sub(r)..(x + r + 1).min(w))
+                .filter_map(|xx| z(i - x + xx))
+                .fold(f64::INFINITY, f64::min);
+            let own = z(i);
+            let zt = match own {
+                Some(zo) if near < zo * 0.95 => near,
+                Some(zo) => zo,
+                None => return None,
+            };
+            if (x as f64) < intr.fx * m.baseline_mm / zt {
+                return None;
+            }
+            if let Some((_, col, cos)) = hits[i] {
+                let lum = (col[0] + col[1] + col[2]) / 3.0;
+                if lum < m.dark_below || cos < grazing {
+                    return None;
+                }
+            }
+            Some(zt)
+        })
+        .collect()
 }
 
 /// A patient who moves in the middle of a capture: from view `from_view` on (capture order)
@@ -411,7 +507,7 @@ pub fn simulate_rgbd_with(
         let origin = Point3::from(base_from_cam.iso().translation.vector);
         let table = &rays;
         // ray cast every pixel in parallel (row chunks); noise afterwards, serially from the seed
-        let hits: Vec<Option<(f64, [f64; 3])>> = (0..w * h)
+        let hits: Vec<Option<(f64, [f64; 3], f64)>> = (0..w * h)
             .into_par_iter()
             .map(|i| {
                 let (xn, yn) = table[i];
@@ -421,21 +517,44 @@ pub fn simulate_rgbd_with(
                 let z = hit.t * d_cam.z;
                 let shade = 0.35 + 0.65 * hit.normal.dot(&light).abs();
                 let albedo = scene.albedo(hit.face, &hit.point);
-                Some((z, albedo.map(|a| a * shade)))
+                Some((z, albedo.map(|a| a * shade), hit.normal.dot(&d).abs()))
             })
             .collect();
         let mut depth = ImageBuffer::<Luma<u16>, Vec<u16>>::new(p.width, p.height);
         let mut rgb = ImageBuffer::<Rgb<u8>, Vec<u8>>::new(p.width, p.height);
         let pix_noise = super::gaussian("pixel noise", 2.0)?;
+        let d4xx = match p.depth_model {
+            DepthModel::D4xx(m) => Some((m, d4xx_depth(&hits, w, &intr, &m))),
+            DepthModel::Gaussian => None,
+        };
+        let subpixel = match p.depth_model {
+            DepthModel::D4xx(m) => super::gaussian("subpixel_rms_px", m.subpixel_rms_px)?,
+            DepthModel::Gaussian => super::gaussian("unused", 0.0)?,
+        };
         for (i, hit) in hits.iter().enumerate() {
             let (x, y) = ((i % w) as u32, (i / w) as u32);
-            if let Some((z, col)) = hit {
-                let sd = p.depth_noise_base_mm + p.depth_noise_per_m2_mm * (z / 1000.0).powi(2);
-                let mut zn = z * (1.0 + p.depth_scale_error)
-                    + super::gaussian("depth noise", sd)?.sample(&mut rng);
-                if rng.random::<f64>() < p.flying_pixel_fraction {
-                    zn = z * rng.random_range(1.02..1.6);
-                }
+            if let Some((z, col, _)) = hit {
+                let zn = match &d4xx {
+                    None => {
+                        let sd =
+                            p.depth_noise_base_mm + p.depth_noise_per_m2_mm * (z / 1000.0).powi(2);
+                        let mut zn = z * (1.0 + p.depth_scale_error)
+                            + super::gaussian("depth noise", sd)?.sample(&mut rng);
+                        if rng.random::<f64>() < p.flying_pixel_fraction {
+                            zn = z * rng.random_range(1.02..1.6);
+                        }
+                        zn
+                    }
+                    Some((m, zs)) => {
+                        let e = subpixel.sample(&mut rng);
+                        match zs[i] {
+                            Some(zt) => m
+                                .measure(zt, intr.fx, e)
+                                .map_or(0.0, |v| v * (1.0 + p.depth_scale_error)),
+                            None => 0.0,
+                        }
+                    }
+                };
                 depth.put_pixel(
                     x,
                     y,
@@ -555,6 +674,19 @@ impl RgbdTruth {
             "T_base_cam": self.base_from_cam.iter().map(|t| iso_rows(t.iso())).collect::<Vec<_>>(),
             "targets_base": targets_base,
             "noise": {
+                "depth_model": match p.depth_model {
+                    DepthModel::Gaussian => serde_json::json!("gaussian"),
+                    DepthModel::D4xx(m) => serde_json::json!({
+                        "d4xx": {
+                            "baseline_mm": m.baseline_mm,
+                            "subpixel_rms_px": m.subpixel_rms_px,
+                            "disparity_step_px": m.disparity_step_px,
+                            "edge_fattening_px": m.edge_fattening_px,
+                            "dark_below": m.dark_below,
+                            "grazing_deg": m.grazing_deg,
+                        }
+                    }),
+                },
                 "depth_noise_base_mm": p.depth_noise_base_mm,
                 "depth_noise_per_m2_mm": p.depth_noise_per_m2_mm,
                 "flying_pixel_fraction": p.flying_pixel_fraction,
@@ -594,5 +726,28 @@ impl RgbdTruth {
         )?;
         let ct = super::ct::synthesize_ct_tilted(&self.head_ct, p.ct_spacing_mm, p.ct_tilt_deg)?;
         crate::ct::nifti_write::write(&dir.join("ct.nii.gz"), &ct, force)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn d4xx_depth_error_grows_with_z_squared_in_disparity_steps() {
+        let m = D4xxParams::default();
+        let f = 600.0;
+        // one disparity step near and far: the depth step grows as z²/(f·B)
+        let step = |z: f64| {
+            m.measure(z, f, -m.disparity_step_px / 2.0).unwrap()
+                - m.measure(z, f, m.disparity_step_px / 2.0).unwrap()
+        };
+        let (near, far) = (step(300.0), step(900.0));
+        assert!((far / near - 9.0).abs() < 0.5, "{near} {far}");
+        let expect = 300.0f64.powi(2) * m.disparity_step_px / (f * m.baseline_mm);
+        assert!((near - expect).abs() < 0.2 * expect, "{near} vs {expect}");
+        // a true depth is reported within a step
+        let z = m.measure(350.0, f, 0.0).unwrap();
+        assert!((z - 350.0).abs() <= step(350.0) + 1e-9, "{z}");
     }
 }

@@ -98,7 +98,130 @@ pub fn all(seeds_dir: &Path) -> Vec<Target> {
         transforms(),
         points(),
         igtl(),
+        camera_files(),
+        trajectories(),
+        frame_lists(),
     ]
+}
+
+/// Camera files: camreg's JSON, Open3D's JSON, ROS CameraInfo YAML (file and message).
+fn camera_files() -> Target {
+    let camreg_json = br#"{"width": 640, "height": 480, "fx": 600.0, "fy": 601.0, "cx": 320.0, "cy": 240.0, "distortion": [0.1, -0.2, 0.001, 0.002, 0.05]}"#.to_vec();
+    let open3d = br#"{"width": 640, "height": 480, "intrinsic_matrix": [525.0, 0, 0, 0, 525.0, 0, 319.5, 239.5, 1]}"#.to_vec();
+    let ros_file = b"image_width: 640\nimage_height: 480\ncamera_name: rgb\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [615.1, 0, 322.5, 0, 615.7, 241.2, 0, 0, 1]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0.1, -0.2, 0.001, 0.002, 0.05]\n".to_vec();
+    let ros_msg = b"header:\n  frame_id: camera_color_optical_frame\nheight: 480\nwidth: 640\ndistortion_model: \"plumb_bob\"\nD: [0.1, -0.2, 0.001, 0.002, 0.05]\nK: [615.1, 0.0, 322.5, 0.0, 615.7, 241.2, 0.0, 0.0, 1.0]\n".to_vec();
+    Target {
+        name: "camera files",
+        seeds: vec![
+            seed("json", camreg_json),
+            seed("json", open3d),
+            seed("yaml", ros_file),
+            seed("yaml", ros_msg),
+        ],
+        dict: &[
+            "width",
+            "height",
+            "fx",
+            "fy",
+            "cx",
+            "cy",
+            "distortion",
+            "intrinsic_matrix",
+            "image_width",
+            "image_height",
+            "camera_matrix",
+            "data",
+            "rows",
+            "cols",
+            "distortion_model",
+            "distortion_coefficients",
+            "plumb_bob",
+            "rational_polynomial",
+            "equidistant",
+            "K",
+            "D",
+            "k",
+            "d",
+            "uncertainty",
+            "&a",
+            "*a",
+            "!!binary",
+            "---",
+        ],
+        run: Box::new(|dir, ext, b| {
+            let p = input(dir, ext, b)?;
+            camreg::capture::camera_file::read(&p)
+                .map(|_| ())
+                .map_err(err)
+        }),
+    }
+}
+
+/// Pose files: camreg's, Open3D's trajectory.log, TUM's groundtruth.txt, each paired with
+/// three frames as the import pairs them.
+fn trajectories() -> Target {
+    let camreg_txt = b"1 0 0 100 0 1 0 0 0 0 1 500 0 0 0 1\n1 0 0 110 0 1 0 0 0 0 1 500 0 0 0 1\n1 0 0 120 0 1 0 0 0 0 1 500 0 0 0 1\n".to_vec();
+    let log = b"0 0 1\n1 0 0 0.1\n0 1 0 0.2\n0 0 1 0.3\n0 0 0 1\n1 1 2\n0 -1 0 1\n1 0 0 0\n0 0 1 0\n0 0 0 1\n2 2 3\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n".to_vec();
+    let tum = b"# timestamp tx ty tz qx qy qz qw\n1.00 0 0 0 0 0 0 1\n1.10 0.01 0 0 0 0 0.7071067811865476 0.7071067811865476\n1.20 0.02 0 0 0 0 1 0\n".to_vec();
+    Target {
+        name: "trajectories",
+        seeds: vec![seed("txt", camreg_txt), seed("log", log), seed("txt", tum)],
+        dict: &[
+            "#",
+            "0",
+            "1",
+            "-1",
+            "nan",
+            "inf",
+            "1e308",
+            "0.7071067811865476",
+            "\n",
+        ],
+        run: Box::new(|dir, ext, b| {
+            use camreg::capture::trajectory;
+            let p = input(dir, ext, b)?;
+            let format = trajectory::detect(&p).map_err(err)?;
+            let t = trajectory::read(&p, format, format.default_unit()).map_err(err)?;
+            let times = [
+                Some(1_000_000_000),
+                Some(1_050_000_000),
+                Some(1_150_000_000),
+            ];
+            trajectory::flange_poses(
+                &t,
+                &times,
+                &camreg::geometry::Iso3::translation(0.0, 0.0, 100.0),
+                100_000_000,
+                &p,
+            )
+            .map(|_| ())
+            .map_err(err)
+        }),
+    }
+}
+
+/// Frame lists: TUM's rgb.txt (with a depth.txt beside), TUM associations, Open3D's rgbd.match.
+fn frame_lists() -> Target {
+    let rgb = b"# color images\n1.000 rgb/a.png\n1.033 rgb/b.png\n".to_vec();
+    let assoc = b"1.0 rgb/a.png 1.01 depth/a.png\n1.1 rgb/b.png 1.11 depth/b.png\n".to_vec();
+    let matched = b"depth/00000.png color/00000.jpg\ndepth/00001.png color/00001.jpg\n".to_vec();
+    Target {
+        name: "frame lists",
+        seeds: vec![seed("txt", rgb), seed("txt", assoc), seed("match", matched)],
+        dict: &[
+            "#", "rgb/", "depth/", "1.0", "-1", "nan", "1e308", "../", "\t",
+        ],
+        run: Box::new(|dir, ext, b| {
+            let p = input(dir, ext, b)?;
+            let depth = dir.join("depth.txt");
+            std::fs::write(&depth, b"0.985 depth/a.png\n1.030 depth/b.png\n")
+                .map_err(|e| format!("harness: {e}"))?;
+            // a TUM colour list is paired with the depth list; the others refuse a second list
+            let with = camreg::capture::frames::frames(&p, Some(&depth)).map(|_| ());
+            let alone = camreg::capture::frames::frames(&p, None).map(|_| ());
+            with.or(alone).map_err(err)
+        }),
+    }
 }
 
 fn ply(d: &Path) -> Target {
