@@ -1,5 +1,8 @@
-//! Finding the board in an image: corners from the `calib-targets` detector, then checked
-//! against the board definition, labelled from the board's own origin, and refined.
+//! Finding the board in an image. Chessboards: corners from the `calib-targets` detector, then
+//! checked against the board definition, labelled from the board's own origin, and refined.
+//! ChArUco boards: corners predicted from the markers camreg decodes itself
+//! ([`super::aruco`], [`super::charuco`]) and refined the same way, with the marker pixels
+//! masked out of the window.
 //!
 //! The detector labels a grid of its own (it once reported a 7×10 grid on a 9×6 board), so the
 //! labelled grid is matched to the definition here: a larger grid is cut to its one complete
