@@ -156,29 +156,20 @@ fn regions(dark: &[bool], w: u32, h: u32) -> Vec<Region> {
         }
         seen[start] = true;
         stack.push(start);
-        let (mut y_lo, mut y_hi) = (usize::MAX, 0usize);
         let mut touches = false;
         let mut count = 0usize;
         extent.clear();
-        let y_start = start / wu;
+        // the scan meets a region first at its top row, so rows count down from there
+        let y_top = start / wu;
         while let Some(i) = stack.pop() {
             let (x, y) = (i % wu, i / wu);
             count += 1;
             touches |= x < 3 || y < 3 || x + 3 >= wu || y + 3 >= hu;
-            y_lo = y_lo.min(y);
-            y_hi = y_hi.max(y);
-            // rows are offset from the first row seen; grow the table both ways
-            let row = y as i64 - y_start as i64;
-            let need = row.unsigned_abs() as usize * 2 + 2;
-            if extent.len() < need {
-                extent.resize(need, (u32::MAX, 0));
+            let row = y - y_top;
+            if extent.len() <= row {
+                extent.resize(row + 1, (u32::MAX, 0));
             }
-            let slot = if row >= 0 {
-                2 * row as usize
-            } else {
-                2 * (-row) as usize - 1
-            };
-            let e = &mut extent[slot];
+            let e = &mut extent[row];
             e.0 = e.0.min(x as u32);
             e.1 = e.1.max(x as u32);
             let mut push = |j: usize| {
@@ -203,17 +194,10 @@ fn regions(dark: &[bool], w: u32, h: u32) -> Vec<Region> {
         if touches || count < 16 {
             continue;
         }
-        let rows = (y_lo..=y_hi)
-            .filter_map(|y| {
-                let row = y as i64 - y_start as i64;
-                let slot = if row >= 0 {
-                    2 * row as usize
-                } else {
-                    2 * (-row) as usize - 1
-                };
-                let e = extent.get(slot)?;
-                (e.0 != u32::MAX).then_some((y as u32, e.0, e.1))
-            })
+        let rows = extent
+            .iter()
+            .enumerate()
+            .map(|(r, e)| ((y_top + r) as u32, e.0, e.1))
             .collect();
         out.push(Region { rows });
     }

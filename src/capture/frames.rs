@@ -241,8 +241,7 @@ fn stem_time(p: &Path) -> Option<i64> {
     if !stem.contains('.') {
         return None;
     }
-    let s: f64 = stem.parse().ok()?;
-    (s.is_finite() && (0.0..9.0e9).contains(&s)).then(|| (s * 1e9).round() as i64)
+    seconds_to_ns(stem.parse().ok()?, p, 0).ok()
 }
 
 /// Colour and depth folders paired by stem; when no stem matches and both are timestamps, by
