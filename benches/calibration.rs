@@ -50,6 +50,34 @@ fn benches(c: &mut Criterion) {
     g.bench_function("detect chessboard 640x480", |b| {
         b.iter(|| calib::detect(&images[0], &board, "view").expect("board"))
     });
+    // OpenCV's 13 sample photos (9×6), the set `tools/opencv_calib_timing.py` times OpenCV on
+    let photos: Vec<_> = (1..=14)
+        .filter_map(|i| {
+            image::open(
+                std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join(format!("../shared/data/opencv-chessboard/left{i:02}.jpg")),
+            )
+            .ok()
+            .map(|im| im.to_luma8())
+        })
+        .collect();
+    if !photos.is_empty() {
+        let cb = Board::chessboard(9, 6, 25.0).expect("board");
+        g.bench_function(
+            format!(
+                "detect chessboard opencv left*.jpg ({} photos)",
+                photos.len()
+            ),
+            |b| {
+                b.iter(|| {
+                    photos
+                        .iter()
+                        .filter(|im| calib::detect(im, &cb, "photo").is_ok())
+                        .count()
+                })
+            },
+        );
+    }
     // ChArUco: OpenCV's tutorial photo when the shared data is beside the clone
     let photo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../shared/data/opencv-charuco/choriginal.jpg");

@@ -139,6 +139,9 @@ impl Intrinsics {
 
     /// Inverts [`Intrinsics::distort`] by fixed-point iteration (as OpenCV's `undistortPoints`).
     pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
+        if self.distortion == [0.0; 5] {
+            return (xd, yd);
+        }
         let [k1, k2, p1, p2, k3] = self.distortion;
         let (mut x, mut y) = (xd, yd);
         for _ in 0..30 {

@@ -386,6 +386,11 @@ fn demo_scores_against_the_truth() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let result = read_json(&out.join("result.json"));
     let truth = read_json(&out.join("truth.json"));
+    // how far the fine stage moved the coarse pose, well inside its basin on the demo
+    let margin = &result["coarse_margin"];
+    let fraction = margin["fraction"].as_f64().expect("coarse_margin.fraction");
+    assert!(fraction > 0.0 && fraction < 0.5, "{margin}");
+    assert!(margin["basin_mm"].as_f64().unwrap() > 0.0, "{margin}");
     // re-score the written result from the truth file alone
     let est = camreg::io::json::iso_from_value(&result["T_base_ct"], "result").unwrap();
     let tru = camreg::io::json::iso_from_value(&truth["T_base_ct"], "truth").unwrap();

@@ -65,6 +65,8 @@ fn eval_commands_write_json_and_csv_and_refuse_to_overwrite() {
     let csv = std::fs::read_to_string(out.join("positions.csv")).unwrap();
     assert_eq!(csv.lines().count(), 5);
     assert!(csv.starts_with("position,roll_deg,yaw_deg,method,verdict"));
+    // its page, rendered, has a row per CSV row (fine TRE, column 7)
+    common::assert_page_has_csv_rows(&out.join("index.html"), &csv, 0, 7);
     // a second run does not replace the results
     let o = camreg(&args);
     assert_eq!(o.status.code(), Some(2));
@@ -90,6 +92,7 @@ fn eval_commands_write_json_and_csv_and_refuse_to_overwrite() {
     assert!(row["fine_tre_mm"]["max"].as_f64().unwrap() < 2.0);
     let csv = std::fs::read_to_string(out.join("stability.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4);
+    common::assert_page_has_csv_rows(&out.join("index.html"), &csv, 0, 7);
 }
 
 /// Seed 003's two criteria: with no calibration error the reconstruction is where its shape
@@ -193,9 +196,34 @@ fn error_budget_predictions_track_the_truth_over_simulated_calibrations() {
         s["true_rms_max_mm"].as_f64().unwrap(),
     );
     assert!(hi > 5.0 * lo, "{lo}–{hi} mm");
-    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    // the page as Chromium renders it (the file itself without Chromium, outside CI)
+    let page = out.join("index.html");
+    let html = common::dom(&page).unwrap_or_else(|| std::fs::read_to_string(&page).unwrap());
     assert!(
-        html.contains("<svg") && html.contains("predicted against true"),
-        "page lacks its plot"
+        html.contains("<svg") && html.contains("predicted against true") && html.contains("<table"),
+        "page lacks its plot or table"
     );
+}
+
+/// `eval images` and `eval representation` run small through the CLI: each writes its page,
+/// and the page Chromium renders has a plot and a table row per CSV row (issue 21).
+#[test]
+fn images_and_representation_write_pages_with_their_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    // experiment, its options, the CSV column keying a row and the column of a value
+    let runs: [(&str, &[&str], usize, usize); 2] = [
+        // views, repeatability
+        ("images", &["--views", "6,10", "--repeats", "1"], 0, 4),
+        // points, representation RMSE
+        ("representation", &["--levels", "0,3"], 4, 5),
+    ];
+    for (what, options, key, col) in runs {
+        let out = dir.path().join(what);
+        let small = ["--width", "320", "--height", "240", "--out", s(&out), "-q"];
+        let o = camreg(&[&["eval", what][..], options, &small].concat());
+        assert_eq!(o.status.code(), Some(0), "{what}: {}", stderr(&o));
+        let csv = std::fs::read_to_string(out.join(format!("{what}.csv"))).unwrap();
+        assert_eq!(csv.lines().count(), 3, "{what}");
+        common::assert_page_has_csv_rows(&out.join("index.html"), &csv, key, col);
+    }
 }

@@ -161,3 +161,35 @@ s.stop()
     assert_eq!(m, as_sent(), "matrix not bit-exact");
     assert_eq!(result["string"], UTF8_TEXT);
 }
+
+/// `igtl listen` that runs out of time before its `--count` says so on stderr, in one line,
+/// and exits 1 (issue 21).
+#[test]
+fn a_listen_that_times_out_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("messages.jsonl");
+    let port = free_port().to_string();
+    let o = Command::new(env!("CARGO_BIN_EXE_camreg"))
+        .args([
+            "igtl",
+            "listen",
+            "--port",
+            &port,
+            "--count",
+            "3",
+            "--timeout-s",
+            "0.5",
+            "--out",
+            s(&out),
+            "-q",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("0 of 3 messages") && err.contains("--timeout-s 0.5 ran out"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}

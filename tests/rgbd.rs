@@ -6,7 +6,7 @@ use camreg::capture::Capture;
 use camreg::geometry::Point3;
 use camreg::mesh::Bvh;
 use camreg::metrics::{cloud_to_mesh, DistanceStats};
-use camreg::reconstruct::{fuse_rgbd, FusionParams};
+use camreg::reconstruct::{fuse_rgbd, fuse_tsdf, FusionParams, TsdfParams};
 use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
 
 #[test]
@@ -74,6 +74,83 @@ fn fused_head_is_accurate_and_complete() {
     let completeness = camreg::eval::experiments::completeness(&cloud, &truth, 2.0).unwrap();
     eprintln!("completeness {completeness:.4} of the visible head");
     assert!(completeness >= 0.95, "completeness {completeness}");
+}
+
+/// TSDF fusion (`--fusion tsdf`, 1 mm voxels, 4 mm truncation) of the simulated head with
+/// the D4xx-style depth camera (disparity steps, noise growing with z², edge fattening,
+/// holes): the surface read back from the volume is as close to the true head as the
+/// camera's per-pixel noise, its normals agree with the truth, and it covers the visible
+/// head as leaf fusion does.
+#[test]
+fn tsdf_fusion_of_camera_like_depth_is_accurate_and_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = RgbdParams {
+        scene: camreg::sim::scene::SceneParams {
+            head_frame: false,
+            ..Default::default()
+        },
+        depth_model: camreg::sim::rgbd::DepthModel::D4xx(Default::default()),
+        robot_noise_mm: 0.0,
+        robot_noise_deg: 0.0,
+        hand_eye_error_mm: 0.0,
+        hand_eye_error_deg: 0.0,
+        ..Default::default()
+    };
+    let truth = simulate_rgbd(dir.path(), &params, false).unwrap();
+    let capture = Capture::open(dir.path()).unwrap();
+    let head_base = truth.head_ct.transformed(truth.base_from_ct.iso());
+    let bvh = Bvh::new(&head_base).unwrap();
+    let score = |cloud: &camreg::cloud::PointCloud, what: &str| {
+        let head: Vec<(Point3, camreg::geometry::Vector3)> = cloud
+            .points
+            .iter()
+            .zip(cloud.normals.as_ref().unwrap())
+            .filter(|(p, _)| p.z > 3.0)
+            .map(|(p, n)| (*p, *n))
+            .collect();
+        let pts: Vec<Point3> = head.iter().map(|h| h.0).collect();
+        let d = DistanceStats::of(&cloud_to_mesh(&pts, &bvh)).unwrap();
+        let angles: Vec<f64> = head
+            .iter()
+            .filter_map(|(p, n)| {
+                bvh.closest(p, 2.0)
+                    .map(|h| n.dot(&h.normal).clamp(-1.0, 1.0).acos().to_degrees())
+            })
+            .collect();
+        let a = DistanceStats::of(&angles).unwrap();
+        let c = camreg::eval::experiments::completeness(cloud, &truth, 2.0).unwrap();
+        eprintln!(
+            "{what}: {} points, distance to truth mean {:.3} mm p95 {:.3}, normals mean {:.2}° p95 {:.2}°, completeness {c:.4}",
+            cloud.len(), d.mean_mm, d.p95_mm, a.mean_mm, a.p95_mm
+        );
+        (d, a, c)
+    };
+    let t0 = std::time::Instant::now();
+    let (tsdf, stats) = fuse_tsdf(&capture, &TsdfParams::default()).unwrap();
+    eprintln!("tsdf: {:.2} s, {stats:?}", t0.elapsed().as_secs_f64());
+    let leaves = fuse_rgbd(&capture, &FusionParams::default()).unwrap();
+    let (d, a, c) = score(&tsdf, "tsdf");
+    let (dl, _, cl) = score(&leaves, "leaves");
+    // the D4xx model's depth sd at the capture's 350 mm: subpixel noise of 0.08 px on a
+    // disparity of f·B/z, i.e. z²·0.08/(f·B)
+    let f = capture.manifest.intrinsics.fx;
+    let sd_at_350 = 350.0f64.powi(2) * 0.08 / (f * 50.0);
+    assert!(
+        d.mean_mm <= sd_at_350,
+        "mean {} mm (sd {sd_at_350})",
+        d.mean_mm
+    );
+    assert!(
+        d.mean_mm <= dl.mean_mm * 1.1,
+        "tsdf {} mm, leaves {} mm",
+        d.mean_mm,
+        dl.mean_mm
+    );
+    assert!(a.mean_mm < 10.0 && a.p95_mm < 25.0, "normals {a:?}");
+    assert!(
+        c >= 0.95 && c >= cl - 0.02,
+        "completeness {c} (leaves {cl})"
+    );
 }
 
 #[test]

@@ -48,15 +48,8 @@ fn open3d_points(data: &Path, i: usize, trunc_mm: f64) -> Vec<Point3> {
     out
 }
 
-/// The real Open3D sample (5 PrimeSense frames, depth 1–2.7 m) in one `capture` command, fused
-/// with the defaults: camreg's cloud covers what Open3D back-projects from the same pixels up
-/// to the same 1.5 m limit.
-#[test]
-fn open3d_rgbd_folder_imports_and_fuses_to_open3ds_points() {
-    let Some(shared) = shared_data() else { return };
-    let data = shared.join("open3d-rgbd");
-    let dir = tempfile::tempdir().unwrap();
-    let cap = dir.path().join("cap");
+/// `camreg capture` of the Open3D sample folder into `cap` (succeeding).
+fn import_open3d(data: &Path, cap: &Path) -> std::process::Output {
     let o = camreg(&[
         "capture",
         "--backend",
@@ -70,9 +63,78 @@ fn open3d_rgbd_folder_imports_and_fuses_to_open3ds_points() {
         "--poses",
         s(&data.join("trajectory.log")),
         "--out",
-        s(&cap),
+        s(cap),
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    o
+}
+
+/// `reconstruct --fusion tsdf` of the real Open3D sample against Open3D 0.19's
+/// `ScalableTSDFVolume` on the same five frames with the same settings (4 mm voxels, 20 mm
+/// truncation, 1.5 m; every 8th of its surface points in `tests/data/open3d_tsdf_points.ply`,
+/// written by `tools/open3d_tsdf_reference.py`): the two surfaces agree to a fraction of a
+/// voxel and camreg's is as complete.
+#[test]
+fn open3d_rgbd_tsdf_matches_open3ds_scalable_tsdf_volume() {
+    let Some(shared) = shared_data() else { return };
+    let data = shared.join("open3d-rgbd");
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("cap");
+    import_open3d(&data, &cap);
+    let fused = dir.path().join("tsdf.ply");
+    let stats = dir.path().join("stats.json");
+    let o = camreg(&[
+        "reconstruct",
+        s(&cap),
+        "--fusion",
+        "tsdf",
+        "--voxel-mm",
+        "4",
+        "--truncation-mm",
+        "20",
+        "--max-depth-mm",
+        "1500",
+        "--out",
+        s(&fused),
+        "--stats",
+        s(&stats),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let st = read_json(&stats);
+    assert_eq!(st["method"], "tsdf");
+    assert_eq!(st["tsdf"]["truncation_mm"], 20.0);
+    let cloud = camreg::io::read_cloud(&fused, camreg::io::Unit::Mm).unwrap();
+    assert!(cloud.normals.is_some() && cloud.colors.is_some());
+    let here = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let meta = read_json(&here.join("open3d_tsdf_points.json"));
+    let theirs =
+        camreg::io::read_cloud(&here.join("open3d_tsdf_points.ply"), camreg::io::Unit::Mm).unwrap();
+    let total = meta["points"].as_f64().unwrap();
+    let ratio = cloud.len() as f64 / total;
+    let tree = KdTree::new(&cloud.points).unwrap();
+    let mut d: Vec<f64> = theirs.points.iter().map(|p| tree.nearest(p).1).collect();
+    d.sort_by(f64::total_cmp);
+    let (median, p90) = (d[d.len() / 2], d[d.len() * 9 / 10]);
+    eprintln!(
+        "Open3D {total} TSDF points, camreg {} ({ratio:.3}×): Open3D's to camreg's median {median:.3} mm, p90 {p90:.3} mm",
+        cloud.len()
+    );
+    assert!(median <= 1.0, "median {median} mm");
+    assert!(p90 <= 2.0, "p90 {p90} mm");
+    assert!((0.9..1.2).contains(&ratio), "{ratio}× Open3D's points");
+}
+
+/// The real Open3D sample (5 PrimeSense frames, depth 1–2.7 m) in one `capture` command, fused
+/// with the defaults: camreg's cloud covers what Open3D back-projects from the same pixels up
+/// to the same 1.5 m limit.
+#[test]
+fn open3d_rgbd_folder_imports_and_fuses_to_open3ds_points() {
+    let Some(shared) = shared_data() else { return };
+    let data = shared.join("open3d-rgbd");
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("cap");
+    let o = import_open3d(&data, &cap);
     let said = String::from_utf8_lossy(&o.stdout);
     assert!(said.contains("5 RGB-D frames"), "{said}");
     assert!(

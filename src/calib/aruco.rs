@@ -17,6 +17,7 @@
 //! (pixel centres at integers).
 
 use image::GrayImage;
+use rayon::prelude::*;
 
 use calib_targets::aruco::{Dictionary, Matcher};
 
@@ -76,19 +77,22 @@ pub fn detect_markers(img: &GrayImage, dict: Dictionary, p: &ArucoParams) -> Vec
     let (min_perim, max_perim) = (p.min_perimeter_rate * side, p.max_perimeter_rate * side);
     let max_hamming = (dict.max_correction_bits() as f64 * p.error_correction_rate).floor() as u8;
     let matcher = Matcher::new(dict, max_hamming);
-    let mut found: Vec<Marker> = Vec::new();
-    for &win in &p.windows {
-        let dark = threshold(img, &integral, win.max(3) | 1, p.constant);
-        for region in regions(&dark, w, h) {
-            let Some(quad) = quad_of(&region, p.approx_rate, min_perim, max_perim) else {
-                continue;
-            };
-            if let Some(m) = decode(img, &quad, dict, &matcher, p) {
-                found.push(m);
-            }
-        }
-    }
-    merge(found)
+    // the thresholds are independent: one per thread, merged in the windows' order
+    let found: Vec<Vec<Marker>> = p
+        .windows
+        .par_iter()
+        .map(|&win| {
+            let dark = threshold(img, &integral, win.max(3) | 1, p.constant);
+            regions(&dark, w, h)
+                .iter()
+                .filter_map(|region| {
+                    let quad = quad_of(region, p.approx_rate, min_perim, max_perim)?;
+                    decode(img, &quad, dict, &matcher, p)
+                })
+                .collect()
+        })
+        .collect();
+    merge(found.into_iter().flatten().collect())
 }
 
 /// A summed-area table for window means.
@@ -130,9 +134,9 @@ fn threshold(img: &GrayImage, integral: &Integral, win: u32, c: f64) -> Vec<bool
         let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
         for x in 0..w {
             let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
+            // v < sum/n − c, multiplied out (no division a pixel)
             let n = ((x1 - x0) * (y1 - y0)) as f64;
-            let mean = integral.sum(x0, y0, x1, y1) as f64 / n;
-            out[y * w + x] = (raw[y * w + x] as f64) < mean - c;
+            out[y * w + x] = (raw[y * w + x] as f64 + c) * n < integral.sum(x0, y0, x1, y1) as f64;
         }
     }
     out

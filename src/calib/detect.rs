@@ -41,9 +41,30 @@ pub fn detect(img: &GrayImage, board: &Board, what: &str) -> Result<BoardView> {
     if board.kind == BoardKind::Charuco {
         return detect_charuco(img, board, what);
     }
-    let cfg = calib_targets::detect::default_chess_config();
+    // ChESS corners seeded on a 3-level pyramid and refined in the full image cost a third of
+    // the full-image response; where that misses corners (the grid is not the whole board),
+    // the full-image response is run, whose error is the one reported
+    let mut coarse = calib_targets::detect::default_chess_config();
+    coarse.multiscale = chess_corners::MultiscaleConfig::pyramid_default();
+    detect_chessboard(img, board, what, &coarse).or_else(|_| {
+        detect_chessboard(
+            img,
+            board,
+            what,
+            &calib_targets::detect::default_chess_config(),
+        )
+    })
+}
+
+/// [`detect`] of a chessboard with the ChESS corner detector set as `cfg`.
+fn detect_chessboard(
+    img: &GrayImage,
+    board: &Board,
+    what: &str,
+    cfg: &calib_targets::detect::DetectorConfig,
+) -> Result<BoardView> {
     let sweep = ChessboardParams::sweep_default();
-    let det = calib_targets::detect::detect_chessboard_best(img, &cfg, &sweep)
+    let det = calib_targets::detect::detect_chessboard_best(img, cfg, &sweep)
         .map_err(|e| Error::invalid(what, format!("no chessboard found ({e})")))?;
     let mut grid: HashMap<(i32, i32), [f64; 2]> = det
         .corners
@@ -444,6 +465,12 @@ pub fn refine_corner(img: &GrayImage, p: [f64; 2], half: i32) -> [f64; 2] {
 }
 
 /// [`refine_corner`] leaving out the pixels for which `skip(x, y)` holds.
+///
+/// Every window pixel sits at the same sub-pixel offset from the integer grid, so each
+/// iteration resamples the window (and a one-pixel rim for the central differences) once with
+/// one set of bilinear weights, rather than four bilinear reads a pixel; the Gaussian weights
+/// are tabulated once. A window reaching the image border takes the per-pixel path, which
+/// leaves out the pixels whose differences would read outside.
 pub fn refine_corner_masked(
     img: &GrayImage,
     p: [f64; 2],
@@ -452,24 +479,71 @@ pub fn refine_corner_masked(
 ) -> [f64; 2] {
     let mut q = p;
     let sigma2 = (half as f64 * 0.6).powi(2).max(1.0);
+    let side = (2 * half + 1) as usize;
+    let weight: Vec<f64> = (0..side * side)
+        .map(|i| {
+            let (dx, dy) = ((i % side) as i32 - half, (i / side) as i32 - half);
+            (-((dx * dx + dy * dy) as f64) / (2.0 * sigma2)).exp()
+        })
+        .collect();
+    let rim = side + 2;
+    let mut patch = vec![0.0f64; rim * rim];
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    let raw = img.as_raw();
+    let stride = img.width() as usize;
     for _ in 0..40 {
         let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        // the patch's first sample is at q − (half + 1) on both axes
+        let (x_lo, y_lo) = (q[0] - (half + 1) as f64, q[1] - (half + 1) as f64);
+        let inside = x_lo >= 0.0
+            && y_lo >= 0.0
+            && x_lo + (rim - 1) as f64 <= w - 2.0
+            && y_lo + (rim - 1) as f64 <= h - 2.0;
+        if inside {
+            let (x0, y0) = (x_lo.floor(), y_lo.floor());
+            let (fx, fy) = (x_lo - x0, y_lo - y0);
+            let (w00, w10, w01, w11) = (
+                (1.0 - fx) * (1.0 - fy),
+                fx * (1.0 - fy),
+                (1.0 - fx) * fy,
+                fx * fy,
+            );
+            let (x0, y0) = (x0 as usize, y0 as usize);
+            for j in 0..rim {
+                let r0 = (y0 + j) * stride + x0;
+                let r1 = r0 + stride;
+                for i in 0..rim {
+                    patch[j * rim + i] = w00 * raw[r0 + i] as f64
+                        + w10 * raw[r0 + i + 1] as f64
+                        + w01 * raw[r1 + i] as f64
+                        + w11 * raw[r1 + i + 1] as f64;
+                }
+            }
+        }
         for dy in -half..=half {
             for dx in -half..=half {
                 let (x, y) = (q[0] + dx as f64, q[1] + dy as f64);
                 if skip(x, y) {
                     continue;
                 }
-                let (Some(xl), Some(xr), Some(yu), Some(yd)) = (
-                    sample(img, x - 1.0, y),
-                    sample(img, x + 1.0, y),
-                    sample(img, x, y - 1.0),
-                    sample(img, x, y + 1.0),
-                ) else {
-                    continue;
+                let (gx, gy) = if inside {
+                    let c = (dy + half + 1) as usize * rim + (dx + half + 1) as usize;
+                    (
+                        0.5 * (patch[c + 1] - patch[c - 1]),
+                        0.5 * (patch[c + rim] - patch[c - rim]),
+                    )
+                } else {
+                    let (Some(xl), Some(xr), Some(yu), Some(yd)) = (
+                        sample(img, x - 1.0, y),
+                        sample(img, x + 1.0, y),
+                        sample(img, x, y - 1.0),
+                        sample(img, x, y + 1.0),
+                    ) else {
+                        continue;
+                    };
+                    (0.5 * (xr - xl), 0.5 * (yd - yu))
                 };
-                let (gx, gy) = (0.5 * (xr - xl), 0.5 * (yd - yu));
-                let w = (-((dx * dx + dy * dy) as f64) / (2.0 * sigma2)).exp();
+                let w = weight[(dy + half) as usize * side + (dx + half) as usize];
                 let (gxx, gxy, gyy) = (w * gx * gx, w * gx * gy, w * gy * gy);
                 a11 += gxx;
                 a12 += gxy;

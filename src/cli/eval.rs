@@ -23,17 +23,19 @@ pub enum EvalCommand {
     /// measured tool poses against a plan in CT.
     Placement(PlacementArgs),
     /// Seed 002 Table 2: each patient position (and its turned variant) registered, coarse
-    /// and fine TRE per method. Writes positions.json and positions.csv.
+    /// and fine TRE per method, and how far the fine stage moved each coarse pose against its
+    /// basin. Writes positions.json, positions.csv and index.html.
     Positions(PositionsArgs),
     /// Seed 002's stability experiment: the mark's strip redrawn N times per position (length
     /// 25–70 mm, width 5–30 mm either side, ±10° deflection). Writes stability.json (box-plot
-    /// data and every run) and stability.csv.
+    /// data and every run), stability.csv and index.html.
     Stability(StabilityArgs),
     /// Seed 002 Figs. 8–9: repeatability and completeness against the number of images, from
-    /// simulated RGB-D captures. Writes images.json and images.csv.
+    /// simulated RGB-D captures. Writes images.json, images.csv and index.html.
     Images(ImagesArgs),
     /// Seed 003: geometric representation error against 3D localisation error of RGB-D
-    /// reconstructions, per calibration error level. Writes representation.json and .csv.
+    /// reconstructions, per calibration error level. Writes representation.json, .csv and
+    /// index.html.
     Representation(RepresentationArgs),
     /// Is the predicted error worth trusting? Each run calibrates the hand-eye from simulated
     /// board stations, captures the head with the true mount while camreg uses the calibrated
@@ -207,8 +209,9 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
         let lines: Vec<String> = rows
             .iter()
             .map(|r| {
+                let m = r.margin;
                 format!(
-                    "{},{},{},{},{},{},{},{},{},{},{},{:.3}",
+                    "{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{},{}",
                     r.placement.position.name(),
                     r.placement.roll_deg,
                     r.placement.yaw_deg,
@@ -220,23 +223,27 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
                     f(r.fine_tre_max_mm),
                     r.predicted_tre_mm.map(f).unwrap_or_default(),
                     f(r.sre_mm),
-                    r.time_s
+                    r.time_s,
+                    m.map(|m| f(m.rotation_deg)).unwrap_or_default(),
+                    m.map(|m| f(m.translation_mm)).unwrap_or_default(),
+                    m.map(|m| f(m.fraction)).unwrap_or_default(),
                 )
             })
             .collect();
         write_csv(
         &a.out.out.join("positions.csv"),
-        "position,roll_deg,yaw_deg,method,verdict,template,coarse_tre_mm,fine_tre_mm,fine_tre_max_mm,predicted_tre_mm,sre_mm,time_s",
+        "position,roll_deg,yaw_deg,method,verdict,template,coarse_tre_mm,fine_tre_mm,fine_tre_max_mm,predicted_tre_mm,sre_mm,time_s,fine_moved_deg,fine_moved_mm,basin_fraction",
         &lines,
         a.out.force,
     )?;
         println!(
-            "{:<14} {:>5} {:>5} {:<10} {:>9} {:>9} {:>9}  verdict",
-            "position", "roll", "yaw", "method", "coarse mm", "fine mm", "pred mm"
+            "{:<14} {:>5} {:>5} {:<10} {:>9} {:>9} {:>9} {:>7}  verdict",
+            "position", "roll", "yaw", "method", "coarse mm", "fine mm", "pred mm", "basin"
         );
         for r in &rows {
+            let basin = r.margin.map(|m| m.fraction).unwrap_or(f64::NAN);
             println!(
-                "{:<14} {:>5} {:>5} {:<10} {:>9.3} {:>9.3} {:>9.3}  {}",
+                "{:<14} {:>5} {:>5} {:<10} {:>9.3} {:>9.3} {:>9.3} {:>6.0}%  {}{}",
                 r.placement.position.name(),
                 r.placement.roll_deg,
                 r.placement.yaw_deg,
@@ -244,10 +251,17 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
                 r.coarse_tre_mm,
                 r.fine_tre_mm,
                 r.predicted_tre_mm.unwrap_or(f64::NAN),
-                r.error.as_deref().unwrap_or(&r.verdict)
+                100.0 * basin,
+                r.error.as_deref().unwrap_or(&r.verdict),
+                if basin > 0.5 {
+                    " (coarse pose only just landed)"
+                } else {
+                    ""
+                }
             );
         }
-        println!("-> {}", a.out.out.display());
+        camreg::eval::pages::positions_page(&rows)?.write(&a.out.out, a.out.force)?;
+        println!("-> {} (index.html: the report)", a.out.out.display());
         Ok(if rows.iter().all(|r| r.verdict == "ok") {
             0
         } else {
@@ -316,7 +330,8 @@ fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
                 .unwrap_or_else(|| "-".into())
             );
         }
-        println!("-> {}", a.out.out.display());
+        camreg::eval::pages::stability_page(&rows)?.write(&a.out.out, a.out.force)?;
+        println!("-> {} (index.html: the report)", a.out.out.display());
         Ok(if rows.iter().all(|r| r.ok == r.runs) {
             0
         } else {

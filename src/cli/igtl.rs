@@ -254,9 +254,20 @@ fn listen(a: ListenArgs) -> Result<i32> {
         },
         if report.timed_out { " (timed out)" } else { "" }
     );
-    Ok(if a.count.is_some_and(|c| report.received < c) {
-        1
-    } else {
-        0
-    })
+    match a.count {
+        Some(c) if report.received < c => {
+            // a non-zero exit says why, in one line
+            eprintln!(
+                "camreg igtl listen: {} of {c} messages received: {}",
+                report.received,
+                if report.timed_out {
+                    format!("--timeout-s {} ran out", a.timeout_s.unwrap_or_default())
+                } else {
+                    "the sender closed the connection".to_string()
+                }
+            );
+            Ok(1)
+        }
+        _ => Ok(0),
+    }
 }

@@ -64,7 +64,8 @@ pub enum Command {
     /// Simulate a capture of a head whose truth is known (RGB or RGB-D).
     #[command(after_help = sim::SIMULATE_EXAMPLE)]
     Simulate(sim::SimulateArgs),
-    /// Reconstruct a capture folder into a cloud in the base frame (RGB-D fusion).
+    /// Reconstruct a capture folder into a cloud in the base frame: depth fusion (leaves or
+    /// TSDF) for RGB-D captures, multi-view stereo for RGB ones.
     Reconstruct(sim::ReconstructArgs),
     /// Camera intrinsics, hand-eye, calibration poses, pivot and bracket calibration.
     #[command(subcommand, after_help = calibrate::EXAMPLE)]

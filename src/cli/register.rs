@@ -46,7 +46,8 @@ pub struct RegisterArgs {
     /// Intra-operative cloud in the robot base frame.
     #[arg(long, conflicts_with = "capture", required_unless_present = "capture")]
     cloud: Option<PathBuf>,
-    /// Or a capture folder, reconstructed first (RGB-D).
+    /// Or a capture folder, reconstructed first: fused with the default leaf fusion (RGB-D) or
+    /// by multi-view stereo (RGB).
     #[arg(long)]
     capture: Option<PathBuf>,
     /// Unit of --cloud.
@@ -164,6 +165,7 @@ pub fn result_json(
             "iterations": r.fine.iterations, "converged": r.fine.converged, "verdict": r.fine.verdict,
             "max_correspondence_mm": r.fine.max_correspondence_mm,
         },
+        "coarse_margin": r.margin,
         "candidates": r.candidates,
         "chosen": r.chosen,
         "points": {"input": r.points_in, "head": r.points_head, "table_removed": r.table_removed},

@@ -266,9 +266,14 @@ pub fn run_simulation(
 /// Multi-view stereo of an RGB capture.
 fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result<i32> {
     use camreg::reconstruct::mvs::{reconstruct, MvsParams};
-    if a.min_depth_mm.is_some() || a.max_depth_mm.is_some() || a.min_support.is_some() {
+    if a.min_depth_mm.is_some()
+        || a.max_depth_mm.is_some()
+        || a.min_support.is_some()
+        || a.truncation_mm.is_some()
+        || a.fusion != Fusion::Leaves
+    {
         tracing::warn!(
-            "--min-depth-mm, --max-depth-mm and --min-support are depth fusion's: {} is an RGB capture, they are not used",
+            "--fusion, --min-depth-mm, --max-depth-mm, --min-support and --truncation-mm are depth fusion's: {} is an RGB capture, they are not used",
             a.capture.display()
         );
     }
@@ -357,6 +362,63 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
 
 /// The reconstructed cloud to `--out` and, when asked, `stats` to `--stats` (inside the
 /// caller's `all_or_nothing`).
+/// TSDF fusion of an RGB-D capture (`--fusion tsdf`).
+fn reconstruct_tsdf(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result<i32> {
+    use camreg::reconstruct::{fuse_tsdf, TsdfParams};
+    if a.min_support.is_some() {
+        tracing::warn!("--min-support is leaf fusion's: not used by --fusion tsdf");
+    }
+    let d = TsdfParams::default();
+    let p = TsdfParams {
+        voxel_mm: a.voxel_mm,
+        truncation_mm: a.truncation_mm.unwrap_or(4.0 * a.voxel_mm),
+        min_depth_mm: a.min_depth_mm.unwrap_or(d.min_depth_mm),
+        max_depth_mm: a.max_depth_mm.unwrap_or(d.max_depth_mm),
+        ..d
+    };
+    p.validate()?;
+    if let Some(s) = &a.stats {
+        io::check_output(s, a.force)?;
+    }
+    let t = Instant::now();
+    let pb = camreg::progress::spinner("fusing depth (TSDF)", g.quiet);
+    let (cloud, stats) = fuse_tsdf(capture, &p)?;
+    pb.finish_and_clear();
+    let fuse_s = t.elapsed().as_secs_f64();
+    if cloud.is_empty() {
+        anyhow::bail!(
+            "the TSDF of {} has no surface: no two neighbouring voxels seen on both sides of one ({} voxels observed); check the poses, or use a larger --truncation-mm",
+            a.capture.display(),
+            stats.voxels_observed
+        );
+    }
+    io::all_or_nothing(|| {
+        write_cloud_and_stats(
+            a,
+            &cloud,
+            serde_json::json!({
+                "method": "tsdf",
+                "tsdf": p,
+                "stats": stats,
+                "frames": capture.manifest.frames.len(),
+                "points": cloud.len(),
+                "seconds": fuse_s,
+            }),
+        )
+    })?;
+    println!(
+        "fused {} frames by TSDF ({} mm voxels, {} mm truncation, depth {}–{} mm) into {} surface points in {fuse_s:.2} s: {}",
+        capture.manifest.frames.len(),
+        p.voxel_mm,
+        p.truncation_mm,
+        p.min_depth_mm,
+        p.max_depth_mm,
+        cloud.len(),
+        a.out.display()
+    );
+    Ok(0)
+}
+
 fn write_cloud_and_stats(
     a: &ReconstructArgs,
     cloud: &camreg::cloud::PointCloud,
@@ -392,10 +454,19 @@ pub struct ReconstructArgs {
     min_depth_mm: Option<f64>,
     #[arg(long)]
     max_depth_mm: Option<f64>,
-    /// Support a leaf needs (RGB-D): pixels behind it, each counted for the leaves its
-    /// footprint covers (so near the camera this many pixels, far from it one) [default: 2].
+    /// Support a leaf needs (RGB-D, leaf fusion): pixels behind it, each counted for the
+    /// leaves its footprint covers (so near the camera this many pixels, far from it one)
+    /// [default: 2].
     #[arg(long)]
     min_support: Option<usize>,
+    /// How depth is fused (RGB-D): `leaves` averages the pixels falling in each voxel; `tsdf`
+    /// averages truncated signed distances along the rays and reads the surface back from the
+    /// volume (smoother on noisy real depth).
+    #[arg(long, value_enum, default_value_t = Fusion::Leaves)]
+    fusion: Fusion,
+    /// Truncation of the signed distance (mm; `--fusion tsdf`) [default: 4 voxels].
+    #[arg(long)]
+    truncation_mm: Option<f64>,
     /// Multi-view stereo (RGB captures), PMVS's knobs: pyramid level (0 full, 1 half, …).
     #[arg(long, default_value_t = 1)]
     level: u32,
@@ -426,6 +497,13 @@ pub struct ReconstructArgs {
     force: bool,
 }
 
+/// Depth fusion method of `reconstruct`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Fusion {
+    Leaves,
+    Tsdf,
+}
+
 pub fn reconstruct(a: ReconstructArgs, g: &Global) -> Result<i32> {
     io::check_output(&a.out, a.force)?;
     io::format_of(&a.out)?;
@@ -436,6 +514,12 @@ pub fn reconstruct(a: ReconstructArgs, g: &Global) -> Result<i32> {
     }
     if a.report.is_some() {
         anyhow::bail!("--report is written for the multi-view stereo of RGB captures; {} is RGB-D (use --stats for the fusion's figures)", a.capture.display());
+    }
+    if a.fusion == Fusion::Tsdf {
+        return reconstruct_tsdf(&a, &capture, g);
+    }
+    if a.truncation_mm.is_some() {
+        tracing::warn!("--truncation-mm is the TSDF's (--fusion tsdf): not used by leaf fusion");
     }
     let d = FusionParams::default();
     let p = FusionParams {
@@ -459,6 +543,7 @@ pub fn reconstruct(a: ReconstructArgs, g: &Global) -> Result<i32> {
             &a,
             &cloud,
             serde_json::json!({
+                "method": "leaves",
                 "fusion": p,
                 "frames": capture.manifest.frames.len(),
                 "points": cloud.len(),

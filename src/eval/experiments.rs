@@ -80,6 +80,9 @@ pub struct PositionRow {
     /// What the registration itself predicted, and its SRE (mm).
     pub predicted_tre_mm: Option<f64>,
     pub sre_mm: f64,
+    /// How far the fine stage moved the coarse pose, against its basin (see
+    /// [`crate::register::pipeline::CoarseMargin`]).
+    pub margin: Option<crate::register::pipeline::CoarseMargin>,
     pub time_s: f64,
 }
 
@@ -96,6 +99,7 @@ impl PositionRow {
             fine_tre_max_mm: f64::NAN,
             predicted_tre_mm: None,
             sre_mm: f64::NAN,
+            margin: None,
             time_s,
         }
     }
@@ -138,6 +142,7 @@ pub fn positions(
                         fine_tre_max_mm: fine.stats.max_mm,
                         predicted_tre_mm: r.predicted.as_ref().map(|e| e.tre_mm),
                         sre_mm: r.sre_mm,
+                        margin: Some(r.margin),
                         time_s: t.elapsed().as_secs_f64(),
                     }
                 }

@@ -311,6 +311,19 @@ pub fn positions_page(rows: &[PositionRow]) -> Result<Report> {
                 r.predicted_tre_mm.map_or("-".into(), f3),
                 f3(r.sre_mm),
                 format!("{:.2}", r.time_s),
+                r.margin.map_or("-".into(), |m| {
+                    format!(
+                        "{:.1}° / {:.1} mm, {:.0} %{}",
+                        m.rotation_deg,
+                        m.translation_mm,
+                        100.0 * m.fraction,
+                        if m.fraction > 0.5 {
+                            " (only just landed)"
+                        } else {
+                            ""
+                        }
+                    )
+                }),
             ]
         })
         .collect();
@@ -328,8 +341,15 @@ pub fn positions_page(rows: &[PositionRow]) -> Result<Report> {
             "predicted mm",
             "SRE mm",
             "time s",
+            "fine stage moved, share of its basin",
         ],
         table,
+    );
+    rep.text(
+        "The last column: how far the whole-head refinement rotated and moved the coarse pose, \
+         and the median head point's displacement as a share of the distance the refinement \
+         pairs points within (its basin, conservatively); above half, the coarse pose only just \
+         landed.",
     );
     Ok(rep)
 }
@@ -396,6 +416,39 @@ pub fn stability_page(rows: &[StabilityRow]) -> Result<Report> {
             "fine TRE min/q1/median/q3/max mm",
         ],
         table,
+    );
+    // a row per run, as in stability.csv
+    let runs = rows
+        .iter()
+        .flat_map(|r| {
+            r.samples.iter().map(|x| {
+                vec![
+                    r.position.name().to_string(),
+                    format!("{:.2}", x.strip.along_mm[0]),
+                    format!("{:.2}", x.strip.along_mm[1]),
+                    format!("{:.2}", x.strip.across_mm[0]),
+                    format!("{:.2}", x.strip.across_mm[1]),
+                    format!("{:.3}", x.strip.deflection_rad.to_degrees()),
+                    f3(x.coarse_tre_mm),
+                    f3(x.fine_tre_mm),
+                    if x.verdict_ok { "ok" } else { "not ok" }.to_string(),
+                ]
+            })
+        })
+        .collect();
+    rep.heading("All runs").table(
+        &[
+            "position",
+            "along − mm",
+            "along + mm",
+            "across − mm",
+            "across + mm",
+            "deflection °",
+            "coarse TRE mm",
+            "fine TRE mm",
+            "verdict",
+        ],
+        runs,
     );
     Ok(rep)
 }

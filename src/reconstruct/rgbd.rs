@@ -4,13 +4,13 @@
 //! come from each depth image (cross product of central differences, facing the camera), so
 //! the fused cloud needs no neighbour search: fusion stays linear in the number of pixels.
 
-use image::GenericImageView;
 use rayon::prelude::*;
 
 use crate::capture::Capture;
 use crate::cloud::downsample::{leaf_centroids_counted, LeafGrid};
 use crate::cloud::PointCloud;
-use crate::geometry::{Point3, Vector3};
+use crate::geometry::pose::{Base, Cam};
+use crate::geometry::{Point3, Pose, Vector3};
 
 use crate::{Error, Result};
 
@@ -358,13 +358,31 @@ fn frame_samples(capture: &Capture, p: &FusionParams) -> Result<Vec<Vec<Sample>>
         .collect()
 }
 
-/// Frame `i` back-projected (see [`frame_samples`]); `table` is the intrinsics' undistortion.
-fn frame_sample(
-    capture: &Capture,
-    p: &FusionParams,
-    table: &[(f64, f64)],
-    i: usize,
-) -> Result<Vec<Sample>> {
+/// One RGB-D frame as fusion reads it.
+pub(crate) struct DepthFrame {
+    pub width: u32,
+    pub height: u32,
+    /// Depth along the optical axis (mm) of each pixel, row-major; 0 where the camera measured
+    /// nothing, or the depth is outside the range, or the pixel is a flying pixel or a depth
+    /// edge ([`FusionParams::edge_abs_mm`]).
+    pub z: Vec<f64>,
+    pub rgb: Option<image::RgbImage>,
+    pub base_from_cam: Pose<Base, Cam>,
+}
+
+impl DepthFrame {
+    /// Colour of pixel `(x, y)`; mid grey for a frame without colour.
+    pub fn colour(&self, x: u32, y: u32) -> [u8; 3] {
+        self.rgb
+            .as_ref()
+            .map_or([200, 200, 200], |im| im.get_pixel(x, y).0)
+    }
+}
+
+/// Frame `i` of `capture` read and its depth validated with `p`'s range and edge test. Errors
+/// name the frame and the file: a missing or unreadable image, a depth image of another size
+/// than the camera's.
+pub(crate) fn load_frame(capture: &Capture, p: &FusionParams, i: usize) -> Result<DepthFrame> {
     let f = &capture.manifest.frames[i];
     let base_from_cam = capture.base_from_cam(i)?;
     let depth_of = |what: &str| {
@@ -384,28 +402,41 @@ fn frame_sample(
             )
         })?
         .into_luma16();
+    let k = &capture.manifest.intrinsics;
+    let (w, h) = depth.dimensions();
+    if (w, h) != (k.width, k.height) {
+        return Err(Error::invalid(
+            dpath.display().to_string(),
+            format!("is {w}×{h}, the camera {}×{}", k.width, k.height),
+        ));
+    }
     let rgb = match &f.rgb {
         Some(r) => {
             let rp = capture.dir.join(r);
-            Some(image::open(&rp).map_err(|e| {
-                Error::invalid(format!("frame {i} rgb"), format!("{}: {e}", rp.display()))
-            })?)
+            let im = image::open(&rp)
+                .map_err(|e| {
+                    Error::invalid(format!("frame {i} rgb"), format!("{}: {e}", rp.display()))
+                })?
+                .into_rgb8();
+            if im.dimensions() != (w, h) {
+                return Err(Error::invalid(
+                    rp.display().to_string(),
+                    format!("is {}×{}, its depth {w}×{h}", im.width(), im.height()),
+                ));
+            }
+            Some(im)
         }
         None => None,
     };
     let unit = f.depth_unit_mm.ok_or_else(|| depth_of("depth_unit_mm"))?;
-    let (w, h) = depth.dimensions();
-    let k = &capture.manifest.intrinsics;
-    let f_px = (k.fx * k.fy).sqrt();
     let z_at = |x: u32, y: u32| depth.get_pixel(x, y).0[0] as f64 * unit;
-    // pass 1: validated camera-frame points (flying pixels and depth edges dropped)
-    let mut pts: Vec<Option<Point3>> = vec![None; (w * h) as usize];
+    let mut z = vec![0.0; (w * h) as usize];
     let mut neigh = Vec::with_capacity(9);
     for y in 0..h {
         for x in 0..w {
-            let z = z_at(x, y);
+            let d = z_at(x, y);
             // 0 is "no measurement", whatever the range
-            if !(z > 0.0 && z >= p.min_depth_mm && z <= p.max_depth_mm) {
+            if !(d > 0.0 && d >= p.min_depth_mm && d <= p.max_depth_mm) {
                 continue;
             }
             neigh.clear();
@@ -422,15 +453,40 @@ fn frame_sample(
             }
             let mid = neigh.len() / 2;
             neigh.select_nth_unstable_by(mid, f64::total_cmp);
-            if (z - neigh[mid]).abs() > p.edge_abs_mm + p.edge_rel * z {
-                continue;
+            if (d - neigh[mid]).abs() <= p.edge_abs_mm + p.edge_rel * d {
+                z[(y * w + x) as usize] = d;
             }
-            let (xn, yn) = table[(y * w + x) as usize];
-            pts[(y * w + x) as usize] = Some(Point3::new(xn * z, yn * z, z));
         }
     }
-    // pass 2: normals from the image neighbours two pixels away (central differences),
-    // facing the camera; pixels without a full stencil get none and are skipped
+    Ok(DepthFrame {
+        width: w,
+        height: h,
+        z,
+        rgb,
+        base_from_cam,
+    })
+}
+
+/// Frame `i` back-projected (see [`frame_samples`]); `table` is the intrinsics' undistortion.
+fn frame_sample(
+    capture: &Capture,
+    p: &FusionParams,
+    table: &[(f64, f64)],
+    i: usize,
+) -> Result<Vec<Sample>> {
+    let frame = load_frame(capture, p, i)?;
+    let (w, h) = (frame.width, frame.height);
+    let k = &capture.manifest.intrinsics;
+    let f_px = (k.fx * k.fy).sqrt();
+    // validated camera-frame points
+    let pts: Vec<Option<Point3>> = frame
+        .z
+        .iter()
+        .zip(table)
+        .map(|(&z, &(xn, yn))| (z > 0.0).then(|| Point3::new(xn * z, yn * z, z)))
+        .collect();
+    // normals from the image neighbours two pixels away (central differences), facing the
+    // camera; pixels without a full stencil get none and are skipped
     let at = |x: i64, y: i64| -> Option<Point3> {
         (x >= 0 && y >= 0 && x < w as i64 && y < h as i64)
             .then(|| pts[(y as u32 * w + x as u32) as usize])
@@ -451,14 +507,10 @@ fn frame_sample(
             if n.dot(&pc.coords) > 0.0 {
                 n = -n;
             }
-            let col = rgb.as_ref().map_or([200, 200, 200], |im| {
-                let px = im.get_pixel(x as u32, y as u32).0;
-                [px[0], px[1], px[2]]
-            });
             out.push((
-                base_from_cam.transform_point(&pc),
-                col,
-                base_from_cam.transform_vector(&n),
+                frame.base_from_cam.transform_point(&pc),
+                frame.colour(x as u32, y as u32),
+                frame.base_from_cam.transform_vector(&n),
                 footprint_weight(pc.z, f_px, p.voxel_mm),
             ));
         }

@@ -158,7 +158,65 @@ pub struct HeadRegistration {
     pub points_head: usize,
     /// Input points within the table threshold of the table plane (0 when none was found).
     pub table_removed: usize,
+    /// How far the refinement moved the coarse pose, against how far it can move one.
+    pub margin: CoarseMargin,
     pub timings_s: Vec<(String, f64)>,
+}
+
+/// How far the whole-head refinement moved the chosen coarse pose, against the basin it
+/// converges from. The refinement pairs each head point with CT surface within the wide ICP's
+/// pairing distance, so a coarse pose that leaves most of the head surface farther than that
+/// from where it belongs has too few pairs to be pulled in: that distance, against the median
+/// head point's displacement, is the basin taken here (conservative: ICP iterates, and the
+/// points that do pair pull the rest). A coarse pose that needed more than half of it only
+/// just landed, and is what fails first on real data.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct CoarseMargin {
+    /// Rotation between the coarse and the final pose (degrees).
+    pub rotation_deg: f64,
+    /// Displacement of the head's centre between them (mm).
+    pub translation_mm: f64,
+    /// Median and largest displacement of a head point between them (mm).
+    pub displacement_mm: f64,
+    pub max_displacement_mm: f64,
+    /// The wide ICP's pairing distance (mm).
+    pub basin_mm: f64,
+    /// `displacement_mm / basin_mm`: above ½ a warning is given.
+    pub fraction: f64,
+}
+
+impl CoarseMargin {
+    /// The margin of `coarse` refined to `fine` (both `T_ct_base`), over the head points
+    /// `head` (base frame) around `centre`, for a refinement pairing within `basin_mm`.
+    pub fn of(coarse: &Iso3, fine: &Iso3, head: &[Point3], centre: &Point3, basin_mm: f64) -> Self {
+        let moved = |q: &Point3| (fine * q - coarse * q).norm();
+        let mut d: Vec<f64> = head.iter().map(moved).collect();
+        d.sort_by(f64::total_cmp);
+        let displacement_mm = d.get(d.len() / 2).copied().unwrap_or(0.0);
+        CoarseMargin {
+            rotation_deg: fine.rotation.angle_to(&coarse.rotation).to_degrees(),
+            translation_mm: moved(centre),
+            displacement_mm,
+            max_displacement_mm: d.last().copied().unwrap_or(0.0),
+            basin_mm,
+            fraction: displacement_mm / basin_mm,
+        }
+    }
+
+    /// The warning for a margin of more than half the basin.
+    pub fn warning(&self) -> Option<String> {
+        (self.fraction > 0.5).then(|| {
+            format!(
+                "the coarse pose only just landed: the refinement moved it {:.1}° and {:.1} mm (the median head point {:.1} mm, the farthest {:.1} mm), {:.0} % of the {:.1} mm it pairs within; a coarse stage farther off may not be pulled in, so check the result",
+                self.rotation_deg,
+                self.translation_mm,
+                self.displacement_mm,
+                self.max_displacement_mm,
+                100.0 * self.fraction,
+                self.basin_mm
+            )
+        })
+    }
 }
 
 /// The head as cleaned for registration.
@@ -829,7 +887,16 @@ pub fn register_prepared(
         }
     };
     timings.push(("anatomy".to_string(), t.elapsed().as_secs_f64()));
+    let margin = CoarseMargin::of(
+        &best.coarse,
+        &fine.target_from_source,
+        &head.coarse.points,
+        &head.inside,
+        tau,
+    );
+    warnings.extend(margin.warning());
     let mut r = HeadRegistration {
+        margin,
         sre_mm,
         residuals,
         ct_from_base: fine.target_from_source,
@@ -895,4 +962,43 @@ fn with_normals(mut c: PointCloud) -> Result<PointCloud> {
         c.normals = Some(estimate_normals(&c, 20, Orientation::Outward)?);
     }
     Ok(c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn the_margin_is_how_far_the_head_moved_against_the_pairing_distance() {
+        // a head of points on a 100 mm sphere around (0, 0, 500)
+        let centre = Point3::new(0.0, 0.0, 500.0);
+        let head: Vec<Point3> = (0..200)
+            .map(|i| {
+                let (a, b) = (i as f64 * 0.7, i as f64 * 0.31);
+                centre + Vector3::new(a.cos() * b.sin(), a.sin() * b.sin(), b.cos()) * 100.0
+            })
+            .collect();
+        let coarse = Iso3::identity();
+        // 2° about z through the head's centre, then 3 mm along x
+        let turn = Iso3::from_parts(
+            Translation3::from(centre.coords),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2f64.to_radians()),
+        ) * Iso3::translation(-centre.x, -centre.y, -centre.z);
+        let fine = Iso3::translation(3.0, 0.0, 0.0) * turn;
+        let m = CoarseMargin::of(&coarse, &fine, &head, &centre, 16.0);
+        assert!((m.rotation_deg - 2.0).abs() < 1e-9, "{m:?}");
+        assert!((m.translation_mm - 3.0).abs() < 1e-9, "{m:?}");
+        // at most 3 mm plus the 2° arc at 100 mm (3.49 mm), the farthest at least the arc
+        assert!(m.max_displacement_mm <= 3.0 + 3.4907 && m.max_displacement_mm > 3.49);
+        assert!(m.displacement_mm > 2.0 && m.displacement_mm <= m.max_displacement_mm);
+        assert!((m.fraction - m.displacement_mm / 16.0).abs() < 1e-12);
+        assert!(m.warning().is_none());
+        let far = CoarseMargin::of(&coarse, &fine, &head, &centre, 4.0);
+        let w = far.warning().expect("more than half the basin");
+        assert!(
+            w.contains("only just landed") && w.contains("4.0 mm"),
+            "{w}"
+        );
+    }
 }

@@ -202,3 +202,68 @@ pub fn screenshot(page: &Path, height: u32) -> Option<image::RgbImage> {
     }
     Some(image::open(&shot).expect("a screenshot").to_rgb8())
 }
+
+/// The DOM of `page` after headless Chromium has loaded it (`--dump-dom`); `None` when Chromium
+/// is not installed (outside CI).
+pub fn dom(page: &Path) -> Option<String> {
+    let chrome = chromium()?;
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("file://{}", page.canonicalize().unwrap().display());
+    let o = std::process::Command::new(chrome)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--no-first-run",
+            &format!("--user-data-dir={}", dir.path().join("profile").display()),
+            "--dump-dom",
+            &url,
+        ])
+        .output()
+        .expect("start chromium");
+    assert!(
+        o.status.success(),
+        "chromium failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    Some(String::from_utf8_lossy(&o.stdout).into_owned())
+}
+
+/// A page as Chromium renders it holds a table and a plot, and every row of `csv` (header
+/// skipped) in one table row: the text of its column `key` as a cell, and the value of its
+/// column `col` (to the page's 3 decimals; `-` for an empty cell). Outside CI without Chromium
+/// the file itself is read.
+pub fn assert_page_has_csv_rows(page: &Path, csv: &str, key: usize, col: usize) {
+    let html = std::fs::read_to_string(page).expect("the page");
+    let text = dom(page).unwrap_or(html);
+    assert!(
+        text.contains("<table") && text.contains("<svg"),
+        "no table or plot in {}",
+        page.display()
+    );
+    let cells_of = |row: &str| -> Vec<String> {
+        row.split("<td>")
+            .skip(1)
+            .map(|c| c[..c.find("</td>").unwrap_or(c.len())].to_string())
+            .collect()
+    };
+    let rows: Vec<Vec<String>> = text.split("<tr>").skip(1).map(cells_of).collect();
+    for line in csv.lines().skip(1) {
+        let cells: Vec<&str> = line.split(',').collect();
+        let want = cells[col].parse::<f64>().ok();
+        let found = rows.iter().any(|r| {
+            r.iter().any(|c| c == cells[key])
+                && r.iter().any(|c| match want {
+                    Some(v) => c.parse::<f64>().is_ok_and(|x| (x - v).abs() <= 6e-4),
+                    None => c == "-",
+                })
+        });
+        assert!(
+            found,
+            "{}: no table row with {} and {:?} (CSV row {line})",
+            page.display(),
+            cells[key],
+            want
+        );
+    }
+}
