@@ -253,6 +253,13 @@ fn real_other_heads_are_not_this_patient() {
         assert_eq!(o.status.code(), Some(1), "{name}: {}", stderr(&o));
         let r = read_json(&out);
         assert_ne!(r["verdict"], "ok", "{name}");
+        // the exit says why on stderr (issue 21)
+        let verdict = r["verdict"].as_str().unwrap();
+        assert!(
+            stderr(&o).contains(&format!("camreg register: verdict {verdict}")),
+            "{name}: {}",
+            stderr(&o)
+        );
         assert!(
             r["anatomy"]["verdict"].is_string(),
             "{name}: {}",

@@ -263,5 +263,18 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
         moved.rotation.angle().to_degrees(),
         moved.translation.vector.norm()
     );
-    Ok(if reg.verdict == Verdict::Ok { 0 } else { 1 })
+    Ok(if reg.verdict == Verdict::Ok {
+        0
+    } else {
+        super::not_ok(
+            "align",
+            format!(
+                "verdict {} ({}, fitness {:.3}, inlier RMSE {:.3} mm)",
+                reg.verdict,
+                reg.convergence(),
+                reg.fitness,
+                reg.inlier_rmse_mm
+            ),
+        )
+    })
 }

@@ -635,7 +635,7 @@ fn report_hand_eye(
     );
     Ok(
         if r.verdict.starts_with("poor") || r.verdict.starts_with("uncertain") {
-            1
+            super::not_ok("calibrate hand-eye", format!("verdict {}", r.verdict))
         } else {
             0
         },

@@ -200,7 +200,13 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         Ok(if reg.verdict == "ok" && tre.rms_mm < 1.5 {
             0
         } else {
-            1
+            super::not_ok(
+                "demo",
+                format!(
+                    "verdict {}, TRE {:.3} mm RMS (the demo needs ok and below 1.5 mm)",
+                    reg.verdict, tre.rms_mm
+                ),
+            )
         })
     })
 }

@@ -262,10 +262,17 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
         }
         camreg::eval::pages::positions_page(&rows)?.write(&a.out.out, a.out.force)?;
         println!("-> {} (index.html: the report)", a.out.out.display());
-        Ok(if rows.iter().all(|r| r.verdict == "ok") {
+        let bad = rows.iter().filter(|r| r.verdict != "ok").count();
+        Ok(if bad == 0 {
             0
         } else {
-            1
+            super::not_ok(
+                "eval positions",
+                format!(
+                    "{bad} of {} registrations not ok (see the table)",
+                    rows.len()
+                ),
+            )
         })
     })
 }
@@ -332,10 +339,14 @@ fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
         }
         camreg::eval::pages::stability_page(&rows)?.write(&a.out.out, a.out.force)?;
         println!("-> {} (index.html: the report)", a.out.out.display());
-        Ok(if rows.iter().all(|r| r.ok == r.runs) {
+        let (ok, runs) = rows.iter().fold((0, 0), |(o, n), r| (o + r.ok, n + r.runs));
+        Ok(if ok == runs {
             0
         } else {
-            1
+            super::not_ok(
+                "eval stability",
+                format!("{} of {runs} runs not ok (see the table)", runs - ok),
+            )
         })
     })
 }

@@ -257,16 +257,18 @@ fn listen(a: ListenArgs) -> Result<i32> {
     match a.count {
         Some(c) if report.received < c => {
             // a non-zero exit says why, in one line
-            eprintln!(
-                "camreg igtl listen: {} of {c} messages received: {}",
-                report.received,
-                if report.timed_out {
-                    format!("--timeout-s {} ran out", a.timeout_s.unwrap_or_default())
-                } else {
-                    "the sender closed the connection".to_string()
-                }
-            );
-            Ok(1)
+            Ok(super::not_ok(
+                "igtl listen",
+                format!(
+                    "{} of {c} messages received: {}",
+                    report.received,
+                    if report.timed_out {
+                        format!("--timeout-s {} ran out", a.timeout_s.unwrap_or_default())
+                    } else {
+                        "the sender closed the connection".to_string()
+                    }
+                ),
+            ))
         }
         _ => Ok(0),
     }

@@ -167,6 +167,13 @@ pub fn run(cli: Cli) -> Result<i32> {
 
 /// `e`, with the input file named when its message does not already say which file it was
 /// (library errors speak of "the cloud"; a user needs to know which).
+/// Exit code 1, "ran but the result is not good enough", with why in one line on stderr (a
+/// non-zero exit never goes unexplained).
+pub fn not_ok(command: &str, why: impl std::fmt::Display) -> i32 {
+    eprintln!("camreg {command}: {why}");
+    1
+}
+
 pub fn naming(e: anyhow::Error, input: &std::path::Path) -> anyhow::Error {
     let name = input.display().to_string();
     if format!("{e:#}").contains(&name) {

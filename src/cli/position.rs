@@ -220,5 +220,12 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         net::send(&mut s, &Message::new("CTToBase", Body::transform(&ras)))?;
         println!("sent FlangeGoal and CTToBase (RAS) to {hp}");
     }
-    Ok(if g.reachable { 0 } else { 1 })
+    Ok(if g.reachable {
+        0
+    } else {
+        super::not_ok(
+            "position",
+            "the goal flange position is outside the robot's reach box",
+        )
+    })
 }

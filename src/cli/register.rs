@@ -383,5 +383,19 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
             println!("  assumed     {a}");
         }
     }
-    Ok(if r.verdict == "ok" { 0 } else { 1 })
+    Ok(if r.verdict == "ok" {
+        0
+    } else {
+        super::not_ok(
+            "register",
+            format!(
+                "verdict {}{}",
+                r.verdict,
+                r.warnings
+                    .first()
+                    .map(|w| format!(": {w}"))
+                    .unwrap_or_default()
+            ),
+        )
+    })
 }
