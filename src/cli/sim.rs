@@ -445,7 +445,7 @@ pub struct ReconstructArgs {
     /// Output cloud (.ply or .pcd), base frame, mm, with colours and normals.
     #[arg(long, short)]
     out: PathBuf,
-    /// Leaf size of the fused cloud (mm; RGB-D).
+    /// Leaf size of the fused cloud, or the TSDF voxel with `--fusion tsdf` (mm; RGB-D).
     #[arg(long, default_value_t = 1.0)]
     voxel_mm: f64,
     /// Depth range fused (mm; RGB-D): nearer and farther pixels are ignored [default: 100 and
