@@ -37,28 +37,32 @@ fn as_sent() -> [[f64; 4]; 4] {
     MATRIX.map(|r| r.map(|v| v as f32 as f64))
 }
 
+/// `camreg igtl listen` on `port` for `count` messages within `timeout_s`, into `out`.
+fn listen(port: &str, count: &str, timeout_s: &str, out: &std::path::Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_camreg"));
+    c.args([
+        "igtl",
+        "listen",
+        "--port",
+        port,
+        "--count",
+        count,
+        "--timeout-s",
+        timeout_s,
+        "--out",
+        s(out),
+        "-q",
+    ]);
+    c
+}
+
 #[test]
 fn pyigtl_sends_to_camreg() {
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("messages.jsonl");
     let port = free_port().to_string();
-    let mut listener = Command::new(env!("CARGO_BIN_EXE_camreg"))
-        .args([
-            "igtl",
-            "listen",
-            "--port",
-            &port,
-            "--count",
-            "2",
-            "--timeout-s",
-            "30",
-            "--out",
-            s(&out),
-            "-q",
-        ])
-        .spawn()
-        .unwrap();
+    let mut listener = listen(&port, "2", "30", &out).spawn().unwrap();
     let script = format!(
         r#"
 import sys, time, numpy as np, pyigtl
@@ -169,22 +173,7 @@ fn a_listen_that_times_out_says_why() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("messages.jsonl");
     let port = free_port().to_string();
-    let o = Command::new(env!("CARGO_BIN_EXE_camreg"))
-        .args([
-            "igtl",
-            "listen",
-            "--port",
-            &port,
-            "--count",
-            "3",
-            "--timeout-s",
-            "0.5",
-            "--out",
-            s(&out),
-            "-q",
-        ])
-        .output()
-        .unwrap();
+    let o = listen(&port, "3", "0.5", &out).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(

@@ -9,22 +9,28 @@ use camreg::metrics::{cloud_to_mesh, DistanceStats};
 use camreg::reconstruct::{fuse_rgbd, fuse_tsdf, FusionParams, TsdfParams};
 use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
 
-#[test]
-fn fused_head_is_accurate_and_complete() {
-    let dir = tempfile::tempdir().unwrap();
-    // depth noise and flying pixels only: robot and hand-eye errors move the whole cloud, and the
-    // head frame adds points off the head; both are scored by the registration tests
-    let params = RgbdParams {
+/// The default capture with only the depth camera's errors (`model`): robot and hand-eye
+/// errors move the whole cloud, and the head frame adds points off the head; both are scored by
+/// the registration tests.
+fn depth_errors_only(model: camreg::sim::rgbd::DepthModel) -> RgbdParams {
+    RgbdParams {
         scene: camreg::sim::scene::SceneParams {
             head_frame: false,
             ..Default::default()
         },
+        depth_model: model,
         robot_noise_mm: 0.0,
         robot_noise_deg: 0.0,
         hand_eye_error_mm: 0.0,
         hand_eye_error_deg: 0.0,
         ..Default::default()
-    };
+    }
+}
+
+#[test]
+fn fused_head_is_accurate_and_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = depth_errors_only(camreg::sim::rgbd::DepthModel::Gaussian);
     let t0 = std::time::Instant::now();
     let truth = simulate_rgbd(dir.path(), &params, false).unwrap();
     eprintln!("simulate: {:.2} s", t0.elapsed().as_secs_f64());
@@ -84,18 +90,7 @@ fn fused_head_is_accurate_and_complete() {
 #[test]
 fn tsdf_fusion_of_camera_like_depth_is_accurate_and_complete() {
     let dir = tempfile::tempdir().unwrap();
-    let params = RgbdParams {
-        scene: camreg::sim::scene::SceneParams {
-            head_frame: false,
-            ..Default::default()
-        },
-        depth_model: camreg::sim::rgbd::DepthModel::D4xx(Default::default()),
-        robot_noise_mm: 0.0,
-        robot_noise_deg: 0.0,
-        hand_eye_error_mm: 0.0,
-        hand_eye_error_deg: 0.0,
-        ..Default::default()
-    };
+    let params = depth_errors_only(camreg::sim::rgbd::DepthModel::D4xx(Default::default()));
     let truth = simulate_rgbd(dir.path(), &params, false).unwrap();
     let capture = Capture::open(dir.path()).unwrap();
     let head_base = truth.head_ct.transformed(truth.base_from_ct.iso());

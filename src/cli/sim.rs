@@ -360,8 +360,6 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
     })
 }
 
-/// The reconstructed cloud to `--out` and, when asked, `stats` to `--stats` (inside the
-/// caller's `all_or_nothing`).
 /// TSDF fusion of an RGB-D capture (`--fusion tsdf`).
 fn reconstruct_tsdf(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result<i32> {
     use camreg::reconstruct::{fuse_tsdf, TsdfParams};
@@ -371,7 +369,9 @@ fn reconstruct_tsdf(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Resul
     let d = TsdfParams::default();
     let p = TsdfParams {
         voxel_mm: a.voxel_mm,
-        truncation_mm: a.truncation_mm.unwrap_or(4.0 * a.voxel_mm),
+        truncation_mm: a
+            .truncation_mm
+            .unwrap_or(camreg::reconstruct::tsdf::TRUNCATION_VOXELS * a.voxel_mm),
         min_depth_mm: a.min_depth_mm.unwrap_or(d.min_depth_mm),
         max_depth_mm: a.max_depth_mm.unwrap_or(d.max_depth_mm),
         ..d
@@ -419,6 +419,8 @@ fn reconstruct_tsdf(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Resul
     Ok(0)
 }
 
+/// The reconstructed cloud to `--out` and, when asked, `stats` to `--stats` (inside the
+/// caller's `all_or_nothing`).
 fn write_cloud_and_stats(
     a: &ReconstructArgs,
     cloud: &camreg::cloud::PointCloud,

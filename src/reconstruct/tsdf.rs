@@ -43,12 +43,15 @@ pub struct TsdfParams {
     pub min_observations: usize,
 }
 
+/// The default truncation, in voxels.
+pub const TRUNCATION_VOXELS: f64 = 4.0;
+
 impl Default for TsdfParams {
     fn default() -> Self {
         let f = FusionParams::default();
         TsdfParams {
             voxel_mm: f.voxel_mm,
-            truncation_mm: 4.0 * f.voxel_mm,
+            truncation_mm: TRUNCATION_VOXELS * f.voxel_mm,
             min_depth_mm: f.min_depth_mm,
             max_depth_mm: f.max_depth_mm,
             edge_abs_mm: f.edge_abs_mm,
@@ -403,7 +406,7 @@ impl Volume {
                         let Some(v1) = self.at(b, l1).filter(|v| ok(v)) else {
                             continue;
                         };
-                        if (v0.tsdf > 0.0) == (v1.tsdf > 0.0) || v0.tsdf == v1.tsdf {
+                        if (v0.tsdf > 0.0) == (v1.tsdf > 0.0) {
                             continue;
                         }
                         let r = (v0.tsdf / (v0.tsdf - v1.tsdf)) as f64;
