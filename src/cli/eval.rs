@@ -253,7 +253,7 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
                 r.predicted_tre_mm.unwrap_or(f64::NAN),
                 100.0 * basin,
                 r.error.as_deref().unwrap_or(&r.verdict),
-                if basin > 0.5 {
+                if r.margin.is_some_and(|m| m.only_just_landed()) {
                     " (coarse pose only just landed)"
                 } else {
                     ""

@@ -317,7 +317,7 @@ pub fn positions_page(rows: &[PositionRow]) -> Result<Report> {
                         m.rotation_deg,
                         m.translation_mm,
                         100.0 * m.fraction,
-                        if m.fraction > 0.5 {
+                        if m.only_just_landed() {
                             " (only just landed)"
                         } else {
                             ""

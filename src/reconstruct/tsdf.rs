@@ -158,10 +158,11 @@ pub fn fuse_tsdf(capture: &Capture, p: &TsdfParams) -> Result<(PointCloud, TsdfS
     let mut vol = Volume::new(p.voxel_mm, p.truncation_mm, (p.edge_abs_mm, p.edge_rel));
     // frames are read and validated in parallel batches, integrated one after another
     let batch = 2 * rayon::current_num_threads().max(1);
+    let pixels = p.pixels();
     for start in (0..n).step_by(batch) {
         let frames: Vec<DepthFrame> = (start..(start + batch).min(n))
             .into_par_iter()
-            .map(|i| load_frame(capture, &p.pixels(), i))
+            .map(|i| load_frame(capture, &pixels, i))
             .collect::<Result<_>>()?;
         for (j, f) in frames.iter().enumerate() {
             vol.integrate(f, k, &table, start + j)?;

@@ -203,9 +203,14 @@ impl CoarseMargin {
         }
     }
 
+    /// More than half the basin used: the coarse pose only just landed.
+    pub fn only_just_landed(&self) -> bool {
+        self.fraction > 0.5
+    }
+
     /// The warning for a margin of more than half the basin.
     pub fn warning(&self) -> Option<String> {
-        (self.fraction > 0.5).then(|| {
+        self.only_just_landed().then(|| {
             format!(
                 "the coarse pose only just landed: the refinement moved it {:.1}° and {:.1} mm (the median head point {:.1} mm, the farthest {:.1} mm), {:.0} % of the {:.1} mm it pairs within; a coarse stage farther off may not be pulled in, so check the result",
                 self.rotation_deg,
