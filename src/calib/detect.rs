@@ -16,6 +16,7 @@ use std::collections::HashMap;
 
 use calib_targets::chessboard::ChessboardParams;
 use image::GrayImage;
+use rayon::prelude::*;
 
 use super::board::{Board, BoardKind};
 use crate::geometry::Point3;
@@ -63,9 +64,19 @@ fn detect_chessboard(
     what: &str,
     cfg: &calib_targets::detect::DetectorConfig,
 ) -> Result<BoardView> {
+    // the sweep's first (default) setting alone when it already holds the whole board: the
+    // others have nothing to add, and each costs a grid search
     let sweep = ChessboardParams::sweep_default();
-    let det = calib_targets::detect::detect_chessboard_best(img, cfg, &sweep)
-        .map_err(|e| Error::invalid(what, format!("no chessboard found ({e})")))?;
+    let whole = |d: &calib_targets::chessboard::ChessboardDetection| {
+        d.corners.len() >= board.corner_count()
+    };
+    let det =
+        match calib_targets::detect::detect_chessboard_best(img, cfg, &sweep[..sweep.len().min(1)])
+        {
+            Ok(d) if whole(&d) => d,
+            _ => calib_targets::detect::detect_chessboard_best(img, cfg, &sweep)
+                .map_err(|e| Error::invalid(what, format!("no chessboard found ({e})")))?,
+        };
     let mut grid: HashMap<(i32, i32), [f64; 2]> = det
         .corners
         .iter()
@@ -82,24 +93,31 @@ fn detect_chessboard(
     let (window, note) = complete_window(&grid, board, what)?;
     let (labelled, origin_ambiguous) = orient(&window, board, img, what)?;
     let half = (0.3 * cell).clamp(2.0, 11.0).round() as i32;
+    // the corners refined in parallel, then checked in the board's order
+    let cells: Vec<(u32, u32)> = (0..board.rows())
+        .flat_map(|v| (0..board.cols()).map(move |u| (u, v)))
+        .collect();
+    let refined: Vec<([f64; 2], [f64; 2])> = cells
+        .par_iter()
+        .map(|&(u, v)| {
+            let p = labelled[&(u as i32, v as i32)];
+            (p, refine_corner(img, p, half))
+        })
+        .collect();
     let mut image_px = Vec::with_capacity(board.corner_count());
     let mut board_mm = Vec::with_capacity(board.corner_count());
-    for v in 0..board.rows() {
-        for u in 0..board.cols() {
-            let p = labelled[&(u as i32, v as i32)];
-            let q = refine_corner(img, p, half);
-            if (q[0] - p[0]).hypot(q[1] - p[1]) > 0.5 * cell {
-                return Err(Error::invalid(
-                    what,
-                    format!(
-                        "corner ({u}, {v}) at ({:.1}, {:.1}) px is not a saddle point",
-                        p[0], p[1]
-                    ),
-                ));
-            }
-            image_px.push(q);
-            board_mm.push(board.object_point(u, v));
+    for (&(u, v), &(p, q)) in cells.iter().zip(&refined) {
+        if (q[0] - p[0]).hypot(q[1] - p[1]) > 0.5 * cell {
+            return Err(Error::invalid(
+                what,
+                format!(
+                    "corner ({u}, {v}) at ({:.1}, {:.1}) px is not a saddle point",
+                    p[0], p[1]
+                ),
+            ));
         }
+        image_px.push(q);
+        board_mm.push(board.object_point(u, v));
     }
     let note = note.map(|n| format!("detector reported {}×{} corners; {n}", found.0, found.1));
     if let Some(n) = &note {
@@ -202,9 +220,10 @@ pub fn charuco_corners(img: &GrayImage, board: &Board, what: &str) -> Result<Boa
         .collect();
     nearest.sort_by(f64::total_cmp);
     let spacing = nearest.get(nearest.len() / 2).copied();
+    // each corner on its own: in parallel, in the predicted order
     let corners = view
         .corners
-        .iter()
+        .par_iter()
         .filter_map(|c| {
             // a lone corner: its square side through the markers' homography
             let cell = spacing.unwrap_or_else(|| {
@@ -241,7 +260,7 @@ pub fn charuco_corners(img: &GrayImage, board: &Board, what: &str) -> Result<Boa
             let inv = local.try_inverse()?;
             let on_marker = |x: f64, y: f64| {
                 let q = inv * nalgebra::Vector3::new(x, y, 1.0);
-                let (bx, by) = ((q.x / q.z).rem_euclid(sq), (q.y / q.z).rem_euclid(sq));
+                let (bx, by) = (wrap(q.x / q.z, sq), wrap(q.y / q.z, sq));
                 bx > lo && bx < hi && by > lo && by < hi
             };
             Some((c.id, refine_corner_masked(img, c.px, half, &on_marker)))
@@ -251,6 +270,16 @@ pub fn charuco_corners(img: &GrayImage, board: &Board, what: &str) -> Result<Boa
         corners,
         markers: view.markers,
     })
+}
+
+/// `v` modulo `m` in `0..m` (as `rem_euclid`, without its library call: this runs for every
+/// pixel of every refinement window).
+fn wrap(v: f64, m: f64) -> f64 {
+    let k = v / m;
+    // truncation toward zero, then down for negatives: the floor, for |k| < 2⁶³
+    let t = k as i64 as f64;
+    let f = if t > k { t - 1.0 } else { t };
+    (v - f * m).clamp(0.0, m)
 }
 
 type Grid = HashMap<(i32, i32), [f64; 2]>;

@@ -3,7 +3,7 @@
 //! distortion k1 k2 p1 p2 k3 and every board pose; images whose error stands out are dropped
 //! with the reason and the bundle is solved again.
 
-use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, Vector3 as V3};
+use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, Vector3 as V3};
 use serde::Serialize;
 
 use super::detect::BoardView;
@@ -96,20 +96,19 @@ pub fn homography(board: &[[f64; 2]], image: &[[f64; 2]]) -> Result<Matrix3<f64>
         Matrix3::new(s, 0.0, -s * mx, 0.0, s, -s * my, 0.0, 0.0, 1.0)
     };
     let (tb, ti) = (norm(board), norm(image));
-    let mut a = DMatrix::zeros(2 * board.len(), 9);
-    for (k, (b, i)) in board.iter().zip(image).enumerate() {
+    // AᵀA accumulated row pair by row pair: a fixed 9×9, whatever the number of points
+    let mut ata = SMatrix::<f64, 9, 9>::zeros();
+    for (b, i) in board.iter().zip(image) {
         let pb = tb * V3::new(b[0], b[1], 1.0);
         let pi = ti * V3::new(i[0], i[1], 1.0);
         let (x, y, u, v) = (pb.x, pb.y, pi.x, pi.y);
-        let r1 = [-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u];
-        let r2 = [0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v];
-        for c in 0..9 {
-            a[(2 * k, c)] = r1[c];
-            a[(2 * k + 1, c)] = r2[c];
-        }
+        let r1 = SVector::<f64, 9>::from([-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u]);
+        let r2 = SVector::<f64, 9>::from([0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v]);
+        ata += r1 * r1.transpose() + r2 * r2.transpose();
     }
-    let (_, vectors) = super::ascending_eigen(a.transpose() * &a);
-    let h = vectors.column(0);
+    let e = ata.symmetric_eigen();
+    let smallest = e.eigenvalues.imin();
+    let h = e.eigenvectors.column(smallest);
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let ti_inv = ti
         .try_inverse()
