@@ -94,6 +94,12 @@ pub struct RegisterArgs {
     /// A simulation's truth.json ("T_base_ct"): with --targets, the report scores TRE.
     #[arg(long, requires = "targets")]
     truth: Option<PathBuf>,
+    /// Also write the registration as files 3D Slicer opens into DIR: the transform
+    /// (T_ct_base.tfm, ITK, LPS; put the CT under it), the CT skin (ct_skin.vtp, CT frame), the
+    /// cloud (cloud.vtp, base frame, with each point's distance to the skin) and the targets
+    /// (targets.mrk.json, CT frame).
+    #[arg(long)]
+    slicer: Option<PathBuf>,
     #[arg(long, short)]
     out: PathBuf,
     #[arg(long)]
@@ -322,6 +328,15 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
             &result_json(&r, budget.as_ref(), sre_mm, extra),
             a.force,
         )?;
+        if let Some(dir) = &a.slicer {
+            let folder = io::slicer::SlicerFolder {
+                t_ct_base: &r.ct_from_base,
+                cloud_base: &cloud.points,
+                skin_ct: &skin,
+                targets_ct: &named,
+            };
+            io::slicer::write_folder(dir, &folder, a.force)?;
+        }
         if let Some(dir) = &a.report {
             let targets_ct: Vec<camreg::geometry::Point3> =
                 targets.iter().flatten().map(|p| p.position).collect();
@@ -345,6 +360,9 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         camreg::Result::Ok(None)
     })?;
     println!("registration  {}", a.out.display());
+    if let Some(d) = &a.slicer {
+        println!("slicer        {}", d.display());
+    }
     if let Some(p) = report {
         println!("report        {}", p.display());
     }

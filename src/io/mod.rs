@@ -11,6 +11,7 @@ pub mod pcd;
 pub mod ply;
 pub mod points;
 pub mod rosbag;
+pub mod slicer;
 pub mod stl;
 
 use std::fs::File;

@@ -1,0 +1,333 @@
+//! Files 3D Slicer opens as they are: an ITK transform (`.tfm`), a markups point list
+//! (`.mrk.json`) and a VTK XML PolyData model (`.vtp`). Written here because they are small
+//! text formats and no crate writes them.
+//!
+//! Frames: Slicer stores images, transforms, markups and (since 4.11) models in LPS, and camreg's
+//! CT frame is LPS already, so coordinates are written as they are (mm) and labelled LPS. The
+//! robot's base frame is written the same way: in Slicer the base frame is the scene's world,
+//! and the CT sits under the registration transform.
+//!
+//! ITK's convention is the resampling one: an ITK transform maps points of the fixed (parent)
+//! space into the moving (child) space. Slicer reads a `.tfm` as its node's transform *from*
+//! parent, so a CT placed under the transform `T_ct_base` (base → CT) is shown at
+//! `T_base_ct · p_ct` in the base frame, where the registration puts it.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use crate::geometry::{Iso3, Point3};
+use crate::mesh::{bvh::Bvh, TriangleMesh};
+use crate::{Error, Result};
+
+/// A registration as Slicer files: the transform, the CT skin and targets (CT frame, under the
+/// transform) and the cloud (base frame).
+pub struct SlicerFolder<'a> {
+    /// Base → CT, as the registration found it.
+    pub t_ct_base: &'a Iso3,
+    /// The intra-operative cloud, base frame (mm).
+    pub cloud_base: &'a [Point3],
+    /// The CT skin, CT frame (LPS mm).
+    pub skin_ct: &'a TriangleMesh,
+    /// Named targets, CT frame (LPS mm); none writes no markups.
+    pub targets_ct: &'a [(String, Point3)],
+}
+
+/// The file names [`write_folder`] uses.
+pub const TRANSFORM_FILE: &str = "T_ct_base.tfm";
+pub const SKIN_FILE: &str = "ct_skin.vtp";
+pub const CLOUD_FILE: &str = "cloud.vtp";
+pub const TARGETS_FILE: &str = "targets.mrk.json";
+/// The cloud's point scalar: each point's distance to the CT skin once registered (mm).
+pub const DISTANCE_SCALAR: &str = "distance_to_skin_mm";
+
+/// Writes `f` into `dir` (made if missing): [`TRANSFORM_FILE`], [`SKIN_FILE`], [`CLOUD_FILE`]
+/// with [`DISTANCE_SCALAR`], and [`TARGETS_FILE`] when there are targets. Existing files are not
+/// replaced unless `force`; inside [`super::all_or_nothing`] they are written with the rest.
+pub fn write_folder(dir: &Path, f: &SlicerFolder, force: bool) -> Result<Vec<PathBuf>> {
+    f.skin_ct.validate("CT skin")?;
+    let bvh = Bvh::new(f.skin_ct)?;
+    let distance: Vec<f64> = f
+        .cloud_base
+        .par_iter()
+        .map(|p| {
+            bvh.closest(&(f.t_ct_base * p), f64::INFINITY)
+                .map_or(f64::NAN, |h| h.distance)
+        })
+        .collect();
+    let mut written = Vec::new();
+    let mut put = |name: &str, text: String| -> Result<()> {
+        let path = dir.join(name);
+        write_text(&path, &text, force)?;
+        written.push(path);
+        Ok(())
+    };
+    put(TRANSFORM_FILE, itk_transform_text(f.t_ct_base))?;
+    put(
+        SKIN_FILE,
+        vtp_text("CT skin", &f.skin_ct.vertices, &f.skin_ct.faces, None)?,
+    )?;
+    put(
+        CLOUD_FILE,
+        vtp_text(
+            "cloud",
+            f.cloud_base,
+            &[],
+            Some((DISTANCE_SCALAR, &distance)),
+        )?,
+    )?;
+    if !f.targets_ct.is_empty() {
+        let j = markups_json("targets", f.targets_ct)?;
+        put(TARGETS_FILE, format!("{j:#}\n"))?;
+    }
+    Ok(written)
+}
+
+/// The ITK text transform file (`#Insight Transform File V1.0`) of `t_ct_base`, the map from
+/// base-frame points to CT points: an `AffineTransform_double_3_3` whose parameters are the
+/// rotation's rows then the translation, about the centre 0.
+pub fn itk_transform_text(t_ct_base: &Iso3) -> String {
+    let m = t_ct_base.to_homogeneous();
+    let mut params = Vec::with_capacity(12);
+    for r in 0..3 {
+        for c in 0..3 {
+            params.push(m[(r, c)]);
+        }
+    }
+    params.extend((0..3).map(|r| m[(r, 3)]));
+    let params: Vec<String> = params.iter().map(|v| v.to_string()).collect();
+    format!(
+        "#Insight Transform File V1.0\n#Transform 0\nTransform: AffineTransform_double_3_3\n\
+         Parameters: {}\nFixedParameters: 0 0 0\n",
+        params.join(" ")
+    )
+}
+
+/// A Slicer markups point list (`.mrk.json`, schema 1.0.3) named `name`, its points labelled,
+/// in LPS millimetres.
+pub fn markups_json(name: &str, points: &[(String, Point3)]) -> Result<serde_json::Value> {
+    if let Some((label, _)) = points
+        .iter()
+        .find(|(_, p)| !p.iter().all(|v| v.is_finite()))
+    {
+        return Err(Error::invalid(
+            name,
+            format!("point `{label}` is not finite: no markups written"),
+        ));
+    }
+    let control: Vec<serde_json::Value> = points
+        .iter()
+        .enumerate()
+        .map(|(i, (label, p))| {
+            serde_json::json!({
+                "id": (i + 1).to_string(),
+                "label": label,
+                "position": [p.x, p.y, p.z],
+                "positionStatus": "defined",
+                "locked": true,
+                "visibility": true,
+            })
+        })
+        .collect();
+    Ok(serde_json::json!({
+        "@schema": "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/Schema/markups-schema-v1.0.3.json#",
+        "markups": [{
+            "type": "Fiducial",
+            "name": name,
+            "coordinateSystem": "LPS",
+            "coordinateUnits": "mm",
+            "locked": true,
+            "controlPoints": control,
+        }],
+    }))
+}
+
+/// A VTK XML PolyData model (`.vtp`, ASCII) of `points` (LPS mm): triangles when `triangles` is
+/// not empty, else each point a vertex cell so a cloud shows; `scalar` (name, one value a point)
+/// as the active point scalar, e.g. the distance to the skin.
+pub fn vtp_text(
+    what: &str,
+    points: &[Point3],
+    triangles: &[[u32; 3]],
+    scalar: Option<(&str, &[f64])>,
+) -> Result<String> {
+    if points.is_empty() {
+        return Err(Error::invalid(what, "no points: no model written"));
+    }
+    if let Some(i) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(Error::invalid(what, format!("point {i} is not finite")));
+    }
+    if let Some(t) = triangles
+        .iter()
+        .find(|t| t.iter().any(|&i| i as usize >= points.len()))
+    {
+        return Err(Error::invalid(
+            what,
+            format!("triangle {t:?} names a vertex past the {}", points.len()),
+        ));
+    }
+    if let Some((name, values)) = scalar {
+        if values.len() != points.len() {
+            return Err(Error::invalid(
+                what,
+                format!(
+                    "scalar `{name}` has {} values for {} points",
+                    values.len(),
+                    points.len()
+                ),
+            ));
+        }
+    }
+    let mut s = String::new();
+    let (verts, polys) = if triangles.is_empty() {
+        (points.len(), 0)
+    } else {
+        (0, triangles.len())
+    };
+    // writing to a String cannot fail
+    let _ = writeln!(
+        s,
+        "<?xml version=\"1.0\"?>\n<!-- camreg model, SPACE=LPS, mm -->\n\
+         <VTKFile type=\"PolyData\" version=\"1.0\" byte_order=\"LittleEndian\">\n<PolyData>\n\
+         <Piece NumberOfPoints=\"{}\" NumberOfVerts=\"{verts}\" NumberOfLines=\"0\" \
+         NumberOfStrips=\"0\" NumberOfPolys=\"{polys}\">",
+        points.len()
+    );
+    if let Some((name, values)) = scalar {
+        let _ = writeln!(
+            s,
+            "<PointData Scalars=\"{name}\">\n<DataArray type=\"Float64\" Name=\"{name}\" format=\"ascii\">"
+        );
+        for v in values {
+            let _ = writeln!(s, "{v}");
+        }
+        s.push_str("</DataArray>\n</PointData>\n");
+    }
+    s.push_str(
+        "<Points>\n<DataArray type=\"Float64\" NumberOfComponents=\"3\" format=\"ascii\">\n",
+    );
+    for p in points {
+        let _ = writeln!(s, "{} {} {}", p.x, p.y, p.z);
+    }
+    s.push_str("</DataArray>\n</Points>\n");
+    let section = if triangles.is_empty() {
+        "Verts"
+    } else {
+        "Polys"
+    };
+    let _ = writeln!(
+        s,
+        "<{section}>\n<DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">"
+    );
+    if triangles.is_empty() {
+        for i in 0..points.len() {
+            let _ = writeln!(s, "{i}");
+        }
+    } else {
+        for t in triangles {
+            let _ = writeln!(s, "{} {} {}", t[0], t[1], t[2]);
+        }
+    }
+    s.push_str("</DataArray>\n<DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">\n");
+    let (cells, per) = if triangles.is_empty() {
+        (points.len(), 1)
+    } else {
+        (triangles.len(), 3)
+    };
+    for k in 1..=cells {
+        let _ = writeln!(s, "{}", k * per);
+    }
+    let _ = write!(
+        s,
+        "</DataArray>\n</{section}>\n</Piece>\n</PolyData>\n</VTKFile>\n"
+    );
+    Ok(s)
+}
+
+/// Writes `text` to `path` atomically, refusing to replace a file unless `force`.
+pub fn write_text(path: &Path, text: &str, force: bool) -> Result<()> {
+    super::atomic_write(path, force, |w| {
+        w.write_all(text.as_bytes()).map_err(super::werr)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn the_itk_parameters_map_base_points_as_t_ct_base() {
+        let t = Iso3::from_parts(
+            Translation3::new(12.5, -3.25, 100.0),
+            UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1),
+        );
+        let text = itk_transform_text(&t);
+        assert!(text.starts_with("#Insight Transform File V1.0\n"));
+        let line = text
+            .lines()
+            .find_map(|l| l.strip_prefix("Parameters: "))
+            .unwrap();
+        let v: Vec<f64> = line.split(' ').map(|x| x.parse().unwrap()).collect();
+        assert_eq!(v.len(), 12);
+        // ITK: y = A·x + t (centre 0)
+        let p = Point3::new(-40.0, 7.0, 33.0);
+        let y =
+            [0, 1, 2].map(|r| v[3 * r] * p.x + v[3 * r + 1] * p.y + v[3 * r + 2] * p.z + v[9 + r]);
+        let want = t * p;
+        for r in 0..3 {
+            assert!((y[r] - want[r]).abs() < 1e-12, "{y:?} {want:?}");
+        }
+        assert!(text.contains("FixedParameters: 0 0 0"));
+    }
+
+    #[test]
+    fn markups_are_lps_millimetres_and_refuse_nan() {
+        let pts = vec![
+            ("T1".to_string(), Point3::new(1.0, 2.0, 3.0)),
+            ("T2".to_string(), Point3::new(-4.5, 0.0, 9.0)),
+        ];
+        let j = markups_json("targets", &pts).unwrap();
+        let m = &j["markups"][0];
+        assert_eq!(m["coordinateSystem"], "LPS");
+        assert_eq!(m["coordinateUnits"], "mm");
+        assert_eq!(m["controlPoints"][1]["label"], "T2");
+        assert_eq!(m["controlPoints"][1]["position"][0], -4.5);
+        let bad = vec![("T3".to_string(), Point3::new(f64::NAN, 0.0, 0.0))];
+        let e = markups_json("targets", &bad).unwrap_err().to_string();
+        assert!(e.contains("T3"), "{e}");
+    }
+
+    #[test]
+    fn a_vtp_holds_the_points_cells_and_scalar() {
+        let pts = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.5),
+        ];
+        let mesh = vtp_text(
+            "skin",
+            &pts,
+            &[[0, 1, 2]],
+            Some(("distance_mm", &[0.1, 0.2, 0.3])),
+        )
+        .unwrap();
+        assert!(mesh.contains("NumberOfPoints=\"3\""));
+        assert!(mesh.contains("NumberOfPolys=\"1\""));
+        assert!(mesh.contains("<PointData Scalars=\"distance_mm\">"));
+        assert!(mesh.contains("0 1 0.5\n"));
+        let cloud = vtp_text("cloud", &pts, &[], None).unwrap();
+        assert!(cloud.contains("NumberOfVerts=\"3\""));
+        assert!(cloud.contains("<Verts>"));
+        // every opened element is closed
+        for tag in ["VTKFile", "PolyData", "Piece", "Points", "DataArray"] {
+            let open = cloud.matches(&format!("<{tag}")).count();
+            let close = cloud.matches(&format!("</{tag}>")).count();
+            assert_eq!(open, close, "{tag}");
+        }
+        assert!(vtp_text("x", &[], &[], None).is_err());
+        assert!(vtp_text("x", &pts, &[[0, 1, 3]], None).is_err());
+        assert!(vtp_text("x", &pts, &[], Some(("d", &[1.0]))).is_err());
+    }
+}

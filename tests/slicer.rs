@@ -1,0 +1,163 @@
+//! Slicer-native outputs (issue 18): `register --slicer DIR` writes an ITK transform, VTK
+//! models and a markups list; SimpleITK and VTK (PyPI, installed by `.ci/run`) read them back
+//! as the registration says.
+
+mod common;
+use common::{camreg, read_json, s, stderr};
+
+use camreg::geometry::Point3;
+
+#[test]
+fn register_writes_a_slicer_folder_that_simpleitk_and_vtk_read_as_the_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("sim");
+    common::simulate_rgbd(&d, "2", &[]);
+    let out = d.join("result.json");
+    let slicer = dir.path().join("slicer");
+    let o = camreg(&[
+        "register",
+        "--capture",
+        s(&d),
+        "--ct",
+        s(&d.join("ct_skin.ply")),
+        "--targets",
+        s(&d.join("targets_ct.csv")),
+        "--position",
+        "supine",
+        "--slicer",
+        s(&slicer),
+        "--out",
+        s(&out),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = read_json(&out);
+    let t_base_ct = camreg::io::json::iso_from_value(&r["T_base_ct"], "result").unwrap();
+    let t_ct_base = t_base_ct.inverse();
+    for f in [
+        "T_ct_base.tfm",
+        "ct_skin.vtp",
+        "cloud.vtp",
+        "targets.mrk.json",
+    ] {
+        assert!(slicer.join(f).is_file(), "{f} missing");
+    }
+    // the markups are the targets, in CT (LPS) millimetres
+    let targets = camreg::io::points::read_csv(&d.join("targets_ct.csv")).unwrap();
+    let m = read_json(&slicer.join("targets.mrk.json"));
+    let cps = m["markups"][0]["controlPoints"].as_array().unwrap();
+    assert_eq!(cps.len(), targets.len());
+    for (cp, t) in cps.iter().zip(&targets) {
+        assert_eq!(cp["label"].as_str().unwrap(), t.name);
+        for k in 0..3 {
+            assert_eq!(cp["position"][k].as_f64().unwrap(), t.position[k]);
+        }
+    }
+    // a second run into the same folder does not replace it
+    let o = camreg(&[
+        "register",
+        "--capture",
+        s(&d),
+        "--ct",
+        s(&d.join("ct_skin.ply")),
+        "--position",
+        "supine",
+        "--slicer",
+        s(&slicer),
+        "--out",
+        s(&d.join("again.json")),
+        "-q",
+    ]);
+    assert_ne!(o.status.code(), Some(0));
+    assert!(stderr(&o).contains("T_ct_base.tfm"), "{}", stderr(&o));
+    assert!(!d.join("again.json").exists(), "all outputs or none");
+
+    let Some(py) = common::python_with("SimpleITK, vtk") else {
+        return;
+    };
+    // base points spread over the head's size; where SimpleITK's reading of the .tfm sends them
+    let base: Vec<Point3> = (0..8)
+        .map(|i| {
+            let f = i as f64;
+            Point3::new(300.0 + 40.0 * f, -120.0 + 25.0 * f, 80.0 - 30.0 * f)
+        })
+        .collect();
+    let want: Vec<[f64; 3]> = base.iter().map(|p| (t_ct_base * p).coords.into()).collect();
+    let script = r#"
+import json, sys
+import SimpleITK as sitk
+import vtk
+from vtk.util.numpy_support import vtk_to_numpy
+folder, base, want = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3])
+t = sitk.ReadTransform(folder + "/T_ct_base.tfm")
+err = max(max(abs(a - b) for a, b in zip(t.TransformPoint(p), w)) for p, w in zip(base, want))
+out = {"tfm_max_error_mm": err}
+for name in ["cloud", "ct_skin"]:
+    r = vtk.vtkXMLPolyDataReader()
+    r.SetFileName(folder + "/" + name + ".vtp")
+    r.Update()
+    pd = r.GetOutput()
+    pts = vtk_to_numpy(pd.GetPoints().GetData())
+    entry = {"points": int(pd.GetNumberOfPoints()), "cells": int(pd.GetNumberOfCells()),
+             "first": pts[0].tolist(), "last": pts[-1].tolist()}
+    s = pd.GetPointData().GetScalars()
+    if s is not None:
+        v = vtk_to_numpy(s).tolist()
+        at = [0, len(v) // 3, len(v) // 2, len(v) - 1]
+        entry["scalar"] = s.GetName()
+        entry["scalar_count"] = len(v)
+        entry["samples"] = [[pts[i].tolist(), v[i]] for i in at]
+        entry["least"] = min(v)
+    out[name] = entry
+print(json.dumps(out))
+"#;
+    let o = std::process::Command::new(&py)
+        .args([
+            "-c",
+            script,
+            s(&slicer),
+            &serde_json::to_string(&base.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>())
+                .unwrap(),
+            &serde_json::to_string(&want).unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let err = j["tfm_max_error_mm"].as_f64().unwrap();
+    assert!(
+        err < 1e-9,
+        "SimpleITK maps base points {err} mm from T_ct_base"
+    );
+    // the skin model is the CT mesh camreg read, vertex for vertex
+    let skin = camreg::io::read_mesh(&d.join("ct_skin.ply"), camreg::io::Unit::Mm).unwrap();
+    let sk = &j["ct_skin"];
+    assert_eq!(sk["points"].as_u64().unwrap() as usize, skin.vertices.len());
+    assert_eq!(sk["cells"].as_u64().unwrap() as usize, skin.faces.len());
+    let last = skin.vertices.last().unwrap();
+    for k in 0..3 {
+        assert!((sk["last"][k].as_f64().unwrap() - last[k]).abs() < 1e-9);
+    }
+    // the cloud carries one distance a point: its distance to the skin once registered
+    let c = &j["cloud"];
+    assert_eq!(c["scalar"], "distance_to_skin_mm");
+    assert_eq!(c["scalar_count"], c["points"]);
+    assert_eq!(c["cells"], c["points"], "a vertex cell a point");
+    let bvh = camreg::mesh::bvh::Bvh::new(&skin).unwrap();
+    for sample in c["samples"].as_array().unwrap() {
+        let p: Vec<f64> = (0..3).map(|k| sample[0][k].as_f64().unwrap()).collect();
+        let p = t_ct_base * Point3::new(p[0], p[1], p[2]);
+        let d = bvh.closest(&p, f64::INFINITY).unwrap().distance;
+        let got = sample[1].as_f64().unwrap();
+        assert!(
+            (got - d).abs() < 1e-9,
+            "distance {got} mm, the skin is {d} mm away"
+        );
+    }
+    // a registered cloud touches the skin (its head part; the table and the room lie off it)
+    let least = c["least"].as_f64().unwrap();
+    assert!(
+        least < 0.05,
+        "no point of the cloud within {least} mm of the skin"
+    );
+}
