@@ -4,40 +4,18 @@
 mod common;
 
 use common::{camreg, expect_error, read_json, s, stderr};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use camreg::geometry::Point3;
 use camreg::io::{write_cloud, WriteOptions};
 
-/// A small case written by `camreg bench-case`.
-fn case(dir: &Path) -> PathBuf {
-    let c = dir.join("case");
-    let o = camreg(&[
-        "bench-case",
-        "--out",
-        s(&c),
-        "--head-points",
-        "8000",
-        "--ct-points",
-        "30000",
-        "-q",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    c
-}
-
 #[test]
 fn align_writes_the_documented_result_and_refuses_to_overwrite() {
     let dir = tempfile::tempdir().unwrap();
-    let c = case(dir.path());
+    let c = common::bench_case(dir.path());
     // --init takes "T_target_source" or "matrix": give it the case's start as "matrix"
     let t = read_json(&c.join("transform.json"));
-    let init = dir.path().join("init.json");
-    std::fs::write(
-        &init,
-        serde_json::json!({ "matrix": t["T_init"] }).to_string(),
-    )
-    .unwrap();
+    let init = common::bench_init(dir.path(), &c);
     let out = dir.path().join("result.json");
     let (src, tgt) = (c.join("intraop.ply"), c.join("ct_skin_mesh.ply"));
     let args = [
@@ -98,7 +76,7 @@ fn align_writes_the_documented_result_and_refuses_to_overwrite() {
 #[test]
 fn metres_are_declared_and_converted() {
     let dir = tempfile::tempdir().unwrap();
-    let c = case(dir.path());
+    let c = common::bench_case(dir.path());
     let conv = dir.path().join("in_m.ply");
     // write the source in metres, then align it declaring --source-unit m
     let cloud = camreg::io::read_cloud(&c.join("intraop.ply"), camreg::io::Unit::Mm).unwrap();
@@ -154,7 +132,7 @@ fn expect_align_error(
 fn bad_input_is_a_clear_error_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let c = case(d);
+    let c = common::bench_case(d);
     let target = c.join("ct_skin_mesh.ply");
     let source = c.join("intraop.ply");
     let out = d.join("never.json");
@@ -245,7 +223,7 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
 fn cloud_ops_run_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let c = case(d);
+    let c = common::bench_case(d);
     let src = c.join("intraop.ply");
     let ok = |args: &[&str]| {
         let o = camreg(args);

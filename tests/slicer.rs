@@ -161,3 +161,75 @@ print(json.dumps(out))
         "no point of the cloud within {least} mm of the skin"
     );
 }
+
+/// `align --slicer`: SimpleITK's reading of `T_source_target.tfm` maps target points as the
+/// inverse of `T_target_source`, and the source model carries its distance to the target.
+#[test]
+fn align_writes_the_source_under_its_transform() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = common::bench_case(dir.path());
+    let init = common::bench_init(dir.path(), &c);
+    let out = dir.path().join("result.json");
+    let slicer = dir.path().join("slicer");
+    let o = camreg(&[
+        "align",
+        "--source",
+        s(&c.join("intraop.ply")),
+        "--target",
+        s(&c.join("ct_skin_mesh.ply")),
+        "--init",
+        s(&init),
+        "--slicer",
+        s(&slicer),
+        "--out",
+        s(&out),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = read_json(&out);
+    let t_target_source =
+        camreg::io::json::iso_from_value(&r["T_target_source"], "result").unwrap();
+    let tfm = std::fs::read_to_string(slicer.join("T_source_target.tfm")).unwrap();
+    // the result file's matrix, read back, differs in its last digits: the same to 1e-9
+    let params: Vec<f64> = tfm
+        .lines()
+        .find_map(|l| l.strip_prefix("Parameters: "))
+        .unwrap()
+        .split(' ')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let m = t_target_source.inverse().to_homogeneous();
+    for r in 0..3 {
+        for k in 0..3 {
+            assert!((params[3 * r + k] - m[(r, k)]).abs() < 1e-9, "{params:?}");
+        }
+        assert!((params[9 + r] - m[(r, 3)]).abs() < 1e-9, "{params:?}");
+    }
+    let source = camreg::io::read_cloud(&c.join("intraop.ply"), camreg::io::Unit::Mm).unwrap();
+    let vtp = std::fs::read_to_string(slicer.join("source.vtp")).unwrap();
+    assert!(vtp.contains(&format!("NumberOfPoints=\"{}\"", source.len())));
+    assert!(vtp.contains("<PointData Scalars=\"distance_to_target_mm\">"));
+    assert!(slicer.join("target.vtp").is_file());
+    let Some(py) = common::python_with("SimpleITK") else {
+        return;
+    };
+    let p = Point3::new(12.0, -30.0, 55.0);
+    let want = t_target_source.inverse() * p;
+    let o = std::process::Command::new(&py)
+        .args([
+            "-c",
+            "import sys, SimpleITK as sitk; t = sitk.ReadTransform(sys.argv[1]); \
+             print(' '.join(repr(v) for v in t.TransformPoint((12.0, -30.0, 55.0))))",
+            s(&slicer.join("T_source_target.tfm")),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let got: Vec<f64> = String::from_utf8_lossy(&o.stdout)
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    for k in 0..3 {
+        assert!((got[k] - want[k]).abs() < 1e-9, "{got:?} {want}");
+    }
+}

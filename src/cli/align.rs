@@ -74,6 +74,11 @@ pub struct AlignArgs {
     /// Also write the source moved into the target frame.
     #[arg(long)]
     aligned_out: Option<PathBuf>,
+    /// Also write the result as files 3D Slicer opens into DIR: the transform
+    /// (T_source_target.tfm, ITK; put the source under it), the source (source.vtp, with each
+    /// point's distance to the target once aligned) and the target (target.vtp), in mm.
+    #[arg(long)]
+    slicer: Option<PathBuf>,
     /// Replace outputs that exist.
     #[arg(long)]
     force: bool,
@@ -169,6 +174,12 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
     };
     let surface = io::read_surface(&a.target, tu)
         .with_context(|| format!("reading {}", a.target.display()))?;
+    // the target's geometry, kept for --slicer
+    let (target_points, target_faces) = match (&a.slicer, &surface) {
+        (None, _) => (Vec::new(), Vec::new()),
+        (Some(_), Surface::Mesh(m)) => (m.vertices.clone(), m.faces.clone()),
+        (Some(_), Surface::Cloud(c)) => (c.points.clone(), Vec::new()),
+    };
     let (target, kind, normals): (Box<dyn Target>, _, String) = match surface {
         Surface::Mesh(m) => {
             tracing::info!(
@@ -234,6 +245,38 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
     // the result and the aligned cloud: both or neither
     io::all_or_nothing(|| {
         json::write_json(&a.out, &report, a.force)?;
+        if let Some(dir) = &a.slicer {
+            use io::slicer::{Model, SlicerFolder};
+            use rayon::prelude::*;
+            let distance: Vec<f64> = source
+                .points
+                .par_iter()
+                .map(|p| {
+                    target
+                        .closest(&(reg.target_from_source * p), f64::INFINITY, None)
+                        .map_or(f64::NAN, |c| c.distance)
+                })
+                .collect();
+            let source_from_target = reg.target_from_source.inverse();
+            let folder = SlicerFolder {
+                transform_file: "T_source_target.tfm",
+                t_moving_world: &source_from_target,
+                moving: vec![Model {
+                    file: "source.vtp",
+                    points: &source.points,
+                    faces: &[],
+                    scalar: Some(("distance_to_target_mm", &distance)),
+                }],
+                world: vec![Model {
+                    file: "target.vtp",
+                    points: &target_points,
+                    faces: &target_faces,
+                    scalar: None,
+                }],
+                targets_moving: &[],
+            };
+            io::slicer::write_folder(dir, &folder, a.force)?;
+        }
         if let Some(p) = &a.aligned_out {
             io::write_cloud(
                 p,
@@ -248,6 +291,9 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
     })?;
     let moved = reg.target_from_source * init.inverse();
     println!("registration  {}", a.out.display());
+    if let Some(d) = &a.slicer {
+        println!("slicer        {}", d.display());
+    }
     println!("  verdict     {}", reg.verdict);
     println!(
         "  fitness     {:.4}  ({} of {} source points within {} mm)",

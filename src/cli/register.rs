@@ -329,11 +329,24 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
             a.force,
         )?;
         if let Some(dir) = &a.slicer {
-            let folder = io::slicer::SlicerFolder {
-                t_ct_base: &r.ct_from_base,
-                cloud_base: &cloud.points,
-                skin_ct: &skin,
-                targets_ct: &named,
+            use io::slicer::{Model, SlicerFolder};
+            let distance = io::slicer::distances_to_mesh(&cloud.points, &r.ct_from_base, &skin)?;
+            let folder = SlicerFolder {
+                transform_file: io::slicer::TRANSFORM_FILE,
+                t_moving_world: &r.ct_from_base,
+                moving: vec![Model {
+                    file: io::slicer::SKIN_FILE,
+                    points: &skin.vertices,
+                    faces: &skin.faces,
+                    scalar: None,
+                }],
+                world: vec![Model {
+                    file: io::slicer::CLOUD_FILE,
+                    points: &cloud.points,
+                    faces: &[],
+                    scalar: Some((io::slicer::DISTANCE_SCALAR, &distance)),
+                }],
+                targets_moving: &named,
             };
             io::slicer::write_folder(dir, &folder, a.force)?;
         }

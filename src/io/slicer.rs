@@ -21,65 +21,75 @@ use crate::geometry::{Iso3, Point3};
 use crate::mesh::{bvh::Bvh, TriangleMesh};
 use crate::{Error, Result};
 
-/// A registration as Slicer files: the transform, the CT skin and targets (CT frame, under the
-/// transform) and the cloud (base frame).
-pub struct SlicerFolder<'a> {
-    /// Base → CT, as the registration found it.
-    pub t_ct_base: &'a Iso3,
-    /// The intra-operative cloud, base frame (mm).
-    pub cloud_base: &'a [Point3],
-    /// The CT skin, CT frame (LPS mm).
-    pub skin_ct: &'a TriangleMesh,
-    /// Named targets, CT frame (LPS mm); none writes no markups.
-    pub targets_ct: &'a [(String, Point3)],
+/// A model to write: a mesh when `faces` is not empty, else a cloud (a vertex cell a point).
+pub struct Model<'a> {
+    /// File name in the folder (`.vtp`).
+    pub file: &'a str,
+    pub points: &'a [Point3],
+    pub faces: &'a [[u32; 3]],
+    /// A point scalar (name, one value a point).
+    pub scalar: Option<(&'a str, &'a [f64])>,
 }
 
-/// The file names [`write_folder`] uses.
+/// A registration as Slicer files: the transform from the scene's world (the fixed frame, e.g.
+/// the robot base) into the moving model's frame (e.g. the CT), the models and the targets.
+pub struct SlicerFolder<'a> {
+    /// File name of the transform (`.tfm`), e.g. `T_ct_base.tfm`.
+    pub transform_file: &'a str,
+    /// World (fixed) → moving frame: what Slicer places the moving models under.
+    pub t_moving_world: &'a Iso3,
+    /// Models in the moving frame (to go under the transform) and in the world.
+    pub moving: Vec<Model<'a>>,
+    pub world: Vec<Model<'a>>,
+    /// Named targets in the moving frame, as `targets.mrk.json`; none writes no markups.
+    pub targets_moving: &'a [(String, Point3)],
+}
+
+/// The file names `register --slicer` uses.
 pub const TRANSFORM_FILE: &str = "T_ct_base.tfm";
 pub const SKIN_FILE: &str = "ct_skin.vtp";
 pub const CLOUD_FILE: &str = "cloud.vtp";
 pub const TARGETS_FILE: &str = "targets.mrk.json";
-/// The cloud's point scalar: each point's distance to the CT skin once registered (mm).
+/// The registered cloud's point scalar: each point's distance to the other surface (mm).
 pub const DISTANCE_SCALAR: &str = "distance_to_skin_mm";
 
-/// Writes `f` into `dir` (made if missing): [`TRANSFORM_FILE`], [`SKIN_FILE`], [`CLOUD_FILE`]
-/// with [`DISTANCE_SCALAR`], and [`TARGETS_FILE`] when there are targets. Existing files are not
-/// replaced unless `force`; inside [`super::all_or_nothing`] they are written with the rest.
-pub fn write_folder(dir: &Path, f: &SlicerFolder, force: bool) -> Result<Vec<PathBuf>> {
-    f.skin_ct.validate("CT skin")?;
-    let bvh = Bvh::new(f.skin_ct)?;
-    let distance: Vec<f64> = f
-        .cloud_base
+/// Each of `points`, mapped by `t`, to the closest point of `mesh` (mm).
+pub fn distances_to_mesh(points: &[Point3], t: &Iso3, mesh: &TriangleMesh) -> Result<Vec<f64>> {
+    mesh.validate("surface")?;
+    let bvh = Bvh::new(mesh)?;
+    Ok(points
         .par_iter()
         .map(|p| {
-            bvh.closest(&(f.t_ct_base * p), f64::INFINITY)
+            bvh.closest(&(t * p), f64::INFINITY)
                 .map_or(f64::NAN, |h| h.distance)
         })
-        .collect();
+        .collect())
+}
+
+/// Writes `f` into `dir` (made if missing): the transform, every model and the targets when
+/// there are some. Existing files are not replaced unless `force`; inside
+/// [`super::all_or_nothing`] they are written with the rest.
+pub fn write_folder(dir: &Path, f: &SlicerFolder, force: bool) -> Result<Vec<PathBuf>> {
+    // everything is formatted (and checked) before the first file is written
+    let mut files = vec![(
+        f.transform_file.to_string(),
+        itk_transform_text(f.t_moving_world),
+    )];
+    for m in f.moving.iter().chain(&f.world) {
+        files.push((
+            m.file.to_string(),
+            vtp_text(m.file, m.points, m.faces, m.scalar)?,
+        ));
+    }
+    if !f.targets_moving.is_empty() {
+        let j = markups_json("targets", f.targets_moving)?;
+        files.push((TARGETS_FILE.to_string(), format!("{j:#}\n")));
+    }
     let mut written = Vec::new();
-    let mut put = |name: &str, text: String| -> Result<()> {
+    for (name, text) in files {
         let path = dir.join(name);
         write_text(&path, &text, force)?;
         written.push(path);
-        Ok(())
-    };
-    put(TRANSFORM_FILE, itk_transform_text(f.t_ct_base))?;
-    put(
-        SKIN_FILE,
-        vtp_text("CT skin", &f.skin_ct.vertices, &f.skin_ct.faces, None)?,
-    )?;
-    put(
-        CLOUD_FILE,
-        vtp_text(
-            "cloud",
-            f.cloud_base,
-            &[],
-            Some((DISTANCE_SCALAR, &distance)),
-        )?,
-    )?;
-    if !f.targets_ct.is_empty() {
-        let j = markups_json("targets", f.targets_ct)?;
-        put(TARGETS_FILE, format!("{j:#}\n"))?;
     }
     Ok(written)
 }

@@ -23,6 +23,37 @@ pub fn shared_data() -> Option<PathBuf> {
     }
 }
 
+/// A small case written by `camreg bench-case` (8 000 head points, 30 000 CT points) in
+/// `dir/case`.
+pub fn bench_case(dir: &Path) -> PathBuf {
+    let c = dir.join("case");
+    let o = camreg(&[
+        "bench-case",
+        "--out",
+        s(&c),
+        "--head-points",
+        "8000",
+        "--ct-points",
+        "30000",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    c
+}
+
+/// The start of [`bench_case`]'s `case` (its "T_init") as an `--init` file under the key
+/// "matrix", in `dir/init.json`.
+pub fn bench_init(dir: &Path, case: &Path) -> PathBuf {
+    let t = read_json(&case.join("transform.json"));
+    let init = dir.join("init.json");
+    std::fs::write(
+        &init,
+        serde_json::json!({ "matrix": t["T_init"] }).to_string(),
+    )
+    .unwrap();
+    init
+}
+
 /// `camreg simulate --rgbd` at 424×318 with `seed` and `extra` flags into `dir`.
 pub fn simulate_rgbd(dir: &std::path::Path, seed: &str, extra: &[&str]) {
     let mut args = vec![
