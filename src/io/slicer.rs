@@ -153,9 +153,10 @@ pub fn markups_json(name: &str, points: &[(String, Point3)]) -> Result<serde_jso
     }))
 }
 
-/// A VTK XML PolyData model (`.vtp`, ASCII) of `points` (LPS mm): triangles when `triangles` is
-/// not empty, else each point a vertex cell so a cloud shows; `scalar` (name, one value a point)
-/// as the active point scalar, e.g. the distance to the skin.
+/// A VTK XML PolyData model (`.vtp`) of `points` (LPS mm): triangles when `triangles` is not
+/// empty, else each point a vertex cell so a cloud shows; `scalar` (name, one value a point) as
+/// the active point scalar, e.g. the distance to the skin. Arrays are inline binary (base64 of
+/// a 64-bit byte count, then of the little-endian values): exact, and a third of ASCII's size.
 pub fn vtp_text(
     what: &str,
     points: &[Point3],
@@ -189,17 +190,32 @@ pub fn vtp_text(
             ));
         }
     }
-    let mut s = String::new();
-    let (verts, polys) = if triangles.is_empty() {
-        (points.len(), 0)
+    let f64s = |v: &mut dyn Iterator<Item = f64>| binary(v.flat_map(f64::to_le_bytes).collect());
+    let i64s = |v: &mut dyn Iterator<Item = i64>| binary(v.flat_map(i64::to_le_bytes).collect());
+    let (section, cells, connectivity, offsets) = if triangles.is_empty() {
+        let n = points.len() as i64;
+        ("Verts", points.len(), i64s(&mut (0..n)), i64s(&mut (1..=n)))
     } else {
-        (0, triangles.len())
+        let n = triangles.len() as i64;
+        (
+            "Polys",
+            triangles.len(),
+            i64s(&mut triangles.iter().flatten().map(|&i| i as i64)),
+            i64s(&mut (1..=n).map(|k| 3 * k)),
+        )
     };
+    let (verts, polys) = if triangles.is_empty() {
+        (cells, 0)
+    } else {
+        (0, cells)
+    };
+    let mut s = String::new();
     // writing to a String cannot fail
     let _ = writeln!(
         s,
         "<?xml version=\"1.0\"?>\n<!-- camreg model, SPACE=LPS, mm -->\n\
-         <VTKFile type=\"PolyData\" version=\"1.0\" byte_order=\"LittleEndian\">\n<PolyData>\n\
+         <VTKFile type=\"PolyData\" version=\"1.0\" byte_order=\"LittleEndian\" \
+         header_type=\"UInt64\">\n<PolyData>\n\
          <Piece NumberOfPoints=\"{}\" NumberOfVerts=\"{verts}\" NumberOfLines=\"0\" \
          NumberOfStrips=\"0\" NumberOfPolys=\"{polys}\">",
         points.len()
@@ -207,52 +223,34 @@ pub fn vtp_text(
     if let Some((name, values)) = scalar {
         let _ = writeln!(
             s,
-            "<PointData Scalars=\"{name}\">\n<DataArray type=\"Float64\" Name=\"{name}\" format=\"ascii\">"
+            "<PointData Scalars=\"{name}\">\n<DataArray type=\"Float64\" Name=\"{name}\" \
+             format=\"binary\">{}</DataArray>\n</PointData>",
+            f64s(&mut values.iter().copied())
         );
-        for v in values {
-            let _ = writeln!(s, "{v}");
-        }
-        s.push_str("</DataArray>\n</PointData>\n");
     }
-    s.push_str(
-        "<Points>\n<DataArray type=\"Float64\" NumberOfComponents=\"3\" format=\"ascii\">\n",
-    );
-    for p in points {
-        let _ = writeln!(s, "{} {} {}", p.x, p.y, p.z);
-    }
-    s.push_str("</DataArray>\n</Points>\n");
-    let section = if triangles.is_empty() {
-        "Verts"
-    } else {
-        "Polys"
-    };
     let _ = writeln!(
         s,
-        "<{section}>\n<DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">"
+        "<Points>\n<DataArray type=\"Float64\" NumberOfComponents=\"3\" format=\"binary\">{}\
+         </DataArray>\n</Points>",
+        f64s(&mut points.iter().flat_map(|p| [p.x, p.y, p.z]))
     );
-    if triangles.is_empty() {
-        for i in 0..points.len() {
-            let _ = writeln!(s, "{i}");
-        }
-    } else {
-        for t in triangles {
-            let _ = writeln!(s, "{} {} {}", t[0], t[1], t[2]);
-        }
-    }
-    s.push_str("</DataArray>\n<DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">\n");
-    let (cells, per) = if triangles.is_empty() {
-        (points.len(), 1)
-    } else {
-        (triangles.len(), 3)
-    };
-    for k in 1..=cells {
-        let _ = writeln!(s, "{}", k * per);
-    }
     let _ = write!(
         s,
-        "</DataArray>\n</{section}>\n</Piece>\n</PolyData>\n</VTKFile>\n"
+        "<{section}>\n<DataArray type=\"Int64\" Name=\"connectivity\" format=\"binary\">\
+         {connectivity}</DataArray>\n<DataArray type=\"Int64\" Name=\"offsets\" \
+         format=\"binary\">{offsets}</DataArray>\n</{section}>\n</Piece>\n</PolyData>\n\
+         </VTKFile>\n"
     );
     Ok(s)
+}
+
+/// A VTK inline binary array: base64 of the byte count (`UInt64`), then base64 of the bytes.
+fn binary(bytes: Vec<u8>) -> String {
+    use base64::Engine;
+    let b64 = &base64::engine::general_purpose::STANDARD;
+    let mut out = b64.encode((bytes.len() as u64).to_le_bytes());
+    out.push_str(&b64.encode(&bytes));
+    out
 }
 
 /// Writes `text` to `path` atomically, refusing to replace a file unless `force`.
@@ -265,6 +263,7 @@ pub fn write_text(path: &Path, text: &str, force: bool) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use base64::Engine;
     use nalgebra::{Translation3, UnitQuaternion};
 
     #[test]
@@ -326,7 +325,22 @@ mod tests {
         assert!(mesh.contains("NumberOfPoints=\"3\""));
         assert!(mesh.contains("NumberOfPolys=\"1\""));
         assert!(mesh.contains("<PointData Scalars=\"distance_mm\">"));
-        assert!(mesh.contains("0 1 0.5\n"));
+        // the points array decodes to the points: a byte count, then the values
+        let b64 = &base64::engine::general_purpose::STANDARD;
+        let arr = mesh
+            .split("NumberOfComponents=\"3\" format=\"binary\">")
+            .nth(1)
+            .and_then(|r| r.split("</DataArray>").next())
+            .unwrap();
+        let (head, body) = arr.split_at(12);
+        let n = u64::from_le_bytes(b64.decode(head).unwrap()[..8].try_into().unwrap());
+        let bytes = b64.decode(body).unwrap();
+        assert_eq!(n as usize, bytes.len());
+        let v: Vec<f64> = bytes
+            .chunks(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        assert_eq!(v, [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.5]);
         let cloud = vtp_text("cloud", &pts, &[], None).unwrap();
         assert!(cloud.contains("NumberOfVerts=\"3\""));
         assert!(cloud.contains("<Verts>"));
