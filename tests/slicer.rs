@@ -14,22 +14,26 @@ fn register_writes_a_slicer_folder_that_simpleitk_and_vtk_read_as_the_result() {
     common::simulate_rgbd(&d, "2", &[]);
     let out = d.join("result.json");
     let slicer = dir.path().join("slicer");
-    let o = camreg(&[
-        "register",
-        "--capture",
-        s(&d),
-        "--ct",
-        s(&d.join("ct_skin.ply")),
-        "--targets",
-        s(&d.join("targets_ct.csv")),
-        "--position",
-        "supine",
-        "--slicer",
-        s(&slicer),
-        "--out",
-        s(&out),
-        "-q",
-    ]);
+    let (ct, targets_csv) = (d.join("ct_skin.ply"), d.join("targets_ct.csv"));
+    let register = |out: &std::path::Path, extra: &[&str]| {
+        let mut args = vec![
+            "register",
+            "--capture",
+            s(&d),
+            "--ct",
+            s(&ct),
+            "--position",
+            "supine",
+            "--slicer",
+            s(&slicer),
+            "--out",
+            s(out),
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        camreg(&args)
+    };
+    let o = register(&out, &["--targets", s(&targets_csv)]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let r = read_json(&out);
     let t_base_ct = camreg::io::json::iso_from_value(&r["T_base_ct"], "result").unwrap();
@@ -43,7 +47,7 @@ fn register_writes_a_slicer_folder_that_simpleitk_and_vtk_read_as_the_result() {
         assert!(slicer.join(f).is_file(), "{f} missing");
     }
     // the markups are the targets, in CT (LPS) millimetres
-    let targets = camreg::io::points::read_csv(&d.join("targets_ct.csv")).unwrap();
+    let targets = camreg::io::points::read_csv(&targets_csv).unwrap();
     let m = read_json(&slicer.join("targets.mrk.json"));
     let cps = m["markups"][0]["controlPoints"].as_array().unwrap();
     assert_eq!(cps.len(), targets.len());
@@ -54,23 +58,11 @@ fn register_writes_a_slicer_folder_that_simpleitk_and_vtk_read_as_the_result() {
         }
     }
     // a second run into the same folder does not replace it
-    let o = camreg(&[
-        "register",
-        "--capture",
-        s(&d),
-        "--ct",
-        s(&d.join("ct_skin.ply")),
-        "--position",
-        "supine",
-        "--slicer",
-        s(&slicer),
-        "--out",
-        s(&d.join("again.json")),
-        "-q",
-    ]);
+    let again = d.join("again.json");
+    let o = register(&again, &[]);
     assert_ne!(o.status.code(), Some(0));
     assert!(stderr(&o).contains("T_ct_base.tfm"), "{}", stderr(&o));
-    assert!(!d.join("again.json").exists(), "all outputs or none");
+    assert!(!again.exists(), "all outputs or none");
 
     let Some(py) = common::python_with("SimpleITK, vtk") else {
         return;
@@ -130,7 +122,7 @@ print(json.dumps(out))
         "SimpleITK maps base points {err} mm from T_ct_base"
     );
     // the skin model is the CT mesh camreg read, vertex for vertex
-    let skin = camreg::io::read_mesh(&d.join("ct_skin.ply"), camreg::io::Unit::Mm).unwrap();
+    let skin = camreg::io::read_mesh(&ct, camreg::io::Unit::Mm).unwrap();
     let sk = &j["ct_skin"];
     assert_eq!(sk["points"].as_u64().unwrap() as usize, skin.vertices.len());
     assert_eq!(sk["cells"].as_u64().unwrap() as usize, skin.faces.len());

@@ -89,7 +89,7 @@ pub fn detect_markers(img: &GrayImage, dict: Dictionary, p: &ArucoParams) -> Vec
         .map(|&win| win.clamp(3, 2047) | 1)
         .collect();
     let dark = thresholds(img, &windows, p.constant);
-    let quads: Vec<[[f64; 2]; 4]> = (0..windows.len())
+    let quads: Vec<Quad> = (0..windows.len())
         .into_par_iter()
         .map(|k| {
             regions(&dark, 1 << k, w, h, min_perim)
@@ -112,38 +112,37 @@ pub fn detect_markers(img: &GrayImage, dict: Dictionary, p: &ArucoParams) -> Vec
     merge(found)
 }
 
+/// A quadrilateral's corners (px).
+type Quad = [[f64; 2]; 4];
+
 /// Quads grouped by place: each group's quads have corners within 1 px + 5 % of the side of
 /// its first (largest) quad's, in the same cyclic order.
-fn group_close(quads: Vec<[[f64; 2]; 4]>) -> Vec<Vec<[[f64; 2]; 4]>> {
-    let mut quads: Vec<(f64, [[f64; 2]; 4])> =
-        quads.into_iter().map(|q| (perimeter(&q), q)).collect();
+fn group_close(quads: Vec<Quad>) -> Vec<Vec<Quad>> {
+    let mut quads: Vec<(f64, Quad)> = quads.into_iter().map(|q| (perimeter(&q), q)).collect();
     quads.sort_by(|a, b| b.0.total_cmp(&a.0));
-    // each group's first quad, its tolerance and its centre
-    let mut heads: Vec<([[f64; 2]; 4], f64, [f64; 2])> = Vec::new();
-    let mut groups: Vec<Vec<[[f64; 2]; 4]>> = Vec::new();
-    let centre = |q: &[[f64; 2]; 4]| {
+    let centre = |q: &Quad| {
         [
             (q[0][0] + q[1][0] + q[2][0] + q[3][0]) / 4.0,
             (q[0][1] + q[1][1] + q[2][1] + q[3][1]) / 4.0,
         ]
     };
     let d2 = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+    // each group with its first quad's squared tolerance and centre
+    let mut groups: Vec<(f64, [f64; 2], Vec<Quad>)> = Vec::new();
     for (perim, q) in quads {
         let c = centre(&q);
         // corners each within tol put the centres within tol too
-        let at = heads.iter().position(|(r, tol, rc)| {
-            let t2 = tol * tol;
-            d2(*rc, c) < t2 && (0..4).any(|shift| (0..4).all(|i| d2(r[i], q[(i + shift) % 4]) < t2))
-        });
-        match at {
-            Some(k) => groups[k].push(q),
-            None => {
-                heads.push((q, 1.0 + 0.05 * perim / 4.0, c));
-                groups.push(vec![q]);
-            }
+        let close = |(t2, rc, g): &&mut (f64, [f64; 2], Vec<Quad>)| {
+            let r = &g[0];
+            d2(*rc, c) < *t2
+                && (0..4).any(|shift| (0..4).all(|i| d2(r[i], q[(i + shift) % 4]) < *t2))
+        };
+        match groups.iter_mut().find(close) {
+            Some(g) => g.2.push(q),
+            None => groups.push(((1.0 + 0.05 * perim / 4.0).powi(2), c, vec![q])),
         }
     }
-    groups
+    groups.into_iter().map(|g| g.2).collect()
 }
 
 /// Dark pixels for each window `windows[k]` as bit `k`: below the mean of the window around
@@ -565,7 +564,8 @@ fn otsu(values: &[f64]) -> f64 {
 }
 
 /// The homography taking the square `(0, 0), (s, 0), (s, s), (0, s)` onto `quad`'s corners in
-/// that order, in closed form (Heckbert 1989, §2.2.3); `None` when three corners are in line.
+/// that order, in closed form (Heckbert 1989, §2.2.3); `None` when corners 1, 2 and 3 are in
+/// line (no projective map exists).
 fn square_to_quad(quad: &[[f64; 2]; 4], s: f64) -> Option<nalgebra::Matrix3<f64>> {
     let [[x0, y0], [x1, y1], [x2, y2], [x3, y3]] = *quad;
     let (dx1, dx2, dx3) = (x1 - x2, x3 - x2, x0 - x1 + x2 - x3);

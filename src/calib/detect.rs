@@ -70,13 +70,13 @@ fn detect_chessboard(
     let whole = |d: &calib_targets::chessboard::ChessboardDetection| {
         d.corners.len() >= board.corner_count()
     };
-    let det =
-        match calib_targets::detect::detect_chessboard_best(img, cfg, &sweep[..sweep.len().min(1)])
-        {
-            Ok(d) if whole(&d) => d,
-            _ => calib_targets::detect::detect_chessboard_best(img, cfg, &sweep)
-                .map_err(|e| Error::invalid(what, format!("no chessboard found ({e})")))?,
-        };
+    let first =
+        calib_targets::detect::detect_chessboard_best(img, cfg, &sweep[..sweep.len().min(1)]);
+    let det = match first {
+        Ok(d) if whole(&d) => d,
+        _ => calib_targets::detect::detect_chessboard_best(img, cfg, &sweep)
+            .map_err(|e| Error::invalid(what, format!("no chessboard found ({e})")))?,
+    };
     let mut grid: HashMap<(i32, i32), [f64; 2]> = det
         .corners
         .iter()
@@ -272,7 +272,7 @@ pub fn charuco_corners(img: &GrayImage, board: &Board, what: &str) -> Result<Boa
     })
 }
 
-/// `v` modulo `m` in `0..m` (as `rem_euclid`, without its library call: this runs for every
+/// `v` modulo `m` in `0..=m` (as `rem_euclid`, without its library call: this runs for every
 /// pixel of every refinement window).
 fn wrap(v: f64, m: f64) -> f64 {
     let k = v / m;

@@ -20,8 +20,9 @@ pub mod pivot;
 pub mod plan;
 
 /// Eigenvalues of a symmetric matrix in ascending order, with the eigenvectors as columns in
-/// the same order: the null-space fits (homography, Zhang's conic, the hand-eye solvers) take
-/// the first column and judge degeneracy by the second value.
+/// the same order: the null-space fits of dynamic size (Zhang's conic, the hand-eye solvers)
+/// take the first column and judge degeneracy by the second value. The homography's fixed
+/// 9×9 takes its smallest directly.
 pub(crate) fn ascending_eigen(m: nalgebra::DMatrix<f64>) -> (Vec<f64>, nalgebra::DMatrix<f64>) {
     let e = m.symmetric_eigen();
     let mut idx: Vec<usize> = (0..e.eigenvalues.len()).collect();

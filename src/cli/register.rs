@@ -330,7 +330,10 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         )?;
         if let Some(dir) = &a.slicer {
             use io::slicer::{Model, SlicerFolder};
-            let distance = io::slicer::distances_to_mesh(&cloud.points, &r.ct_from_base, &skin)?;
+            let in_ct: Vec<camreg::geometry::Point3> =
+                cloud.points.iter().map(|p| r.ct_from_base * p).collect();
+            let bvh = camreg::mesh::bvh::Bvh::new(&skin)?;
+            let distance = camreg::metrics::cloud_to_mesh(&in_ct, &bvh);
             let folder = SlicerFolder {
                 transform_file: io::slicer::TRANSFORM_FILE,
                 t_moving_world: &r.ct_from_base,

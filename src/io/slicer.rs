@@ -15,10 +15,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use rayon::prelude::*;
-
 use crate::geometry::{Iso3, Point3};
-use crate::mesh::{bvh::Bvh, TriangleMesh};
 use crate::{Error, Result};
 
 /// A model to write: a mesh when `faces` is not empty, else a cloud (a vertex cell a point).
@@ -50,21 +47,8 @@ pub const TRANSFORM_FILE: &str = "T_ct_base.tfm";
 pub const SKIN_FILE: &str = "ct_skin.vtp";
 pub const CLOUD_FILE: &str = "cloud.vtp";
 pub const TARGETS_FILE: &str = "targets.mrk.json";
-/// The registered cloud's point scalar: each point's distance to the other surface (mm).
+/// The registered cloud's point scalar: each point's distance to the CT skin (mm).
 pub const DISTANCE_SCALAR: &str = "distance_to_skin_mm";
-
-/// Each of `points`, mapped by `t`, to the closest point of `mesh` (mm).
-pub fn distances_to_mesh(points: &[Point3], t: &Iso3, mesh: &TriangleMesh) -> Result<Vec<f64>> {
-    mesh.validate("surface")?;
-    let bvh = Bvh::new(mesh)?;
-    Ok(points
-        .par_iter()
-        .map(|p| {
-            bvh.closest(&(t * p), f64::INFINITY)
-                .map_or(f64::NAN, |h| h.distance)
-        })
-        .collect())
-}
 
 /// Writes `f` into `dir` (made if missing): the transform, every model and the targets when
 /// there are some. Existing files are not replaced unless `force`; inside
