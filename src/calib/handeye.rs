@@ -841,6 +841,37 @@ pub struct HandEyeResult {
     pub warnings: Vec<String>,
 }
 
+impl HandEyeResult {
+    /// The result as `calibrate hand-eye` writes it: the methods as a map from name to result
+    /// (or `{"error": …}`).
+    pub fn to_json(&self) -> Result<serde_json::Value> {
+        let json_err = |e: serde_json::Error| Error::Numerical {
+            what: "hand-eye result",
+            message: e.to_string(),
+        };
+        let mut methods = serde_json::Map::new();
+        for (n, m) in &self.methods {
+            let v = match m {
+                Ok(m) => serde_json::to_value(m).map_err(json_err)?,
+                Err(e) => serde_json::json!({ "error": e }),
+            };
+            methods.insert(n.clone(), v);
+        }
+        Ok(serde_json::json!({
+            "T_flange_cam": crate::io::json::iso_rows(&self.flange_from_cam),
+            "T_base_target": crate::io::json::iso_rows(&self.base_from_target),
+            "recommended": self.recommended,
+            "methods": methods,
+            "stations": self.stations,
+            "refinement": self.refinement,
+            "diagnosis": self.diagnosis,
+            "uncertainty": self.uncertainty,
+            "verdict": self.verdict,
+            "warnings": self.warnings,
+        }))
+    }
+}
+
 /// Calibrates from the stations (flange pose and board view of each) and the camera.
 pub fn calibrate(
     base_from_flange: &[Iso3],

@@ -556,31 +556,10 @@ fn report_hand_eye(
     camera: Option<&Intrinsics>,
     elapsed: f64,
 ) -> Result<i32> {
-    let mut methods = serde_json::Map::new();
-    for (n, m) in &r.methods {
-        methods.insert(
-            n.clone(),
-            match m {
-                Ok(m) => serde_json::to_value(m)?,
-                Err(e) => json!({"error": e}),
-            },
-        );
-    }
-    let out = json!({
-        "T_flange_cam": cjson::iso_rows(&r.flange_from_cam),
-        "T_base_target": cjson::iso_rows(&r.base_from_target),
-        "recommended": r.recommended,
-        "methods": methods,
-        "stations": r.stations,
-        "refinement": r.refinement,
-        "images": images,
-        "diagnosis": r.diagnosis,
-        "uncertainty": r.uncertainty,
-        "verdict": r.verdict,
-        "warnings": r.warnings,
-        "camera": camera,
-        "time_s": elapsed,
-    });
+    let mut out = r.to_json()?;
+    out["images"] = images;
+    out["camera"] = json!(camera);
+    out["time_s"] = json!(elapsed);
     cjson::write_json(out_path, &out, force)?;
     println!(
         "{:<11} {:>9} {:>9} {:>11} {:>11} {:>9}",

@@ -12,12 +12,11 @@ use std::time::Instant;
 use anyhow::Result;
 use clap::Args;
 
-use camreg::capture::Capture;
 use camreg::geometry::Point3;
 use camreg::io::{self, WriteOptions};
 use camreg::metrics::tre;
-use camreg::reconstruct::{fuse_rgbd_halves, FusionParams};
-use camreg::register::pipeline::{register_capture_cloud, PipelineParams};
+use camreg::register::pipeline::PipelineParams;
+use camreg::register::run::{self, Scan};
 use camreg::sim::rgbd::{simulate_rgbd, RgbdParams};
 
 use super::Global;
@@ -69,43 +68,29 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     rows.push(("simulate", t.elapsed().as_secs_f64()));
     pb.inc(1);
 
-    let t = Instant::now();
-    let capture = Capture::open(&a.out)?;
-    let (cloud, halves) = fuse_rgbd_halves(&capture, &FusionParams::default())?;
-    rows.push(("reconstruct", t.elapsed().as_secs_f64()));
+    let scan = Scan::of_capture(&a.out, true)?;
+    rows.push(("reconstruct", scan.reconstruct_s));
     pb.inc(1);
 
     // the CT as a user would have it: the volume file, its skin extracted at −500 HU
     let t = Instant::now();
     let skin = super::register::ct_skin(&a.out.join("ct.nii.gz"), -500.0)?;
     rows.push(("CT skin", t.elapsed().as_secs_f64()));
-    let named: Vec<(String, Point3)> = io::points::read_csv(&a.out.join("targets_ct.csv"))?
-        .into_iter()
-        .map(|p| (p.name, p.position))
-        .collect();
-    let targets_ct: Vec<Point3> = named.iter().map(|n| n.1).collect();
+    let targets = io::points::read_csv(&a.out.join("targets_ct.csv"))?;
+    let targets_ct: Vec<Point3> = targets.iter().map(|n| n.position).collect();
     let t = Instant::now();
-    let mut reg = register_capture_cloud(
-        &cloud,
-        &halves,
-        &capture,
+    let outcome = run::register(
+        &scan,
         &skin,
-        &named,
+        Some(&targets),
         &PipelineParams {
             seed: a.seed,
             position: Some(params.scene.placement.position),
             ..Default::default()
         },
-    )?;
-    let geometry = (capture.views()?, capture.manifest.uncertainty.clone());
-    let budget = camreg::register::budget::apply(
-        &mut reg,
-        Some(&geometry.0),
-        geometry.1.as_ref(),
-        &named,
         2.0,
-        &camreg::register::anatomy::AnatomyParams::default(),
-    );
+    )?;
+    let (reg, budget, cloud) = (&outcome.registration, outcome.budget.as_ref(), &scan.cloud);
     rows.push(("register", t.elapsed().as_secs_f64()));
     pb.inc(1);
 
@@ -129,7 +114,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     camreg::io::all_or_nothing(|| {
         io::write_cloud(
             &a.out.join("head.ply"),
-            &cloud,
+            cloud,
             WriteOptions {
                 ascii: false,
                 force: a.force,
@@ -137,7 +122,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         )?;
         io::json::write_json(
             &a.out.join("result.json"),
-            &super::register::result_json(&reg, budget.as_ref(), reg.sre_mm, extra),
+            &run::result_json(&outcome, extra),
             a.force,
         )?;
         let cx = camreg::eval::pages::Context {
@@ -147,13 +132,13 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
                 .iter()
                 .map(|c| Point3::from(c.iso().translation.vector))
                 .collect(),
-            budget: budget.as_ref(),
+            budget,
             notes: vec![format!(
                 "camreg demo, seed {}: a simulated RGB-D capture of a supine head, 20 views",
                 a.seed
             )],
         };
-        let report = camreg::eval::pages::registration_page(&cloud, &skin, &reg, &cx)?
+        let report = camreg::eval::pages::registration_page(cloud, &skin, reg, &cx)?
             .write(&a.out.join("report"), a.force)?;
         pb.finish_and_clear();
 

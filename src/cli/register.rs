@@ -1,25 +1,18 @@
 //! `camreg register`: CT skin to the intra-operative head surface, with a quality report.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
 use serde_json::json;
 
-use camreg::capture::Capture;
-use camreg::ct::skin::{skin_surface, SkinParams};
-use camreg::io::{self, json::iso_rows, Unit};
+use camreg::io::{self, Unit};
 use camreg::mesh::TriangleMesh;
-use camreg::reconstruct::{fuse_rgbd_halves, FusionParams};
-use camreg::register::budget::{self, Budget, Views};
 use camreg::register::coarse::CoarseMethod;
 use camreg::register::mark::{MarkColour, MarkParams};
-use camreg::register::pipeline::{
-    register_capture_cloud, register_head_at, HeadRegistration, PipelineParams,
-};
+use camreg::register::pipeline::PipelineParams;
+use camreg::register::run::{self, Scan};
 use camreg::register::template::PatientPosition;
-use camreg::uncertainty::CaptureUncertainty;
 
 use super::Global;
 
@@ -108,80 +101,8 @@ pub struct RegisterArgs {
 
 /// Reads the CT as a skin mesh: a mesh file as it is, a volume through skin extraction.
 pub fn ct_skin(path: &Path, threshold: f32) -> Result<TriangleMesh> {
-    if camreg::ct::is_volume_path(path) {
-        let v = camreg::ct::read_volume(path)
-            .with_context(|| format!("reading CT {}", path.display()))?;
-        tracing::info!(
-            "CT {}: {:?} voxels, axes {:?}; skin at {threshold}",
-            path.display(),
-            v.dims,
-            v.axis_codes()
-        );
-        skin_surface(
-            &v,
-            &SkinParams {
-                threshold,
-                ..Default::default()
-            },
-        )
-        .with_context(|| format!("extracting the skin of CT {}", path.display()))
-    } else {
-        let m = io::read_mesh(path, Unit::Mm)
-            .with_context(|| format!("reading CT skin mesh {}", path.display()))?;
-        tracing::info!(
-            "CT skin mesh {}: {} triangles, LPS mm",
-            path.display(),
-            m.faces.len()
-        );
-        Ok(m)
-    }
-}
-
-/// The result file's content.
-pub fn result_json(
-    r: &HeadRegistration,
-    budget: Option<&Budget>,
-    sre_mm: f64,
-    extra: serde_json::Value,
-) -> serde_json::Value {
-    let mut v = json!({
-        "T_base_ct": iso_rows(&r.ct_from_base.inverse()),
-        "T_ct_base": iso_rows(&r.ct_from_base),
-        "T_ct_base_coarse": iso_rows(&r.coarse),
-        "verdict": r.verdict,
-        "ambiguous": r.ambiguous,
-        "warnings": r.warnings,
-        "coarse_method": r.method.name(),
-        "template": r.template,
-        "mark": r.mark,
-        "anatomy": r.anatomy,
-        "predicted_error": budget.map(|b| json!({
-            "total_tre_mm": b.total_tre_mm,
-            "bound95_mm": b.bound95_mm,
-            "per_target": b.per_target,
-            "budget_mm": b.budget_mm,
-            "assumed": b.assumed,
-            "points_with_views": b.points_with_views,
-            "pairs": b.pairs,
-            "fit": r.predicted,
-            "pose_covariance": b.stored(),
-        })),
-        "fine": {
-            "fitness": r.fine.fitness, "inlier_rmse_mm": r.fine.inlier_rmse_mm, "sre_mm": sre_mm,
-            "iterations": r.fine.iterations, "converged": r.fine.converged, "verdict": r.fine.verdict,
-            "max_correspondence_mm": r.fine.max_correspondence_mm,
-        },
-        "coarse_margin": r.margin,
-        "candidates": r.candidates,
-        "chosen": r.chosen,
-        "points": {"input": r.points_in, "head": r.points_head, "table_removed": r.table_removed},
-        "timings_s": r.timings_s,
-        "units": "mm",
-    });
-    if let (Some(o), Some(extra)) = (v.as_object_mut(), extra.as_object()) {
-        o.extend(extra.clone());
-    }
-    v
+    camreg::ct::skin::read_skin(path, threshold)
+        .with_context(|| format!("reading the skin of CT {}", path.display()))
 }
 
 pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
@@ -201,77 +122,26 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
     let targets = a
         .targets
         .as_ref()
-        .map(|p| io::points::read_csv(p))
+        .map(|p| io::points::read_points(p))
         .transpose()?;
-    if !(a.max_tre_mm.is_finite() && a.max_tre_mm > 0.0) {
-        anyhow::bail!(
-            "--max-tre-mm must be a positive number of mm, got {}",
-            a.max_tre_mm
-        );
-    }
-    let t = Instant::now();
-    let mut cameras = Vec::new();
-    let mut capture = None;
-    let mut geometry: Option<(Views, Option<CaptureUncertainty>)> = a
-        .uncertainty
-        .as_ref()
-        .map(|p| {
-            Capture::geometry(p).with_context(|| format!("reading --uncertainty {}", p.display()))
-        })
-        .transpose()?;
-    let cloud = match (&a.cloud, &a.capture) {
-        (Some(c), _) => super::read_cloud(c, a.unit)?,
-        (None, Some(dir)) => {
-            let cap =
-                Capture::open(dir).with_context(|| format!("opening capture {}", dir.display()))?;
-            geometry = Some((cap.views()?, cap.manifest.uncertainty.clone()));
-            for i in 0..cap.base_from_flange.len() {
-                if let Ok(c) = cap.base_from_cam(i) {
-                    cameras.push(camreg::geometry::Point3::from(c.iso().translation.vector));
-                }
-            }
-            if cap.manifest.is_rgbd() {
-                // the halves fused apart too, for the moved-patient test
-                let (c, h) = fuse_rgbd_halves(&cap, &FusionParams::default())?;
-                capture = Some((cap, h));
-                c
-            } else {
-                // an RGB capture: multi-view stereo with `camreg reconstruct`'s defaults
-                let pb = camreg::progress::spinner("multi-view stereo", g.quiet);
-                let p = camreg::reconstruct::mvs::MvsParams::default();
-                let (cloud, stats) = camreg::reconstruct::mvs::reconstruct(&cap, &p)?;
-                pb.finish_and_clear();
-                // each half's patches by their reference view, for the moved-patient test
-                let halves = match cap.halves() {
-                    Some(h) => camreg::reconstruct::mvs::split_by_reference(&cloud, &h)?,
-                    None => Vec::new(),
-                };
-                if !stats.suspect_views.is_empty() {
-                    tracing::warn!(
-                        "views {:?}: few of the patches they should see are photo-consistent \
-                         in them: their poses or images are suspect",
-                        stats.suspect_views
-                    );
-                }
-                capture = Some((cap, halves));
-                cloud
+    run::check_max_tre_mm(a.max_tre_mm).context("--max-tre-mm")?;
+    let scan = match (&a.cloud, &a.capture) {
+        (Some(c), _) => {
+            let scan = Scan::of_cloud(super::read_cloud(c, a.unit)?);
+            match &a.uncertainty {
+                Some(p) => scan
+                    .with_manifest(p)
+                    .with_context(|| format!("reading --uncertainty {}", p.display()))?,
+                None => scan,
             }
         }
+        (None, Some(dir)) => Scan::of_capture(dir, g.quiet)
+            .with_context(|| format!("reconstructing capture {}", dir.display()))?,
         (None, None) => anyhow::bail!("register needs --capture or --cloud"),
     };
-    let reconstruct_s = t.elapsed().as_secs_f64();
     let colour = MarkColour::parse(&a.mark_colour)?;
     let skin = ct_skin(&a.ct, a.skin_threshold)?;
     let pb = camreg::progress::spinner("registering", g.quiet);
-    let named: Vec<(String, camreg::geometry::Point3)> = match &targets {
-        Some(ts) => ts.iter().map(|p| (p.name.clone(), p.position)).collect(),
-        None => camreg::mesh::interior_points(&skin, 13)
-            .into_iter()
-            .enumerate()
-            .map(|(i, p)| (format!("interior {}", i + 1), p))
-            .collect(),
-    };
-    let positions: Vec<camreg::geometry::Point3> = named.iter().map(|n| n.1).collect();
     let pp = PipelineParams {
         seed: a.seed,
         coarse: a.coarse,
@@ -284,30 +154,23 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         ..Default::default()
     };
     let source = a.capture.as_ref().or(a.cloud.as_ref());
-    let mut r = match &capture {
-        Some((cap, halves)) => register_capture_cloud(&cloud, halves, cap, &skin, &named, &pp),
-        None => register_head_at(&cloud, &skin, &positions, &pp),
-    }
-    .with_context(|| {
-        format!(
-            "registering {} to CT {}",
-            source.map_or("the cloud".into(), |p| p.display().to_string()),
-            a.ct.display()
-        )
-    })?;
-    let t_budget = Instant::now();
-    let budget = budget::apply(
-        &mut r,
-        geometry.as_ref().map(|g| &g.0),
-        geometry.as_ref().and_then(|g| g.1.as_ref()),
-        &named,
-        a.max_tre_mm,
-        &pp.anatomy,
-    );
-    let budget_s = t_budget.elapsed().as_secs_f64();
-    r.timings_s.push(("error_budget".into(), budget_s));
+    let outcome =
+        run::register(&scan, &skin, targets.as_deref(), &pp, a.max_tre_mm).with_context(|| {
+            format!(
+                "registering {} to CT {}",
+                source.map_or("the cloud".into(), |p| p.display().to_string()),
+                a.ct.display()
+            )
+        })?;
     pb.finish_and_clear();
+    let (r, budget, named, cloud) = (
+        &outcome.registration,
+        outcome.budget.as_ref(),
+        &outcome.targets,
+        &scan.cloud,
+    );
     let sre_mm = r.sre_mm;
+    let reconstruct_s = scan.reconstruct_s;
     // result, mapped targets and report: all of them or none
     let report = io::all_or_nothing(|| {
         let mut extra = json!({"reconstruct_s": reconstruct_s, "ct": a.ct.display().to_string()});
@@ -323,11 +186,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
             io::points::write_csv(&targets_out, &mapped, a.force)?;
             extra["targets_base"] = json!(targets_out.display().to_string());
         }
-        io::json::write_json(
-            &a.out,
-            &result_json(&r, budget.as_ref(), sre_mm, extra),
-            a.force,
-        )?;
+        io::json::write_json(&a.out, &run::result_json(&outcome, extra), a.force)?;
         if let Some(dir) = &a.slicer {
             use io::slicer::{Model, SlicerFolder};
             let in_ct: Vec<camreg::geometry::Point3> =
@@ -349,7 +208,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                     faces: &[],
                     scalar: Some((io::slicer::DISTANCE_SCALAR, &distance)),
                 }],
-                targets_moving: &named,
+                targets_moving: named,
             };
             io::slicer::write_folder(dir, &folder, a.force)?;
         }
@@ -358,8 +217,8 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                 targets.iter().flatten().map(|p| p.position).collect();
             let cx = camreg::eval::pages::Context {
                 truth: truth.map(|t| (targets_ct.as_slice(), t)),
-                cameras,
-                budget: budget.as_ref(),
+                cameras: scan.cameras.clone(),
+                budget,
                 notes: vec![format!(
                     "cloud {}, CT {}",
                     a.cloud
@@ -370,7 +229,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                     a.ct.display()
                 )],
             };
-            let page = camreg::eval::pages::registration_page(&cloud, &skin, &r, &cx)?;
+            let page = camreg::eval::pages::registration_page(cloud, &skin, r, &cx)?;
             return Ok(Some(page.write(dir, a.force)?));
         }
         camreg::Result::Ok(None)
@@ -411,7 +270,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         r.fine.convergence(),
         r.candidates.len()
     );
-    if let Some(b) = &budget {
+    if let Some(b) = budget {
         println!("  predicted   TRE {}", b.summary());
         for a in &b.assumed {
             println!("  assumed     {a}");

@@ -202,21 +202,27 @@ pub fn ransac<M: Model>(points: &[Point3], params: &RansacParams) -> Result<Rans
             .collect()
     };
     let first = inliers(&model);
-    let pts: Vec<Point3> = first.iter().map(|&i| points[i]).collect();
-    // keep the refit only when it does not lose support
-    match M::refine(&pts) {
-        Some(refined) if count(&refined) >= first.len() => {
-            let inl = inliers(&refined);
-            Ok(RansacFit {
-                model: refined,
-                inliers: inl,
-            })
+    // Least squares on the inliers, twice (the inliers of the refit, refit again): the best
+    // sample maximises the count, not the fit, and leans toward whatever noise lies within
+    // the threshold (PCL and Open3D refit too). Kept unless the refit loses half the support
+    // (a degenerate inlier set).
+    let mut fit = RansacFit {
+        model,
+        inliers: first,
+    };
+    for _ in 0..2 {
+        let pts: Vec<Point3> = fit.inliers.iter().map(|&i| points[i]).collect();
+        match M::refine(&pts) {
+            Some(refined) if 2 * count(&refined) >= fit.inliers.len() => {
+                fit = RansacFit {
+                    inliers: inliers(&refined),
+                    model: refined,
+                };
+            }
+            _ => break,
         }
-        _ => Ok(RansacFit {
-            model,
-            inliers: first,
-        }),
     }
+    Ok(fit)
 }
 
 /// Indices of points within `factor · r` of a sphere's centre (seed `002`: keep the head inside a

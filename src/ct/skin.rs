@@ -37,6 +37,35 @@ impl Default for SkinParams {
     }
 }
 
+/// The CT skin as a mesh in LPS mm: a mesh file (.ply, .stl, .obj) as it is, a volume (see
+/// [`super::is_volume_path`]) through [`skin_surface`] at `threshold` (HU).
+pub fn read_skin(path: &std::path::Path, threshold: f32) -> Result<TriangleMesh> {
+    if super::is_volume_path(path) {
+        let v = super::read_volume(path)?;
+        tracing::info!(
+            "CT {}: {:?} voxels, axes {:?}; skin at {threshold}",
+            path.display(),
+            v.dims,
+            v.axis_codes()
+        );
+        skin_surface(
+            &v,
+            &SkinParams {
+                threshold,
+                ..Default::default()
+            },
+        )
+    } else {
+        let m = crate::io::read_mesh(path, crate::io::Unit::Mm)?;
+        tracing::info!(
+            "CT skin mesh {}: {} triangles, LPS mm",
+            path.display(),
+            m.faces.len()
+        );
+        Ok(m)
+    }
+}
+
 /// Averages `f[k]` voxels per block along each axis (the last block may be partial): the volume
 /// the surface is extracted from when the CT is finer than the skin needs. Averaging HU keeps the
 /// partial-volume information, so the iso-surface stays where it was to well below a voxel.

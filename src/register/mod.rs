@@ -15,6 +15,7 @@ pub mod mark;
 pub mod pipeline;
 pub mod predict;
 pub mod result;
+pub mod run;
 pub mod target;
 pub mod template;
 
