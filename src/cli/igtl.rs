@@ -8,7 +8,7 @@ use clap::{Args, Subcommand};
 use serde_json::json;
 
 use camreg::igtl::{self, net, Body, Message};
-use camreg::io::{atomic_write, check_output};
+use camreg::io::{atomic_write, check_output, Surface, Unit};
 
 pub const EXAMPLE: &str = "Examples:
   camreg igtl listen --port 18944 --count 2 --out messages.jsonl
@@ -17,7 +17,7 @@ pub const EXAMPLE: &str = "Examples:
 
 #[derive(Debug, Subcommand)]
 pub enum IgtlCommand {
-    /// Send a TRANSFORM and/or a STRING message (both on one connection, TRANSFORM first).
+    /// Send TRANSFORM, STRING, POLYDATA and IMAGE messages (on one connection, in that order).
     Send(SendArgs),
     /// Receive messages and write them as JSON lines.
     Listen(ListenArgs),
@@ -33,7 +33,7 @@ pub struct SendArgs {
     #[arg(long)]
     device: String,
     /// JSON file with a 4x4 row-major matrix under "matrix", or a camreg result (see --key).
-    #[arg(long, required_unless_present = "string")]
+    #[arg(long, required_unless_present_any = ["string", "polydata", "image"])]
     transform: Option<PathBuf>,
     /// Key of the matrix in a camreg result file (default: "matrix", else the only or first T_* key).
     #[arg(long)]
@@ -43,6 +43,35 @@ pub struct SendArgs {
     /// Device name of the STRING when both are sent (default: --device).
     #[arg(long)]
     string_device: Option<String>,
+    /// A cloud or mesh file (PLY, PCD, STL, OBJ) sent as POLYDATA: a mesh's triangles as
+    /// polygons, a cloud's points as vertices, with a point scalar of the cloud (--scalar, or
+    /// its first one), float32 mm.
+    #[arg(long)]
+    polydata: Option<PathBuf>,
+    /// Unit of the --polydata file.
+    #[arg(long, value_enum, default_value = "mm")]
+    unit: Unit,
+    /// Device name of the POLYDATA (default: --device; Slicer keeps one node per name).
+    #[arg(long, requires = "polydata")]
+    polydata_device: Option<String>,
+    /// Name of the cloud's point scalar to send (e.g. distance_to_skin_mm).
+    #[arg(long, requires = "polydata")]
+    scalar: Option<String>,
+    /// A capture folder: its frame --frame is sent as IMAGE (the colour frame, RGB uint8, or
+    /// with --depth the depth frame, uint16), placed where the camera saw it: on the plane
+    /// --image-distance-mm in front of the camera at its pose T_base_cam, one pixel
+    /// distance/fx wide.
+    #[arg(long)]
+    image: Option<PathBuf>,
+    #[arg(long, default_value_t = 0, requires = "image")]
+    frame: usize,
+    #[arg(long, requires = "image")]
+    depth: bool,
+    #[arg(long, default_value_t = 300.0, requires = "image")]
+    image_distance_mm: f64,
+    /// Device name of the IMAGE (default: --device).
+    #[arg(long, requires = "image")]
+    image_device: Option<String>,
     /// Send header version 2 (OpenIGTLink v3, with an extended header).
     #[arg(long)]
     v2_header: bool,
@@ -140,6 +169,100 @@ fn read_matrix(
         .map_err(|_| anyhow::anyhow!("{what}: not a 4x4 matrix"))
 }
 
+/// A cloud or mesh file as a POLYDATA body.
+fn polydata(path: &std::path::Path, unit: Unit, scalar: Option<&str>) -> Result<igtl::PolyData> {
+    let surface = camreg::io::read_surface(path, unit)
+        .with_context(|| format!("reading --polydata {}", path.display()))?;
+    Ok(match &surface {
+        Surface::Mesh(m) => {
+            if let Some(s) = scalar {
+                bail!(
+                    "--scalar {s}: {} is a mesh, which has no point scalars",
+                    path.display()
+                );
+            }
+            m.validate(&path.display().to_string())?;
+            igtl::PolyData::of(&m.vertices, &m.faces, None)
+        }
+        Surface::Cloud(c) => {
+            c.require_points(&path.display().to_string(), 1)?;
+            let chosen = match scalar {
+                Some(s) => Some(c.scalars.iter().find(|(n, _)| n == s).with_context(|| {
+                    let names: Vec<&str> = c.scalars.iter().map(|(n, _)| n.as_str()).collect();
+                    format!(
+                        "{}: no point scalar {s:?} (it has {names:?})",
+                        path.display()
+                    )
+                })?),
+                None => c.scalars.first(),
+            };
+            igtl::PolyData::of(
+                &c.points,
+                &[],
+                chosen.map(|(n, v)| (n.as_str(), v.as_slice())),
+            )
+        }
+    })
+}
+
+/// Frame `i` of a capture as an IMAGE body placed in the base frame.
+fn image_of_frame(
+    dir: &std::path::Path,
+    i: usize,
+    depth: bool,
+    distance_mm: f64,
+) -> Result<igtl::Image> {
+    let cap = camreg::capture::Capture::open(dir)
+        .with_context(|| format!("opening capture {}", dir.display()))?;
+    let n = cap.manifest.frames.len();
+    let frame = cap
+        .manifest
+        .frames
+        .get(i)
+        .with_context(|| format!("--frame {i}: {} has {n} frames", dir.display()))?;
+    if !(distance_mm.is_finite() && distance_mm > 0.0) {
+        bail!("--image-distance-mm must be a positive length, got {distance_mm}");
+    }
+    let file = if depth { &frame.depth } else { &frame.rgb };
+    let file = file.as_ref().with_context(|| {
+        format!(
+            "{} frame {i} has no {} image",
+            dir.display(),
+            if depth { "depth" } else { "colour" }
+        )
+    })?;
+    let path = dir.join(file);
+    let img = image::open(&path).with_context(|| format!("reading {}", path.display()))?;
+    let (w, h) = (img.width(), img.height());
+    let (w16, h16) = (u16::try_from(w), u16::try_from(h));
+    let (Ok(w16), Ok(h16)) = (w16, h16) else {
+        bail!(
+            "{}: {w}×{h} is larger than IMAGE's 65535 pixels a side",
+            path.display()
+        );
+    };
+    let (components, scalar_type, data) = if depth {
+        let d = img.to_luma16();
+        let bytes = d.as_raw().iter().flat_map(|v| v.to_le_bytes()).collect();
+        (1, igtl::image::UINT16, bytes)
+    } else {
+        (3, igtl::image::UINT8, img.to_rgb8().into_raw())
+    };
+    let base_from_cam = cap.base_from_cam(i)?;
+    let pixel_mm = distance_mm / cap.manifest.intrinsics.fx;
+    Ok(igtl::Image::frame(
+        w16,
+        h16,
+        components,
+        scalar_type,
+        data,
+        base_from_cam.iso(),
+        pixel_mm,
+        distance_mm,
+        igtl::image::RAS,
+    ))
+}
+
 fn send(a: SendArgs) -> Result<i32> {
     let mut bodies = Vec::new();
     if let Some(p) = &a.transform {
@@ -154,11 +277,23 @@ fn send(a: SendArgs) -> Result<i32> {
             Body::string(s),
         ));
     }
+    if let Some(p) = &a.polydata {
+        bodies.push((
+            a.device.clone(),
+            Body::PolyData(polydata(p, a.unit, a.scalar.as_deref())?),
+        ));
+    }
+    if let Some(dir) = &a.image {
+        bodies.push((
+            a.image_device.clone().unwrap_or_else(|| a.device.clone()),
+            Body::Image(image_of_frame(dir, a.frame, a.depth, a.image_distance_mm)?),
+        ));
+    }
     if let Some((d, _)) = bodies.iter().find(|(d, _)| d.len() > 20) {
         bail!("device name `{d}` is longer than the protocol's 20 bytes");
     }
     if bodies.is_empty() {
-        bail!("give --transform and/or --string");
+        bail!("give --transform, --string, --polydata or --image");
     }
     let mut stream = net::connect(
         &a.host,
@@ -208,6 +343,22 @@ pub fn message_json(m: &Message) -> serde_json::Value {
             "name": e.name, "group": e.group, "rgba": e.rgba, "position": e.position,
             "diameter": e.diameter, "owner": e.owner,
         })).collect::<Vec<_>>()}),
+        Body::PolyData(p) => json!({
+            "points": p.points, "vertices": p.vertices, "lines": p.lines, "polygons": p.polygons,
+            "triangle_strips": p.strips,
+            "attributes": p.attributes.iter().map(|a| json!({
+                "name": a.name, "kind": a.kind, "components": a.components, "values": a.values,
+            })).collect::<Vec<_>>(),
+        }),
+        Body::Image(i) => {
+            use base64::Engine as _;
+            json!({
+                "components": i.components, "scalar_type": i.scalar_type, "endian": i.endian,
+                "coordinates": i.coordinates, "size": i.size, "matrix": i.matrix,
+                "subvolume_offset": i.subvolume_offset, "subvolume_size": i.subvolume_size,
+                "pixels_base64": base64::engine::general_purpose::STANDARD.encode(&i.data),
+            })
+        }
         Body::Other { content, .. } => json!({"body_bytes": content.len()}),
     };
     for (k, v) in body.as_object().into_iter().flatten() {

@@ -1,13 +1,18 @@
 //! OpenIGTLink, the protocol of 3D Slicer, PLUS and KUKA's Sunrise set-up (seed `000`): a 58-byte
 //! big-endian header (version, type, device name, timestamp, body size, CRC-64 ECMA-182 of the
-//! body) and the bodies TRANSFORM, POSITION, STATUS, STRING and POINT; header version 2 adds an
+//! body) and the bodies TRANSFORM, POSITION, STATUS, STRING, POINT, POLYDATA and IMAGE; header version 2 adds an
 //! extended header and metadata (protocol v3). Messages are values; [`net`] moves them over TCP.
 //!
 //! Written here because no maintained Rust crate implements the protocol. Every length read from
 //! the wire is checked against the bytes present and a body-size limit before anything is
 //! allocated, so a malformed peer gets an error, never a panic or an unbounded allocation.
 
+pub mod image;
 pub mod net;
+pub mod polydata;
+
+pub use image::Image;
+pub use polydata::{Attribute, PolyData};
 
 use crc::{Crc, CRC_64_ECMA_182};
 
@@ -100,6 +105,10 @@ pub enum Body {
         text: String,
     },
     Point(Vec<PointElement>),
+    /// A cloud or a mesh, with float32 attributes.
+    PolyData(PolyData),
+    /// A 2-D or 3-D image placed in the world.
+    Image(Image),
     /// A type camreg does not decode (kept as bytes).
     Other {
         kind: String,
@@ -116,6 +125,8 @@ impl Body {
             Body::Status { .. } => "STATUS",
             Body::String { .. } => "STRING",
             Body::Point(_) => "POINT",
+            Body::PolyData(_) => "POLYDATA",
+            Body::Image(_) => "IMAGE",
             Body::Other { kind, .. } => kind,
         }
     }
@@ -264,6 +275,8 @@ fn content(body: &Body) -> Vec<u8> {
                 put_name(&mut out, &p.owner, 20);
             }
         }
+        Body::PolyData(p) => p.encode(&mut out),
+        Body::Image(i) => i.encode(&mut out),
         Body::Other { content, .. } => out.extend_from_slice(content),
     }
     out
@@ -470,6 +483,8 @@ fn decode_content(kind: &str, c: &[u8]) -> Result<Body, IgtlError> {
             }
             Body::Point(pts)
         }
+        "POLYDATA" => Body::PolyData(PolyData::decode(c)?),
+        "IMAGE" => Body::Image(Image::decode(c)?),
         _ => Body::Other {
             kind: kind.to_string(),
             content: c.to_vec(),
@@ -612,8 +627,57 @@ mod tests {
                     owner: "ct".into(),
                 }]),
             ),
+            Message::new("Skin", Body::PolyData(polydata_sample())),
+            Message::new("Camera", Body::Image(image_sample())),
             v2,
         ]
+    }
+
+    /// Two triangles with a cell list of each kind and a scalar, normal and cell attribute
+    /// (odd name lengths, so the names need their pad byte).
+    fn polydata_sample() -> PolyData {
+        use crate::geometry::Point3;
+        let pts = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(10.0, 0.0, 0.0),
+            Point3::new(0.0, 10.0, 0.0),
+            Point3::new(10.0, 10.0, 2.5),
+        ];
+        let mut p = PolyData::of(
+            &pts,
+            &[[0, 1, 2], [1, 3, 2]],
+            Some(("dist", &[0.5, 1.0, 1.5, 2.0])),
+        );
+        p.vertices = vec![vec![0], vec![3]];
+        p.lines = vec![vec![0, 1, 3]];
+        p.strips = vec![vec![0, 1, 2, 3]];
+        p.attributes.push(Attribute {
+            kind: polydata::ATTR_NORMAL,
+            name: "Normals".into(),
+            components: 3,
+            values: vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0],
+        });
+        p.attributes.push(Attribute {
+            kind: polydata::ATTR_SCALAR | polydata::CELL_DATA,
+            name: "area".into(),
+            components: 1,
+            values: vec![50.0, 50.0],
+        });
+        p
+    }
+
+    fn image_sample() -> Image {
+        Image::frame(
+            4,
+            3,
+            1,
+            image::UINT16,
+            (0..12u16).flat_map(|v| (v * 1000).to_le_bytes()).collect(),
+            &crate::geometry::Iso3::translation(10.0, 20.0, 30.0),
+            0.5,
+            300.0,
+            image::RAS,
+        )
     }
 
     #[test]

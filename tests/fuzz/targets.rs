@@ -981,6 +981,26 @@ fn igtl() -> Target {
             diameter: 2.0,
             owner: "".into(),
         }]),
+        Body::PolyData(camreg::igtl::PolyData::of(
+            &[
+                camreg::geometry::Point3::new(0.0, 0.0, 0.0),
+                camreg::geometry::Point3::new(1.0, 0.0, 0.0),
+                camreg::geometry::Point3::new(0.0, 1.0, 0.0),
+            ],
+            &[[0, 1, 2]],
+            Some(("distance_to_skin_mm", &[0.0, 0.5, 1.0])),
+        )),
+        Body::Image(camreg::igtl::Image::frame(
+            2,
+            2,
+            3,
+            camreg::igtl::image::UINT8,
+            vec![7; 12],
+            &Iso3::identity(),
+            0.5,
+            300.0,
+            camreg::igtl::image::RAS,
+        )),
     ];
     let seeds = bodies
         .into_iter()
