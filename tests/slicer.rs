@@ -1,6 +1,6 @@
 //! Slicer-native outputs (issue 18): `register --slicer DIR` writes an ITK transform, VTK
-//! models and a markups list; SimpleITK and VTK (PyPI, installed by `.ci/run`) read them back
-//! as the registration says.
+//! models, a markups list and the scene that ties them; SimpleITK and VTK (PyPI, installed by
+//! `.ci/run`) read them back as the registration says, Python's XML parser the scene.
 
 mod common;
 use common::{camreg, read_json, s, stderr};
@@ -43,9 +43,11 @@ fn register_writes_a_slicer_folder_that_simpleitk_and_vtk_read_as_the_result() {
         "ct_skin.vtp",
         "cloud.vtp",
         "targets.mrk.json",
+        "scene.mrml",
     ] {
         assert!(slicer.join(f).is_file(), "{f} missing");
     }
+    check_scene(&slicer, "T_ct_base.tfm", &["ct_skin"], &["cloud"], true);
     // the markups are the targets, in CT (LPS) millimetres
     let targets = camreg::io::points::read_csv(&targets_csv).unwrap();
     let m = read_json(&slicer.join("targets.mrk.json"));
@@ -202,6 +204,13 @@ fn align_writes_the_source_under_its_transform() {
     assert!(vtp.contains(&format!("NumberOfPoints=\"{}\"", source.len())));
     assert!(vtp.contains("<PointData Scalars=\"distance_to_target_mm\">"));
     assert!(slicer.join("target.vtp").is_file());
+    check_scene(
+        &slicer,
+        "T_source_target.tfm",
+        &["source"],
+        &["target"],
+        false,
+    );
     let Some(py) = common::python_with("SimpleITK") else {
         return;
     };
@@ -224,4 +233,66 @@ fn align_writes_the_source_under_its_transform() {
     for k in 0..3 {
         assert!((got[k] - want[k]).abs() < 1e-9, "{got:?} {want}");
     }
+}
+
+/// `scene.mrml` read by Python's XML parser: every reference names a node of the scene, every
+/// storage file is in the folder, the transform node reads `tfm`, the `moving` models (and the
+/// targets) sit under it and the `world` ones do not.
+fn check_scene(dir: &std::path::Path, tfm: &str, moving: &[&str], world: &[&str], targets: bool) {
+    let Some(py) = common::python_with("xml.etree.ElementTree") else {
+        return;
+    };
+    let script = r#"
+import json, os, sys, xml.etree.ElementTree as ET
+root = ET.parse(os.path.join(sys.argv[1], "scene.mrml")).getroot()
+assert root.tag == "MRML", root.tag
+nodes = {n.get("id"): n for n in root}
+out = {"tags": sorted(n.tag for n in root), "files_missing": [], "dangling": [], "parent": {}}
+for n in root:
+    for ref in filter(None, (n.get("references") or "").split(";")):
+        role, ids = ref.split(":")
+        for i in ids.split(" "):
+            if i not in nodes:
+                out["dangling"].append(ref)
+            elif role == "transform":
+                out["parent"][n.get("name")] = i
+            elif role == "storage":
+                f = nodes[i].get("fileName")
+                if not os.path.isfile(os.path.join(sys.argv[1], f)):
+                    out["files_missing"].append(f)
+out["transform_file"] = [n.get("fileName") for n in root if n.tag == "TransformStorage"]
+out["lps"] = [n.get("coordinateSystem") for n in root if n.tag == "ModelStorage"]
+print(json.dumps(out))
+"#;
+    let o = std::process::Command::new(&py)
+        .args(["-c", script, s(dir)])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["dangling"], serde_json::json!([]), "{r}");
+    assert_eq!(r["files_missing"], serde_json::json!([]), "{r}");
+    assert_eq!(r["transform_file"], serde_json::json!([tfm]));
+    let models = moving.len() + world.len();
+    assert_eq!(r["lps"], serde_json::json!(vec!["LPS"; models]));
+    let parent = r["parent"].as_object().unwrap();
+    for m in moving {
+        assert_eq!(
+            parent.get(*m).and_then(|v| v.as_str()),
+            Some("vtkMRMLLinearTransformNode1"),
+            "{r}"
+        );
+    }
+    for m in world {
+        assert!(!parent.contains_key(*m), "{m} is under the transform: {r}");
+    }
+    assert_eq!(parent.contains_key("targets"), targets, "{r}");
+    let tags: Vec<&str> = r["tags"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|t| t.as_str())
+        .collect();
+    assert_eq!(tags.iter().filter(|t| **t == "Model").count(), models);
+    assert_eq!(tags.contains(&"MarkupsFiducial"), targets);
 }

@@ -76,7 +76,8 @@ pub struct AlignArgs {
     aligned_out: Option<PathBuf>,
     /// Also write the result as files 3D Slicer opens into DIR: the transform
     /// (T_source_target.tfm, ITK; put the source under it), the source (source.vtp, with each
-    /// point's distance to the target once aligned) and the target (target.vtp), in mm.
+    /// point's distance to the target once aligned), the target (target.vtp), in mm, and
+    /// scene.mrml, which opens them in Slicer with the source under the transform.
     #[arg(long)]
     slicer: Option<PathBuf>,
     /// Replace outputs that exist.

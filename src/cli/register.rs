@@ -89,8 +89,8 @@ pub struct RegisterArgs {
     truth: Option<PathBuf>,
     /// Also write the registration as files 3D Slicer opens into DIR: the transform
     /// (T_ct_base.tfm, ITK, LPS; put the CT under it), the CT skin (ct_skin.vtp, CT frame), the
-    /// cloud (cloud.vtp, base frame, with each point's distance to the skin) and the targets
-    /// (targets.mrk.json, CT frame).
+    /// cloud (cloud.vtp, base frame, with each point's distance to the skin), the targets
+    /// (targets.mrk.json, CT frame) and scene.mrml, which opens them in Slicer in place.
     #[arg(long)]
     slicer: Option<PathBuf>,
     #[arg(long, short)]

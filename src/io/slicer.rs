@@ -1,6 +1,8 @@
 //! Files 3D Slicer opens as they are: an ITK transform (`.tfm`), a markups point list
-//! (`.mrk.json`) and a VTK XML PolyData model (`.vtp`). Written here because they are small
-//! text formats and no crate writes them.
+//! (`.mrk.json`), VTK XML PolyData models (`.vtp`) and the scene that ties them together
+//! (`scene.mrml`: the models and targets with their display and storage nodes, the moving ones
+//! under the transform). Written here because they are small text formats and no crate writes
+//! them.
 //!
 //! Frames: Slicer stores images, transforms, markups and (since 4.11) models in LPS, and camreg's
 //! CT frame is LPS already, so coordinates are written as they are (mm) and labelled LPS. The
@@ -47,6 +49,8 @@ pub const TRANSFORM_FILE: &str = "T_ct_base.tfm";
 pub const SKIN_FILE: &str = "ct_skin.vtp";
 pub const CLOUD_FILE: &str = "cloud.vtp";
 pub const TARGETS_FILE: &str = "targets.mrk.json";
+/// The scene file that opens the folder in Slicer.
+pub const SCENE_FILE: &str = "scene.mrml";
 /// The registered cloud's point scalar: each point's distance to the CT skin (mm).
 pub const DISTANCE_SCALAR: &str = "distance_to_skin_mm";
 
@@ -69,6 +73,7 @@ pub fn write_folder(dir: &Path, f: &SlicerFolder, force: bool) -> Result<Vec<Pat
         let j = markups_json("targets", f.targets_moving)?;
         files.push((TARGETS_FILE.to_string(), format!("{j:#}\n")));
     }
+    files.push((SCENE_FILE.to_string(), mrml_text(f)));
     let mut written = Vec::new();
     for (name, text) in files {
         let path = dir.join(name);
@@ -76,6 +81,70 @@ pub fn write_folder(dir: &Path, f: &SlicerFolder, force: bool) -> Result<Vec<Pat
         written.push(path);
     }
     Ok(written)
+}
+
+/// `s` as an XML attribute value.
+fn xml_attr(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// The MRML scene of a folder: the transform node (read from its `.tfm`), each model with a
+/// display node and an LPS storage node, the targets as a markups point list; the moving models
+/// and the targets reference the transform, so Slicer shows them where the registration puts
+/// them in the world. Node references are written as Slicer 4 and 5 write them
+/// (`references="role:id;…"`).
+pub fn mrml_text(f: &SlicerFolder) -> String {
+    let stem = |file: &str| file.rsplit_once('.').map_or(file, |(s, _)| s).to_string();
+    let transform = "vtkMRMLLinearTransformNode1";
+    let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<MRML  version=\"Slicer4.4.0\" userTags=\"\">\n");
+    let _ = writeln!(
+        x,
+        " <TransformStorage id=\"vtkMRMLTransformStorageNode1\" name=\"{n} storage\" fileName=\"{file}\" ></TransformStorage>\n <LinearTransform id=\"{transform}\" name=\"{n}\" references=\"storage:vtkMRMLTransformStorageNode1;\" ></LinearTransform>",
+        n = xml_attr(&stem(f.transform_file)),
+        file = xml_attr(f.transform_file),
+    );
+    let models = f
+        .moving
+        .iter()
+        .map(|m| (m, true))
+        .chain(f.world.iter().map(|m| (m, false)));
+    for (i, (m, moving)) in models.enumerate() {
+        let k = i + 1;
+        let name = xml_attr(&stem(m.file));
+        // a mesh as a surface, a cloud as points; the skin in a skin tone, clouds in blue
+        let (representation, color) = if m.faces.is_empty() {
+            ("0", "0.2 0.5 1")
+        } else {
+            ("2", "0.9 0.72 0.6")
+        };
+        let scalar = m.scalar.map_or(String::new(), |(s, _)| {
+            format!(
+                " activeScalarName=\"{}\" activeAttributeLocation=\"point\"",
+                xml_attr(s)
+            )
+        });
+        let trole = if moving {
+            format!("transform:{transform};")
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            x,
+            " <ModelDisplay id=\"vtkMRMLModelDisplayNode{k}\" name=\"{name} display\" color=\"{color}\" opacity=\"1\" visibility=\"true\" representation=\"{representation}\" pointSize=\"3\" scalarVisibility=\"false\"{scalar} ></ModelDisplay>\n <ModelStorage id=\"vtkMRMLModelStorageNode{k}\" name=\"{name} storage\" fileName=\"{file}\" coordinateSystem=\"LPS\" ></ModelStorage>\n <Model id=\"vtkMRMLModelNode{k}\" name=\"{name}\" references=\"display:vtkMRMLModelDisplayNode{k};storage:vtkMRMLModelStorageNode{k};{trole}\" ></Model>",
+            file = xml_attr(m.file),
+        );
+    }
+    if !f.targets_moving.is_empty() {
+        let _ = writeln!(
+            x,
+            " <MarkupsFiducialDisplay id=\"vtkMRMLMarkupsFiducialDisplayNode1\" name=\"targets display\" visibility=\"true\" ></MarkupsFiducialDisplay>\n <MarkupsJsonStorage id=\"vtkMRMLMarkupsJsonStorageNode1\" name=\"targets storage\" fileName=\"{TARGETS_FILE}\" ></MarkupsJsonStorage>\n <MarkupsFiducial id=\"vtkMRMLMarkupsFiducialNode1\" name=\"targets\" references=\"display:vtkMRMLMarkupsFiducialDisplayNode1;storage:vtkMRMLMarkupsJsonStorageNode1;transform:{transform};\" ></MarkupsFiducial>"
+        );
+    }
+    x.push_str("</MRML>\n");
+    x
 }
 
 /// The ITK text transform file (`#Insight Transform File V1.0`) of `t_ct_base`, the map from
