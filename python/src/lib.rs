@@ -47,20 +47,28 @@ fn value_err(what: &str, message: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(format!("{what}: {message}"))
 }
 
-/// An N×3 array as points (mm): at least `min` rows, every coordinate finite.
-fn points(a: &PyReadonlyArrayDyn<'_, f64>, what: &str, min: usize) -> PyResult<Vec<Point3>> {
+/// The rows of an N×3 array; any other shape is refused, naming `what` and `expected`.
+fn rows3<T: numpy::Element + Copy>(
+    a: &PyReadonlyArrayDyn<'_, T>,
+    what: &str,
+    expected: &str,
+) -> PyResult<Vec<[T; 3]>> {
     let v = a.as_array();
     let shape = v.shape();
     if shape.len() != 2 || shape[1] != 3 {
         return Err(value_err(
             what,
-            format!("expected an N×3 array (mm), got shape {shape:?}"),
+            format!("expected {expected}, got shape {shape:?}"),
         ));
     }
-    let pts: Vec<Point3> = v
-        .rows()
+    Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
+}
+
+/// An N×3 array as points (mm): at least `min` rows, every coordinate finite.
+fn points(a: &PyReadonlyArrayDyn<'_, f64>, what: &str, min: usize) -> PyResult<Vec<Point3>> {
+    let pts: Vec<Point3> = rows3(a, what, "an N×3 array (mm)")?
         .into_iter()
-        .map(|r| Point3::new(r[0], r[1], r[2]))
+        .map(Point3::from)
         .collect();
     camreg::cloud::check_points(&pts, what, min).map_err(py_err)?;
     Ok(pts)
@@ -95,15 +103,7 @@ fn triangles(
     what: &str,
     vertices: usize,
 ) -> PyResult<Vec<[u32; 3]>> {
-    let v = a.as_array();
-    let shape = v.shape();
-    if shape.len() != 2 || shape[1] != 3 {
-        return Err(value_err(
-            what,
-            format!("expected an M×3 array of vertex indices, got shape {shape:?}"),
-        ));
-    }
-    v.rows()
+    rows3(a, what, "an M×3 array of vertex indices")?
         .into_iter()
         .enumerate()
         .map(|(i, r)| {
@@ -241,10 +241,6 @@ impl Registration {
 
 impl Registration {
     fn of(py: Python<'_>, r: &Reg) -> PyResult<Self> {
-        let verdict = serde_json::to_value(r.verdict)
-            .ok()
-            .and_then(|v| v.as_str().map(String::from))
-            .unwrap_or_else(|| r.verdict.to_string());
         Ok(Registration {
             T_target_source: matrix(py, &r.target_from_source).unbind(),
             fitness: r.fitness,
@@ -253,7 +249,7 @@ impl Registration {
             iterations: r.iterations,
             converged: r.converged,
             degenerate: r.degenerate,
-            verdict,
+            verdict: r.verdict.as_str().to_string(),
             max_correspondence_mm: r.max_correspondence_mm,
             rmse_history_mm: r.rmse_history_mm.clone(),
         })
@@ -526,13 +522,14 @@ fn read_volume<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAny
         .detach(|| camreg::ct::read_volume(&path))
         .map_err(py_err)?;
     let [nx, ny, nz] = v.dims;
-    let data = Array3::from_shape_vec((nz, ny, nx), v.data.clone())
-        .map_err(|e| value_err(&path.display().to_string(), e))?;
     let m = v.direction * nalgebra::Matrix3::from_diagonal(&Vector3::from(v.spacing_mm));
+    let origin = v.origin_lps;
+    let data = Array3::from_shape_vec((nz, ny, nx), v.data)
+        .map_err(|e| value_err(&path.display().to_string(), e))?;
     let affine = Array2::from_shape_fn((4, 4), |(i, j)| match (i, j) {
         (3, 3) => 1.0,
         (3, _) => 0.0,
-        (_, 3) => v.origin_lps[i],
+        (_, 3) => origin[i],
         _ => m[(i, j)],
     });
     (data.into_pyarray(py), affine.into_pyarray(py))

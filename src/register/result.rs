@@ -20,6 +20,18 @@ pub enum Verdict {
     Suspicious,
 }
 
+impl Verdict {
+    /// The verdict's name as files write it (`ok`, `not_converged`, `low_overlap`, `suspicious`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Ok => "ok",
+            Verdict::NotConverged => "not_converged",
+            Verdict::LowOverlap => "low_overlap",
+            Verdict::Suspicious => "suspicious",
+        }
+    }
+}
+
 impl std::fmt::Display for Verdict {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
