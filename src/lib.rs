@@ -14,6 +14,7 @@
 //! | [`register`] | the registration engine: point-to-point / point-to-plane ICP with a quality report |
 //! | [`metrics`] | TRE, SRE, cloud-to-mesh distances, pose errors |
 //! | [`eval`] | the experiments of seed `002` on simulated heads, and reports |
+//! | [`view`] | interactive 3D views (WebGL pages) of clouds, meshes, registrations and captures |
 //! | [`uncertainty`] | what each error source is known to within: calibration covariances, robot accuracy, depth scale |
 //!
 //! Units are millimetres and radians everywhere inside. `T_a_b` (in code `a_from_b`) maps points
@@ -40,5 +41,6 @@ pub mod reconstruct;
 pub mod register;
 pub mod sim;
 pub mod uncertainty;
+pub mod view;
 
 pub use error::{Error, Result};

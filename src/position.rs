@@ -24,6 +24,20 @@ pub enum Plan {
     },
 }
 
+impl Plan {
+    /// The planned path in CT as (entry, target); for a bare tool pose, a point 60 mm back along
+    /// its z axis and its origin.
+    pub fn path(&self) -> (Point3, Point3) {
+        match self {
+            Plan::Trajectory { entry, target, .. } => (*entry, *target),
+            Plan::ToolPose(p) => {
+                let origin = Point3::from(p.iso().translation.vector);
+                (origin - p.transform_vector(&Vector3::z()) * 60.0, origin)
+            }
+        }
+    }
+}
+
 /// An axis-aligned box in the base frame (mm) the flange origin must stay in.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ReachBox {

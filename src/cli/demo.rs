@@ -107,7 +107,10 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         .unwrap_or_default();
     let base_from_ct = reg.ct_from_base.inverse();
     let tre = tre(&targets_ct, &targets_base, &base_from_ct)?;
+    // the inputs beside it, so `camreg view DIR` shows the registration
     let extra = serde_json::json!({
+        "cloud": "head.ply",
+        "ct": "ct.nii.gz",
         "score_against_truth": { "tre_rms_mm": tre.rms_mm, "tre_max_mm": tre.stats.max_mm, "tre_per_target_mm": tre.per_target_mm },
     });
     // every output, or none of them
@@ -130,9 +133,11 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
             cameras: truth
                 .base_from_cam
                 .iter()
-                .map(|c| Point3::from(c.iso().translation.vector))
+                .map(|c| (*c.iso(), truth.intrinsics))
                 .collect(),
             budget,
+            targets: Vec::new(),
+            plan: None,
             notes: vec![format!(
                 "camreg demo, seed {}: a simulated RGB-D capture of a supine head, 20 views",
                 a.seed

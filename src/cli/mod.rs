@@ -13,6 +13,7 @@ mod igtl;
 mod position;
 mod register;
 mod sim;
+mod view;
 
 use std::path::PathBuf;
 
@@ -89,6 +90,9 @@ pub enum Command {
     /// Point-cloud operations: info, downsample, outliers, normals, plane, sphere, cluster, crop, convert.
     #[command(subcommand)]
     Cloud(cloud::CloudCommand),
+    /// Look at clouds, meshes, CT skins, captures and registrations in an interactive 3D page.
+    #[command(after_help = view::EXAMPLE)]
+    View(view::ViewArgs),
 }
 
 /// An input file with its declared unit.
@@ -162,6 +166,7 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Presets(a) => capture::presets(a),
         Command::Simulate(a) => sim::simulate(a, &cli.global),
         Command::Reconstruct(a) => sim::reconstruct(a, &cli.global),
+        Command::View(a) => view::run(a),
     }
 }
 

@@ -72,9 +72,13 @@ pub struct RegisterArgs {
     /// Seed of the random steps (RANSAC, sampling).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Also write an HTML report (pictures, plots, tables) as DIR/index.html.
+    /// Also write an HTML report (a 3D view, pictures, plots, tables) as DIR/index.html.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// A plan in CT (as `camreg position --plan` reads it): the report's 3D view draws its
+    /// trajectory.
+    #[arg(long, requires = "report")]
+    plan: Option<PathBuf>,
     /// With --cloud: the capture manifest the cloud came from (its poses, T_flange_cam,
     /// intrinsics and "uncertainty"; the images need not be there), so the error budget can
     /// propagate the calibration, robot and camera errors. Without it they are assumed.
@@ -114,6 +118,11 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         .truth
         .as_ref()
         .map(|p| io::json::read_transform(p, "T_base_ct"))
+        .transpose()?;
+    let plan = a
+        .plan
+        .as_ref()
+        .map(|p| super::position::read_plan(p))
         .transpose()?;
     let targets_out = a.out.with_file_name("targets_base.csv");
     if a.targets.is_some() {
@@ -174,6 +183,13 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
     // result, mapped targets and report: all of them or none
     let report = io::all_or_nothing(|| {
         let mut extra = json!({"reconstruct_s": reconstruct_s, "ct": a.ct.display().to_string()});
+        // the inputs, so `camreg view result.json` can show them
+        if let Some(c) = &a.cloud {
+            extra["cloud"] = json!(c.display().to_string());
+        }
+        if let Some(c) = &a.capture {
+            extra["capture"] = json!(c.display().to_string());
+        }
         if let Some(ts) = &targets {
             let base_from_ct = r.ct_from_base.inverse();
             let mapped: Vec<io::points::NamedPoint> = ts
@@ -219,6 +235,8 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                 truth: truth.map(|t| (targets_ct.as_slice(), t)),
                 cameras: scan.cameras.clone(),
                 budget,
+                targets: named.clone(),
+                plan: plan.as_ref().map(|p| p.path()),
                 notes: vec![format!(
                     "cloud {}, CT {}",
                     a.cloud

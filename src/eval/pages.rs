@@ -22,8 +22,12 @@ const RANGE_MM: f64 = 1.0;
 pub struct Context<'a> {
     /// Targets in CT and the true `T_base_ct` (a simulation): TRE is then reported.
     pub truth: Option<(&'a [Point3], Iso3)>,
-    /// Camera centres of the capture (base frame).
-    pub cameras: Vec<Point3>,
+    /// The cameras of the capture: `T_base_cam` and intrinsics.
+    pub cameras: Vec<(Iso3, crate::camera::Intrinsics)>,
+    /// Targets to mark in the 3D view (CT), by name; the truth's targets are used when empty.
+    pub targets: Vec<(String, Point3)>,
+    /// A planned trajectory (entry, target in CT) to draw.
+    pub plan: Option<(Point3, Point3)>,
     /// Free lines shown under the title (inputs, command).
     pub notes: Vec<String>,
     /// The registration's error budget, when it has one: shown per target.
@@ -41,6 +45,126 @@ fn f3(v: f64) -> String {
 /// The value a fraction `f` of the way up a sorted, non-empty sample (the order statistic below).
 fn at_fraction(sorted: &[f64], f: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * f) as usize]
+}
+
+/// Points a report's 3D view draws at most; a larger cloud is thinned, and written whole beside
+/// the page.
+pub const VIEW_POINTS: usize = 300_000;
+/// Name of the whole registered cloud beside a report whose view thins it.
+pub const FULL_CLOUD: &str = "registered_cloud.ply";
+
+/// The registration in 3D, in CT: the skin, the cloud moved in (by signed distance within
+/// 10 mm of the skin, the rest apart and hidden), the targets, the mark and its template, the
+/// cameras as frusta and the plan.
+fn registration_view(
+    rep: &mut Report,
+    cloud: &PointCloud,
+    skin: &TriangleMesh,
+    r: &HeadRegistration,
+    cx: &Context,
+) -> Result<()> {
+    use crate::view::{signed_distances, Paint, Scene, SKIN_RGB};
+    let bvh = Bvh::new(skin)?;
+    let in_ct: Vec<Point3> = cloud.points.iter().map(|p| r.ct_from_base * p).collect();
+    let (near, d) = signed_distances(&in_ct, &bvh, 10.0);
+    let mut s = Scene::new("CT (LPS)");
+    s.mesh("CT skin", skin.clone(), SKIN_RGB);
+    let full = (near.len() > VIEW_POINTS).then(|| FULL_CLOUD.to_string());
+    if full.is_some() {
+        let mut c = PointCloud::from_points(near.clone());
+        c.scalars.push(("signed_distance_mm".into(), d.clone()));
+        rep.attachments.push((FULL_CLOUD.into(), c));
+    }
+    s.points(
+        "registered cloud",
+        near,
+        Paint::Signed {
+            name: "signed distance to the skin".into(),
+            unit: "mm".into(),
+            values: d,
+            range: RANGE_MM,
+        },
+    );
+    if let Some(l) = s.last() {
+        if let crate::view::Shape::Points { full: f, .. } = &mut l.shape {
+            *f = full;
+        }
+    }
+    let far: Vec<Point3> = in_ct
+        .iter()
+        .filter(|p| bvh.closest(p, 10.0).is_none())
+        .copied()
+        .collect();
+    if !far.is_empty() {
+        s.points(
+            "points over 10 mm from the skin",
+            far,
+            Paint::Uniform([90, 90, 90]),
+        );
+        if let Some(l) = s.last() {
+            l.visible = false;
+        }
+    }
+    let targets: Vec<(String, Point3)> = if cx.targets.is_empty() {
+        cx.truth
+            .iter()
+            .flat_map(|(ts, _)| {
+                ts.iter()
+                    .enumerate()
+                    .map(|(i, p)| (format!("T{:02}", i + 1), *p))
+            })
+            .collect()
+    } else {
+        cx.targets.clone()
+    };
+    if !targets.is_empty() {
+        s.markers("targets", targets, [230, 120, 0]);
+    }
+    if let (Some(m), Some(n)) = (&r.mark, r.template) {
+        let t = Template::number(n)?;
+        let region: Vec<Point3> = t
+            .region(&skin.vertices, 30)?
+            .iter()
+            .map(|&i| skin.vertices[i])
+            .collect();
+        s.points(
+            format!("template {n} ({})", t.side()),
+            region,
+            Paint::Uniform([90, 190, 90]),
+        );
+        let ink: Vec<Point3> = m.ink.iter().map(|p| r.ct_from_base * p).collect();
+        s.points("mark", ink, Paint::Uniform([140, 40, 170]));
+        if let Some(crate::view::Layer {
+            shape: crate::view::Shape::Points { size_px, .. },
+            ..
+        }) = s.last()
+        {
+            *size_px = 3.0;
+        }
+    }
+    if !cx.cameras.is_empty() {
+        let in_ct: Vec<_> = cx
+            .cameras
+            .iter()
+            .map(|(b, k)| (r.ct_from_base * b, *k))
+            .collect();
+        s.frusta("cameras", &in_ct, 40.0);
+    }
+    if let Some((entry, target)) = cx.plan {
+        s.trajectory("plan", entry, target);
+    }
+    rep.heading("3D view").view(
+        &format!(
+            "The registration in CT: drag to orbit, wheel to zoom, click a point for its signed              distance to the skin (blue {RANGE_MM} mm inside, red {RANGE_MM} mm outside). Layers: {}.",
+            crate::view::summary(&s)
+        ),
+        &s,
+        &crate::view::page::PageOptions {
+            max_points: VIEW_POINTS,
+            ..Default::default()
+        },
+    )?;
+    Ok(())
 }
 
 /// The page of one registration of `cloud` (base frame) to `skin` (CT frame).
@@ -94,6 +218,7 @@ pub fn registration_page(
         None => None,
     };
     rep.heading("Result").table(&["quantity", "value"], rows);
+    registration_view(&mut rep, cloud, skin, r, cx)?;
 
     // pictures: the head points in CT, coloured by their signed distance to the skin
     let bvh = Bvh::new(skin)?;
@@ -178,7 +303,11 @@ pub fn registration_page(
 
     // the cameras
     if !cx.cameras.is_empty() {
-        let cams: Vec<Point3> = cx.cameras.iter().map(|c| r.ct_from_base * c).collect();
+        let cams: Vec<Point3> = cx
+            .cameras
+            .iter()
+            .map(|(c, _)| r.ct_from_base * Point3::from(c.translation.vector))
+            .collect();
         let mut frame = cams.clone();
         frame.extend(skin.vertices.iter().step_by(50));
         let splats: Vec<Splat> = cams

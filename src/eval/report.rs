@@ -1,6 +1,7 @@
 //! Reports a person can look at: one self-contained HTML page (pictures embedded as PNG data,
-//! plots as inline SVG drawn with plotters, numbers as tables), with no script and nothing
-//! fetched from elsewhere, so it opens from a USB stick in the theatre.
+//! plots as inline SVG drawn with plotters, numbers as tables, and interactive 3D views drawn by
+//! the one embedded script, [`crate::view`]'s viewer), with nothing fetched from elsewhere, so it
+//! opens from a USB stick in the theatre. The pictures stay for print.
 
 use std::path::{Path, PathBuf};
 
@@ -28,6 +29,8 @@ pub enum Block {
         caption: String,
         svg: String,
     },
+    /// An interactive 3D view, already rendered by [`crate::view::page::fragment`].
+    View(String),
 }
 
 /// An HTML report under construction.
@@ -35,6 +38,8 @@ pub enum Block {
 pub struct Report {
     pub title: String,
     pub blocks: Vec<Block>,
+    /// Clouds written beside the page (file name, cloud): the full clouds its views thin out.
+    pub attachments: Vec<(String, crate::cloud::PointCloud)>,
 }
 
 impl Report {
@@ -42,6 +47,7 @@ impl Report {
         Report {
             title: title.into(),
             blocks: Vec::new(),
+            attachments: Vec::new(),
         }
     }
 
@@ -82,6 +88,23 @@ impl Report {
             svg,
         });
         self
+    }
+
+    /// An interactive 3D view of `scene`.
+    pub fn view(
+        &mut self,
+        caption: &str,
+        scene: &crate::view::Scene,
+        opts: &crate::view::page::PageOptions,
+    ) -> Result<&mut Self> {
+        let html = crate::view::page::fragment(scene, caption, opts)?;
+        self.blocks.push(Block::View(html));
+        Ok(self)
+    }
+
+    /// True when the page holds an interactive view.
+    pub fn has_view(&self) -> bool {
+        self.blocks.iter().any(|b| matches!(b, Block::View(_)))
     }
 
     /// The page.
@@ -136,7 +159,11 @@ impl Report {
                         escape(caption)
                     ));
                 }
+                Block::View(html) => h.push_str(html),
             }
+        }
+        if self.has_view() {
+            h.push_str(&crate::view::page::viewer_script());
         }
         h.push_str(&format!(
             "<p><small>camreg {}</small></p>\n</body></html>\n",
@@ -145,26 +172,33 @@ impl Report {
         h
     }
 
-    /// Writes `dir/index.html` atomically (refusing to replace it unless `force`); returns its
-    /// path.
+    /// Writes `dir/index.html` and the attached clouds, all or none (refusing to replace any
+    /// unless `force`); returns the page's path.
     pub fn write(&self, dir: &Path, force: bool) -> Result<PathBuf> {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         let path = dir.join("index.html");
         let html = self.html();
-        crate::io::atomic_write(&path, force, |w| {
-            w.write_all(html.as_bytes())
-                .map_err(|e| Error::io("<output>", e))
+        crate::io::all_or_nothing(|| {
+            for (name, cloud) in &self.attachments {
+                crate::io::write_cloud(
+                    &dir.join(name),
+                    cloud,
+                    crate::io::WriteOptions {
+                        ascii: false,
+                        force,
+                    },
+                )?;
+            }
+            crate::io::atomic_write(&path, force, |w| {
+                w.write_all(html.as_bytes())
+                    .map_err(|e| Error::io("<output>", e))
+            })
         })?;
         Ok(path)
     }
 }
 
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
+use crate::view::page::escape;
 
 fn plot_error(e: impl std::fmt::Display) -> Error {
     Error::invalid("plot", e.to_string())

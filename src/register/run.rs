@@ -27,8 +27,8 @@ pub struct Scan {
     pub capture: Option<(Capture, Vec<PointCloud>)>,
     /// The views and stated uncertainty the error budget propagates.
     pub geometry: Option<(Views, Option<CaptureUncertainty>)>,
-    /// Camera centres in the base frame (for the report).
-    pub cameras: Vec<Point3>,
+    /// The cameras (`T_base_cam` and intrinsics), for the report.
+    pub cameras: Vec<(crate::geometry::Iso3, crate::camera::Intrinsics)>,
     /// Time the reconstruction took (s); 0 for a bare cloud.
     pub reconstruct_s: f64,
 }
@@ -60,7 +60,7 @@ impl Scan {
         let geometry = Some((cap.views()?, cap.manifest.uncertainty.clone()));
         let cameras = (0..cap.base_from_flange.len())
             .filter_map(|i| cap.base_from_cam(i).ok())
-            .map(|c| Point3::from(c.iso().translation.vector))
+            .map(|c| (*c.iso(), cap.manifest.intrinsics))
             .collect();
         let (cloud, halves) = if cap.manifest.is_rgbd() {
             crate::reconstruct::fuse_rgbd_halves(

@@ -298,3 +298,126 @@ pub fn assert_page_has_csv_rows(page: &Path, csv: &str, key: usize, col: usize) 
         );
     }
 }
+
+/// Loads `url` in headless Chromium driven over the DevTools protocol (tests/common/browser.py,
+/// standard-library Python), the network off, and runs `steps` (see that script); returns its
+/// report: `values` of the evals, `errors` (console errors, exceptions, failed loads), `load_s`
+/// and `failed`. `None` when Chromium is not installed (outside CI).
+pub fn browse(url: &str, size: (u32, u32), steps: serde_json::Value) -> Option<serde_json::Value> {
+    let chrome = chromium()?;
+    let dir = tempfile::tempdir().unwrap();
+    let script = dir.path().join("script.json");
+    // a page from a file must work with the network off; a served one needs loopback
+    let offline = url.starts_with("file:");
+    let body = serde_json::json!({"url": url, "width": size.0, "height": size.1, "offline": offline, "steps": steps});
+    std::fs::write(&script, body.to_string()).unwrap();
+    let py = std::env::var("CAMREG_PYTHON").unwrap_or_else(|_| "python3".into());
+    let o = std::process::Command::new(py)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/common/browser.py"))
+        .arg(chrome)
+        .arg(&script)
+        .output()
+        .expect("run tests/common/browser.py");
+    assert!(
+        o.status.success(),
+        "browser.py failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("browser.py JSON");
+    assert!(
+        v["failed"].is_null(),
+        "{url}: timed out waiting for {}",
+        v["failed"]
+    );
+    Some(v)
+}
+
+/// The file URL of `page`.
+pub fn file_url(page: &Path) -> String {
+    format!("file://{}", page.canonicalize().unwrap().display())
+}
+
+/// Pixels of `shot` inside a CSS rectangle `[x, y, w, h]` (device scale 1) that are distance
+/// colours (red or blue over white) and that are the grey of a shaded skin.
+pub fn colour_counts(shot: &image::RgbImage, rect: &serde_json::Value) -> (usize, usize) {
+    let r: Vec<u32> = (0..4)
+        .map(|i| rect[i].as_f64().unwrap().max(0.0) as u32)
+        .collect();
+    let (mut coloured, mut grey) = (0, 0);
+    for y in r[1]..(r[1] + r[3]).min(shot.height()) {
+        for x in r[0]..(r[0] + r[2]).min(shot.width()) {
+            let [red, g, b] = shot.get_pixel(x, y).0;
+            if (red as i32 - b as i32).abs() > 60 && g < 235 {
+                coloured += 1;
+            }
+            if (red as i32 - g as i32).abs() <= 3
+                && (g as i32 - b as i32).abs() <= 3
+                && (50..215).contains(&red)
+            {
+                grey += 1;
+            }
+        }
+    }
+    (coloured, grey)
+}
+
+/// True once the page's first 3D view has drawn a frame.
+pub const READY: &str = "window.camregViews && camregViews.length > 0 && camregViews[0].frames > 0";
+/// The first view's canvas as a CSS rectangle `[x, y, w, h]`.
+pub const CANVAS_RECT: &str =
+    "(function(){var r=camregViews[0].canvas.getBoundingClientRect();return [r.x,r.y,r.width,r.height];})()";
+
+/// A page's first 3D view, in headless Chromium with the network off: no console errors, a
+/// layer whose name holds each of `layers`, distance colours and grey skin inside the canvas, and
+/// a different picture after a programmatic orbit. Nothing is checked without Chromium outside
+/// CI.
+pub fn assert_view_draws(page: &Path, layers: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a.png"), dir.path().join("b.png"));
+    let Some(r) = browse(
+        &file_url(page),
+        (1200, 900),
+        serde_json::json!([
+            {"wait": READY, "timeout": 60},
+            {"eval": "camregViews[0].canvas.scrollIntoView(); 0"},
+            {"sleep": 0.3},
+            {"eval": CANVAS_RECT},
+            {"eval": "camregViews[0].layerInfo().map(function(l){return l.name;})"},
+            {"screenshot": a},
+            {"eval": "camregViews[0].orbit(120, 0); 0"},
+            {"sleep": 0.3},
+            {"screenshot": b},
+        ]),
+    ) else {
+        return;
+    };
+    assert_eq!(
+        r["errors"],
+        serde_json::json!([]),
+        "{}: {r}",
+        page.display()
+    );
+    // values: the scroll, the canvas rectangle, the layer names, the orbit
+    let names = r["values"][2].to_string();
+    for want in layers {
+        assert!(
+            names.contains(want),
+            "{}: no {want} layer in {names}",
+            page.display()
+        );
+    }
+    let a = image::open(&a).unwrap().to_rgb8();
+    let b = image::open(&b).unwrap().to_rgb8();
+    let (coloured, grey) = colour_counts(&a, &r["values"][1]);
+    assert!(
+        coloured > 3_000 && grey > 3_000,
+        "{}: {coloured} coloured, {grey} grey pixels in the view",
+        page.display()
+    );
+    let changed = a.pixels().zip(b.pixels()).filter(|(p, q)| p != q).count();
+    assert!(
+        changed > 10_000,
+        "{}: the orbit changed {changed} pixels",
+        page.display()
+    );
+}
