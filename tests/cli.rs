@@ -432,12 +432,13 @@ fn demo_scores_against_the_truth() {
     common::assert_view_draws(
         &page,
         &["CT skin", "registered cloud", "targets", "cameras", "mark"],
+        true,
     );
     let o = camreg(&["view", s(&out), "-q"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let viewed = std::path::PathBuf::from(String::from_utf8_lossy(&o.stdout).trim());
     assert_eq!(viewed, out.join("demo.view.html"));
-    common::assert_view_draws(&viewed, &["ct.nii.gz skin", "head.ply", "cameras"]);
+    common::assert_view_draws(&viewed, &["ct.nii.gz skin", "head.ply", "cameras"], true);
 }
 
 #[test]

@@ -340,6 +340,12 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
         stats["view_consistency"]
     );
 
+    // the report's 3D view draws the cloud and its cameras
+    common::assert_view_draws(
+        &report.join("index.html"),
+        &["stereo cloud", "cameras"],
+        false,
+    );
     // the report shows the temple: three pictures, each mostly the cloud's own colours in the
     // middle (the cloud framed, not a blank page)
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();

@@ -198,6 +198,17 @@ fn camreg_register_writes_the_result_and_the_targets() {
     let html = std::fs::read_to_string(dir.path().join("report/index.html")).unwrap();
     assert_eq!(common::embedded_pngs(&html).len(), 4);
     assert!(html.contains("template 4") && html.contains("TRE against the truth"));
+    common::assert_view_draws(
+        &dir.path().join("report/index.html"),
+        &[
+            "CT skin",
+            "registered cloud",
+            "template 4",
+            "mark",
+            "targets",
+        ],
+        true,
+    );
     let v = common::read_json(&dir.path().join("result.json"));
     assert_eq!(v["coarse_method"], "mark");
     assert_eq!(v["template"], 4);

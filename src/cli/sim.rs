@@ -326,7 +326,13 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
                 p.window,
                 p.min_images
             )];
-            let page = camreg::eval::pages::stereo_page(&cloud, &stats, &cameras, &notes)?;
+            let page = camreg::eval::pages::stereo_page(
+                &cloud,
+                &stats,
+                &cameras,
+                &capture.manifest.intrinsics,
+                &notes,
+            )?;
             let path = page.write(dir, a.force)?;
             println!("report: {}", path.display());
         }

@@ -717,9 +717,11 @@ pub fn stereo_page(
     cloud: &PointCloud,
     stats: &crate::reconstruct::mvs::MvsStats,
     cameras: &[Iso3],
+    intrinsics: &crate::camera::Intrinsics,
     notes: &[String],
 ) -> Result<Report> {
     use crate::geometry::Vector3;
+    use crate::view::{Paint, Scene};
     cloud.require_points("stereo cloud", 1)?;
     if cameras.is_empty() {
         return Err(crate::Error::invalid("stereo report", "no cameras"));
@@ -728,6 +730,16 @@ pub fn stereo_page(
     for n in notes {
         rep.text(n.clone());
     }
+    // the cloud in 3D, in its own colours, with the cameras that saw it
+    let mut scene = Scene::new("base");
+    let paint = match &cloud.colors {
+        Some(c) => Paint::Rgb(c.clone()),
+        None => Paint::Uniform([60, 110, 200]),
+    };
+    scene.points("stereo cloud", cloud.points.clone(), paint);
+    let cams: Vec<_> = cameras.iter().map(|c| (*c, *intrinsics)).collect();
+    scene.frusta("cameras", &cams, 40.0);
+
     rep.verdict(if stats.suspect_views.is_empty() {
         format!(
             "ok: {} points from {} views, every view photo-consistent with the rest",
@@ -741,6 +753,12 @@ pub fn stereo_page(
             stats.suspect_views
         )
     });
+    rep.heading("3D view").view(
+        "The stereo cloud in the base frame, in its image colours, and the cameras as frusta: \
+         drag to orbit, wheel to zoom, click a point to read its position.",
+        &scene,
+        &crate::view::page::PageOptions::default(),
+    )?;
     rep.heading("Pictures");
     // seen as three unlike cameras saw it (orthographic along their axes, their image-up up),
     // framed on the bulk of the cloud (2–98 % of it along each axis, stray points aside)

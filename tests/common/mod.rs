@@ -368,10 +368,10 @@ pub const CANVAS_RECT: &str =
     "(function(){var r=camregViews[0].canvas.getBoundingClientRect();return [r.x,r.y,r.width,r.height];})()";
 
 /// A page's first 3D view, in headless Chromium with the network off: no console errors, a
-/// layer whose name holds each of `layers`, distance colours and grey skin inside the canvas, and
-/// a different picture after a programmatic orbit. Nothing is checked without Chromium outside
-/// CI.
-pub fn assert_view_draws(page: &Path, layers: &[&str]) {
+/// layer whose name holds each of `layers`, inside the canvas distance colours and grey skin
+/// (`skin`) or else at least something other than the background, and a different picture after
+/// a programmatic orbit. Nothing is checked without Chromium outside CI.
+pub fn assert_view_draws(page: &Path, layers: &[&str], skin: bool) {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a.png"), dir.path().join("b.png"));
     let Some(r) = browse(
@@ -408,12 +408,34 @@ pub fn assert_view_draws(page: &Path, layers: &[&str]) {
     }
     let a = image::open(&a).unwrap().to_rgb8();
     let b = image::open(&b).unwrap().to_rgb8();
-    let (coloured, grey) = colour_counts(&a, &r["values"][1]);
-    assert!(
-        coloured > 3_000 && grey > 3_000,
-        "{}: {coloured} coloured, {grey} grey pixels in the view",
-        page.display()
-    );
+    let rect = &r["values"][1];
+    if skin {
+        let (coloured, grey) = colour_counts(&a, rect);
+        assert!(
+            coloured > 3_000 && grey > 3_000,
+            "{}: {coloured} coloured, {grey} grey pixels in the view",
+            page.display()
+        );
+    } else {
+        // the viewer's background is #f4f4f4
+        let (x0, y0) = (
+            rect[0].as_f64().unwrap() as u32,
+            rect[1].as_f64().unwrap() as u32,
+        );
+        let (w, h) = (
+            rect[2].as_f64().unwrap() as u32,
+            rect[3].as_f64().unwrap() as u32,
+        );
+        let drawn = (y0..(y0 + h).min(a.height()))
+            .flat_map(|y| (x0..(x0 + w).min(a.width())).map(move |x| (x, y)))
+            .filter(|&(x, y)| a.get_pixel(x, y).0.iter().any(|&c| c.abs_diff(244) > 20))
+            .count();
+        assert!(
+            drawn > 3_000,
+            "{}: {drawn} pixels drawn in the view",
+            page.display()
+        );
+    }
     let changed = a.pixels().zip(b.pixels()).filter(|(p, q)| p != q).count();
     assert!(
         changed > 10_000,
