@@ -30,6 +30,7 @@ pub mod ct;
 pub mod error;
 pub mod eval;
 pub mod geometry;
+pub mod guide;
 pub mod igtl;
 pub mod io;
 pub mod limits;

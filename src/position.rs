@@ -38,6 +38,19 @@ impl Plan {
     }
 }
 
+/// The registration's predicted error (its stored pose covariance, `register::budget`) at the
+/// plan's own points: the entry and the target, or a bare tool pose's origin.
+pub fn predicted_at_plan(
+    covariance: &crate::register::budget::StoredCovariance,
+    plan: &Plan,
+) -> Result<Vec<crate::register::budget::TargetPrediction>> {
+    let points = match plan {
+        Plan::Trajectory { entry, target, .. } => vec![("entry", *entry), ("target", *target)],
+        Plan::ToolPose(p) => vec![("tool", Point3::from(p.iso().translation.vector))],
+    };
+    points.iter().map(|(n, p)| covariance.at(n, p)).collect()
+}
+
 /// An axis-aligned box in the base frame (mm) the flange origin must stay in.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ReachBox {

@@ -107,18 +107,40 @@ impl IgtlRobot {
     /// The next pose sample of the robot's stream (recorded in `samples`), waiting until
     /// `deadline`; `doing` says what was awaited in the timeout error.
     fn next_sample(&mut self, station: usize, deadline: Instant, doing: &str) -> Result<TimedPose> {
+        let context = format!("preset {station}");
+        self.poll(&context, deadline)?.ok_or_else(|| {
+            Error::invalid(
+                context.clone(),
+                format!("the robot did not {doing} in time"),
+            )
+        })
+    }
+
+    /// The next pose sample, or `None` when none came within `wait` (a quiet stream is not an
+    /// error here: `camreg guide` says so and keeps following). Only the latest `keep` samples
+    /// stay in `samples`.
+    pub fn next_pose(&mut self, wait: Duration, keep: usize) -> Result<Option<TimedPose>> {
+        self.stream
+            .set_read_timeout(Some(wait.max(Duration::from_millis(1))))
+            .map_err(link_error)?;
+        let got = self.poll("robot pose stream", Instant::now() + wait)?;
+        let excess = self.samples.len().saturating_sub(keep.max(1));
+        self.samples.drain(..excess);
+        Ok(got)
+    }
+
+    /// Reads until a pose of `self.device` arrives (recorded in `samples`) or `deadline` passes;
+    /// `context` names the wait in errors.
+    fn poll(&mut self, context: &str, deadline: Instant) -> Result<Option<TimedPose>> {
         loop {
             if Instant::now() > deadline {
-                return Err(Error::invalid(
-                    format!("preset {station}"),
-                    format!("the robot did not {doing} in time"),
-                ));
+                return Ok(None);
             }
             let m = match read_message(&mut self.stream, 1 << 20) {
                 Ok(Some(m)) => m,
                 Ok(None) => {
                     return Err(Error::invalid(
-                        format!("preset {station}"),
+                        context.to_string(),
                         "the robot closed the connection",
                     ))
                 }
@@ -135,18 +157,17 @@ impl IgtlRobot {
             let Some(rows) = (m.device == self.device).then(|| m.body.matrix()).flatten() else {
                 continue;
             };
-            let pose =
-                Pose::<Base, Flange>::from_rows(&rows, &format!("robot pose of preset {station}"))?;
+            let pose = Pose::<Base, Flange>::from_rows(&rows, &format!("robot pose ({context})"))?;
             let t_ns = (m.timestamp.as_secs_f64() * 1e9) as i64;
             if self.samples.last().is_some_and(|s| t_ns < s.t_ns) {
                 return Err(Error::invalid(
-                    format!("preset {station}"),
+                    context.to_string(),
                     "the robot's pose timestamps run backwards",
                 ));
             }
             let sample = TimedPose { t_ns, pose };
             self.samples.push(sample);
-            return Ok(sample);
+            return Ok(Some(sample));
         }
     }
 

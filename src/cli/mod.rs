@@ -9,6 +9,7 @@ mod cloud;
 mod ct;
 mod demo;
 mod eval;
+mod guide;
 mod igtl;
 mod position;
 mod register;
@@ -81,6 +82,9 @@ pub enum Command {
     /// The flange goal pose for a plan in CT (entry, target, stand-off), from a registration.
     #[command(after_help = position::EXAMPLE)]
     Position(position::PositionArgs),
+    /// Live guidance at the robot: a page following the streamed flange pose against the plan.
+    #[command(after_help = guide::EXAMPLE)]
+    Guide(guide::GuideArgs),
     /// CT volumes: info, skin surface.
     #[command(subcommand)]
     Ct(ct::CtCommand),
@@ -159,6 +163,7 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Igtl(c) => igtl::run(c),
         Command::Eval(c) => eval::run(c, &cli.global),
         Command::Position(a) => position::run(a),
+        Command::Guide(a) => guide::run(a),
         Command::BenchCase(a) => case::run(a),
         Command::Demo(a) => demo::run(a, &cli.global),
         Command::Register(a) => register::run(a, &cli.global),

@@ -83,52 +83,35 @@ pub fn read_plan(path: &std::path::Path) -> Result<Plan> {
     })
 }
 
-pub fn run(a: PositionArgs) -> Result<i32> {
-    camreg::io::check_output(&a.out, a.force)?;
-    let text = std::fs::read_to_string(&a.registration)
-        .with_context(|| format!("reading {}", a.registration.display()))?;
-    let reg: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not JSON", a.registration.display()))?;
+/// What positioning acts on: the checked registration, the tool, the plan and the error the
+/// registration predicts at the plan's points (shared with `camreg guide`).
+pub struct Setup {
+    pub verdict: Option<String>,
+    pub forced: bool,
+    pub base_from_ct: Pose<Base, Ct>,
+    pub flange_from_tool: Pose<Flange, Tool>,
+    pub plan: Plan,
+    pub predicted: Option<Vec<camreg::register::budget::TargetPrediction>>,
+}
+
+/// Reads and checks the registration (the safety gate, for `action`), the tool and the plan.
+pub fn load_setup(
+    registration: &std::path::Path,
+    tool: &std::path::Path,
+    plan: &std::path::Path,
+    action: &str,
+    force_unverified: bool,
+) -> Result<Setup> {
+    let reg = camreg::io::json::read_value(registration)?;
+    let file = registration.display().to_string();
     let verdict = reg
         .get("verdict")
         .and_then(|v| v.as_str())
         .map(str::to_string);
-    let forced = camreg::register::gate::require(
-        &reg,
-        &a.registration.display().to_string(),
-        "position the robot",
-        a.force_unverified,
-    )?;
-    let base_from_ct: Pose<Base, Ct> =
-        Pose::from_iso(read_transform(&a.registration, "T_base_ct")?);
-    let flange_from_tool: Pose<Flange, Tool> =
-        Pose::from_iso(read_transform(&a.tool, "T_flange_tool")?);
-    let current: Option<Pose<Base, Flange>> = a
-        .current
-        .as_ref()
-        .map(|p| read_transform(p, "T_base_flange").map(Pose::from_iso))
-        .transpose()?;
-    let reach = match &a.reach_box {
-        Some(s) => {
-            let v: [f64; 6] = super::parse_numbers(s, "--reach-box")?;
-            if (0..3).any(|i| v[i] >= v[i + 3]) {
-                bail!("--reach-box: each min must be below its max");
-            }
-            ReachBox {
-                min_mm: [v[0], v[1], v[2]],
-                max_mm: [v[3], v[4], v[5]],
-            }
-        }
-        None => ReachBox::default(),
-    };
-    let plan = read_plan(&a.plan)?;
-    let g = goal(
-        &base_from_ct,
-        &flange_from_tool,
-        &plan,
-        current.as_ref(),
-        &reach,
-    )?;
+    let forced = camreg::register::gate::require(&reg, &file, action, force_unverified)?;
+    let base_from_ct = Pose::from_iso(read_transform(registration, "T_base_ct")?);
+    let flange_from_tool = Pose::from_iso(read_transform(tool, "T_flange_tool")?);
+    let plan = read_plan(plan)?;
     // the registration's error budget carried to the plan's own points
     let predicted = match reg
         .get("predicted_error")
@@ -137,43 +120,80 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         Some(c) => {
             let c: camreg::register::budget::StoredCovariance = serde_json::from_value(c.clone())
                 .with_context(|| {
-                format!(
-                    "{}: predicted_error.pose_covariance is malformed",
-                    a.registration.display()
-                )
+                format!("{file}: predicted_error.pose_covariance is malformed")
             })?;
-            let points = match &plan {
-                camreg::position::Plan::Trajectory { entry, target, .. } => {
-                    vec![("entry", *entry), ("target", *target)]
-                }
-                camreg::position::Plan::ToolPose(p) => {
-                    vec![(
-                        "tool",
-                        camreg::geometry::Point3::from(p.iso().translation.vector),
-                    )]
-                }
-            };
-            let at = points
-                .iter()
-                .map(|(n, p)| c.at(n, p))
-                .collect::<camreg::Result<Vec<_>>>()
-                .with_context(|| format!("{}: predicted_error", a.registration.display()))?;
-            for t in &at {
-                println!(
-                    "predicted error at the {}: {:.3} mm RMS, 95 % bound {:.3} mm",
-                    t.name, t.predicted_mm, t.bound95_mm
-                );
-            }
-            Some(at)
+            Some(
+                camreg::position::predicted_at_plan(&c, &plan)
+                    .with_context(|| format!("{file}: predicted_error"))?,
+            )
         }
         None => {
             tracing::warn!(
-                "{}: no error budget (predicted_error.pose_covariance); the goal carries no predicted error",
-                a.registration.display()
+                "{file}: no error budget (predicted_error.pose_covariance); no predicted error at the plan"
             );
             None
         }
     };
+    Ok(Setup {
+        verdict,
+        forced,
+        base_from_ct,
+        flange_from_tool,
+        plan,
+        predicted,
+    })
+}
+
+/// `--reach-box` as a box, or the default.
+pub fn reach_box(arg: Option<&str>) -> Result<ReachBox> {
+    let Some(s) = arg else {
+        return Ok(ReachBox::default());
+    };
+    let v: [f64; 6] = super::parse_numbers(s, "--reach-box")?;
+    if (0..3).any(|i| v[i] >= v[i + 3]) {
+        bail!("--reach-box: each min must be below its max");
+    }
+    Ok(ReachBox {
+        min_mm: [v[0], v[1], v[2]],
+        max_mm: [v[3], v[4], v[5]],
+    })
+}
+
+pub fn run(a: PositionArgs) -> Result<i32> {
+    camreg::io::check_output(&a.out, a.force)?;
+    let Setup {
+        verdict,
+        forced,
+        base_from_ct,
+        flange_from_tool,
+        plan,
+        predicted,
+    } = load_setup(
+        &a.registration,
+        &a.tool,
+        &a.plan,
+        "position the robot",
+        a.force_unverified,
+    )?;
+    let current: Option<Pose<Base, Flange>> = a
+        .current
+        .as_ref()
+        .map(|p| read_transform(p, "T_base_flange").map(Pose::from_iso))
+        .transpose()?;
+    let reach = reach_box(a.reach_box.as_deref())?;
+    let g = goal(
+        &base_from_ct,
+        &flange_from_tool,
+        &plan,
+        current.as_ref(),
+        &reach,
+    )?;
+    for t in predicted.iter().flatten() {
+        println!(
+            "predicted error at the {}: {:.3} mm RMS, 95 % bound {:.3} mm",
+            t.name, t.predicted_mm, t.bound95_mm
+        );
+    }
     let out = json!({
         "predicted_error": predicted,
         "T_base_flange_goal": g.base_from_flange.to_rows(),

@@ -314,7 +314,10 @@ pub fn standalone(
     opts: &PageOptions,
 ) -> Result<String> {
     let mut h = String::new();
-    h.push_str("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n");
+    h.push_str(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n\
+         <link rel=\"icon\" href=\"data:,\">\n",
+    );
     h.push_str(&format!("<title>{}</title>\n", escape(title)));
     h.push_str(
         "<style>body{font-family:sans-serif;margin:1em 2em;color:#222}</style>\n</head><body>\n",

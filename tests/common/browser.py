@@ -12,6 +12,7 @@ one of
     {"eval": "JS expression"}                       its value (JSON) goes to "values"
     {"screenshot": "path.png"}                      the viewport, as PNG
     {"sleep": seconds}
+    {"touch": "path"}                               create an empty file (a signal to the test)
 The output holds "values" (one per eval), "errors" (console errors, uncaught exceptions and
 failed loads, in order), "load_s" (navigation to the first wait's success) and "failed" (a wait
 that timed out, with the expression).
@@ -182,6 +183,8 @@ def main():
                     f.write(base64.b64decode(png))
             elif "sleep" in step:
                 time.sleep(step["sleep"])
+            elif "touch" in step:
+                open(step["touch"], "w").close()
         out["errors"] = [e for e in map(error_of, b.drain()) if e]
     finally:
         b.close()
