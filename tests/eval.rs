@@ -18,8 +18,20 @@ fn more_images_cover_more_of_the_head_and_register_repeatably() {
         seed: 5,
     };
     let mut done = 0;
-    let rows = images(&[6, 14], &p, || done += 1).unwrap();
+    let (rows, worst) = images(&[6, 14], &p, || done += 1).unwrap();
     assert_eq!((rows.len(), done), (2, 4));
+    let worst_tre = rows
+        .iter()
+        .flat_map(|r| &r.tre_mm)
+        .fold(0.0, |a, &b| b.max(a));
+    common::assert_shows_the_worst(
+        &camreg::eval::pages::images_page(&rows, worst.as_ref()).unwrap(),
+        worst.as_ref(),
+        worst_tre,
+        &["cameras"],
+    );
+    let views = worst.as_ref().map_or(0, |w| w.cameras.len());
+    assert!(views == 6 || views == 14, "{views} cameras");
     for r in &rows {
         println!(
             "{} views: TRE {:?} mm, repeatability {:.3} mm, completeness {:?}, verdicts {:?}",
@@ -67,6 +79,11 @@ fn eval_commands_write_json_and_csv_and_refuse_to_overwrite() {
     assert!(csv.starts_with("position,roll_deg,yaw_deg,method,verdict"));
     // its page, rendered, has a row per CSV row (fine TRE, column 7)
     common::assert_page_has_csv_rows(&out.join("index.html"), &csv, 0, 7);
+    common::assert_view_draws(
+        &out.join("index.html"),
+        &["CT skin", "registered cloud"],
+        true,
+    );
     // a second run does not replace the results
     let o = camreg(&args);
     assert_eq!(o.status.code(), Some(2));
@@ -106,13 +123,26 @@ fn calibration_errors_move_the_reconstruction_more_than_they_deform_it() {
         height: 240,
         ..Default::default()
     };
-    let rows = representation(
+    let (rows, worst) = representation(
         &[ErrorLevel::scaled(0.0), ErrorLevel::scaled(5.0)],
         &capture,
         3,
         || {},
     )
     .unwrap();
+    // the page draws the level that errs most: its head points where the reconstruction put
+    // them, against the true head in the base frame
+    let ex = worst.as_ref().unwrap();
+    assert!(ex.registration.is_none());
+    assert_eq!(ex.cloud.len(), rows[1].points);
+    let page = camreg::eval::pages::representation_page(&rows, worst.as_ref()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = page.write(dir.path(), false).unwrap();
+    common::assert_view_draws(
+        &path,
+        &["true head", "reconstructed head", "targets", "cameras"],
+        true,
+    );
     for r in &rows {
         println!(
             "hand-eye {:.2} mm / {:.3}°: {} points, representation RMSE {:.3} mm, localisation {:.3} mm",
@@ -203,6 +233,28 @@ fn error_budget_predictions_track_the_truth_over_simulated_calibrations() {
         html.contains("<svg") && html.contains("predicted against true") && html.contains("<table"),
         "page lacks its plot or table"
     );
+    // its 3D view draws the run whose prediction fell shortest of the truth
+    let runs = read_json(&out.join("summary.json"))["runs"].clone();
+    let ratio = |r: &serde_json::Value| {
+        r["true_rms_mm"].as_f64().unwrap() / r["predicted_rms_mm"].as_f64().unwrap()
+    };
+    let worst = runs
+        .as_array()
+        .unwrap()
+        .iter()
+        .max_by(|a, b| ratio(a).total_cmp(&ratio(b)))
+        .unwrap();
+    let text = std::fs::read_to_string(&page).unwrap();
+    assert!(
+        text.contains(&format!("understated most: run {},", worst["run"])),
+        "the view is not of run {}",
+        worst["run"]
+    );
+    common::assert_view_draws(
+        &page,
+        &["CT skin", "registered cloud", "targets", "cameras"],
+        true,
+    );
 }
 
 /// `eval images` and `eval representation` run small through the CLI: each writes its page,
@@ -211,11 +263,27 @@ fn error_budget_predictions_track_the_truth_over_simulated_calibrations() {
 fn images_and_representation_write_pages_with_their_rows() {
     let dir = tempfile::tempdir().unwrap();
     // experiment, its options, the CSV column keying a row and the column of a value
-    let runs: [(&str, &[&str], usize, usize); 2] = [
+    let runs: [(&str, &[&str], usize, usize); 3] = [
         // views, repeatability
         ("images", &["--views", "6,10", "--repeats", "1"], 0, 4),
         // points, representation RMSE
         ("representation", &["--levels", "0,3"], 4, 5),
+        // views, accuracy (the all-view reference and one subset)
+        (
+            "completeness",
+            &[
+                "--of",
+                "12",
+                "--views",
+                "6",
+                "--repeats",
+                "1",
+                "--level",
+                "0",
+            ],
+            0,
+            4,
+        ),
     ];
     for (what, options, key, col) in runs {
         let out = dir.path().join(what);
@@ -225,5 +293,112 @@ fn images_and_representation_write_pages_with_their_rows() {
         let csv = std::fs::read_to_string(out.join(format!("{what}.csv"))).unwrap();
         assert_eq!(csv.lines().count(), 3, "{what}");
         common::assert_page_has_csv_rows(&out.join("index.html"), &csv, key, col);
+    }
+}
+
+/// Seed 002 Fig. 9 for the stereo, small: subsets of a 16-view capture against the all-view
+/// reconstruction and against the true head.
+#[test]
+fn stereo_completeness_grows_with_the_views_against_the_reference_and_the_truth() {
+    use camreg::eval::completeness::{completeness_experiment, CompletenessParams};
+    use camreg::reconstruct::mvs::MvsParams;
+    let p = CompletenessParams {
+        capture: RgbdParams {
+            views: 16,
+            width: 480,
+            height: 360,
+            seed: 3,
+            // exact poses, as `camreg eval completeness` has them
+            robot_noise_mm: 0.0,
+            robot_noise_deg: 0.0,
+            hand_eye_error_mm: 0.0,
+            hand_eye_error_deg: 0.0,
+            ..Default::default()
+        },
+        mvs: MvsParams {
+            level: 0,
+            ..Default::default()
+        },
+        counts: vec![6, 10, 16],
+        repeats: 2,
+        seed: 5,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (c, worst) = completeness_experiment(&p, dir.path(), || {}).unwrap();
+    let mean = |r: &camreg::eval::completeness::CompletenessRow| r.of_reference.unwrap().mean;
+    for r in &c.rows {
+        for run in &r.runs {
+            eprintln!(
+                "{} views {:?}: {:.3} of the reference, {:.3} of the visible head, {:.3} mm, {} points",
+                r.views, run.views, run.of_reference, run.of_visible, run.accuracy_mm, run.points_head
+            );
+        }
+    }
+    // the reference is complete by definition, and all the views again give it exactly
+    assert_eq!(c.all.of_reference, 1.0);
+    let full = &c.rows[2];
+    assert_eq!(full.runs.len(), 1);
+    assert_eq!(full.runs[0].of_reference, 1.0);
+    assert_eq!(full.runs[0].points_head, c.all.points_head);
+    assert_eq!(full.runs[0].of_visible, c.all.of_visible);
+    // fewer views cover less; every subset is drawn a quarter per side of the head
+    assert!(
+        mean(&c.rows[0]) < mean(&c.rows[1]) && mean(&c.rows[1]) < 1.0,
+        "{} {}",
+        mean(&c.rows[0]),
+        mean(&c.rows[1])
+    );
+    let sides = camreg::sim::rgbd::arc_groups(16);
+    for r in &c.rows[..2] {
+        assert_eq!(r.runs.len(), 2);
+        assert_ne!(r.runs[0].views, r.runs[1].views, "the draws repeat");
+        for run in &r.runs {
+            assert_eq!(run.views.len(), r.views);
+            for (g, side) in sides.iter().enumerate() {
+                let k = run.views.iter().filter(|i| side.contains(*i)).count();
+                let quarter = r.views / 4 + usize::from(g < r.views % 4);
+                assert_eq!(k, quarter, "{:?} on {side:?}", run.views);
+            }
+            assert!(run.of_visible <= c.all.of_visible + 0.02);
+        }
+    }
+    // against the truth: the stereo's head points lie on the true head (mean within 0.3 mm at
+    // this resolution), and the views together cover most of what they see
+    assert!(c.all.accuracy_mm < 0.3, "{}", c.all.accuracy_mm);
+    assert!(c.all.of_visible > 0.5, "{}", c.all.of_visible);
+    // the page draws the subset of the lowest completeness with its cameras
+    let lowest = c
+        .rows
+        .iter()
+        .flat_map(|r| &r.runs)
+        .min_by(|a, b| a.of_reference.total_cmp(&b.of_reference))
+        .unwrap();
+    let ex = worst.expect("an exemplar");
+    assert!(ex.registration.is_none());
+    assert_eq!(ex.cloud.len(), lowest.points_head);
+    assert_eq!(ex.cameras.len(), lowest.views.len());
+    let page = camreg::eval::pages::completeness_page(&c, &p, Some(&ex)).unwrap();
+    assert!(page.has_view());
+    let path = page.write(&dir.path().join("page"), false).unwrap();
+    assert!(std::fs::read_to_string(&path)
+        .unwrap()
+        .contains("lowest completeness"));
+    common::assert_view_draws(&path, &["true head", "reconstructed head", "cameras"], true);
+
+    // subsets the capture cannot give are clear errors, before any work
+    let out = dir.path().join("bad");
+    for (views, says) in [("2", "views a patch needs"), ("20", "the 12 captured")] {
+        let args = [
+            "eval",
+            "completeness",
+            "--of",
+            "12",
+            "--views",
+            views,
+            "--out",
+            s(&out),
+            "-q",
+        ];
+        common::expect_error(&args, &out.join("index.html"), says);
     }
 }

@@ -21,7 +21,7 @@ fn tre_of(c: &HeadCase, ct_from_base: &camreg::geometry::Iso3) -> f64 {
 /// search on all eight placements.
 #[test]
 fn every_position_and_turn_registers_within_a_millimetre() {
-    let rows = camreg::eval::positions(
+    let (rows, worst) = camreg::eval::positions(
         &Placement::table1(),
         &[CoarseMethod::Mark, CoarseMethod::Global],
         0,
@@ -34,6 +34,13 @@ fn every_position_and_turn_registers_within_a_millimetre() {
     )
     .unwrap();
     assert_eq!(rows.len(), 16);
+    let worst_tre = rows.iter().map(|r| r.fine_tre_mm).fold(0.0, f64::max);
+    common::assert_shows_the_worst(
+        &camreg::eval::pages::positions_page(&rows, worst.as_ref()).unwrap(),
+        worst.as_ref(),
+        worst_tre,
+        &[],
+    );
     for r in &rows {
         let what = format!("{:?} {:?}", r.placement, r.method);
         assert_eq!(r.verdict, "ok", "{what}: {:?}", r.error);
@@ -229,7 +236,18 @@ fn camreg_register_writes_the_result_and_the_targets() {
 #[test]
 fn registration_is_stable_under_100_mark_variations_per_position() {
     use camreg::register::template::PatientPosition;
-    let rows = camreg::eval::stability(&PatientPosition::ALL, 100, 0, || {}).unwrap();
+    let (rows, worst) = camreg::eval::stability(&PatientPosition::ALL, 100, 0, || {}).unwrap();
+    let worst_tre = rows
+        .iter()
+        .flat_map(|r| &r.samples)
+        .map(|s| s.fine_tre_mm)
+        .fold(0.0, f64::max);
+    common::assert_shows_the_worst(
+        &camreg::eval::pages::stability_page(&rows, worst.as_ref()).unwrap(),
+        worst.as_ref(),
+        worst_tre,
+        &[],
+    );
     for r in &rows {
         let (qc, qf) = (r.coarse_tre_mm.unwrap(), r.fine_tre_mm.unwrap());
         println!(

@@ -3,7 +3,8 @@
 # JSON, CSV and an HTML report (index.html):
 #   tools/eval_experiments.sh [OUT_DIR] [--quick]
 # --quick runs them small (a few minutes); the full set is 002's sizes (8 placements, 100 mark
-# variations per position, 8…28 views × 3 captures) and takes about half an hour on 2 cores.
+# variations per position, 8…28 views × 3 captures, the stereo's completeness over 80 views ×
+# 10 subsets) and takes about an hour on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-target/eval}
@@ -15,10 +16,12 @@ if [ "$quick" = "--quick" ]; then
   $camreg eval stability --runs 10 --out "$out/stability" --force
   $camreg eval images --views 8,16,24 --repeats 2 --out "$out/images" --force
   $camreg eval representation --levels 0,1,5 --out "$out/representation" --force
+  $camreg eval completeness --of 40 --views 8,16,24 --repeats 2 --out "$out/completeness" --force
 else
   $camreg eval positions --methods mark,global,curvature --out "$out/positions" --force
   $camreg eval stability --runs 100 --out "$out/stability" --force
   $camreg eval images --views 8,12,16,20,24,28 --repeats 3 --out "$out/images" --force
   $camreg eval representation --levels 0,1,2,5 --out "$out/representation" --force
+  $camreg eval completeness --of 80 --views 8,12,16,20,24,28 --repeats 10 --out "$out/completeness" --force
 fi
-echo "reports: $out/{positions,stability,images,representation}/index.html"
+echo "reports: $out/{positions,stability,images,representation,completeness}/index.html"

@@ -130,11 +130,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
         )?;
         let cx = camreg::eval::pages::Context {
             truth: Some((targets_ct.as_slice(), *truth.base_from_ct.iso())),
-            cameras: truth
-                .base_from_cam
-                .iter()
-                .map(|c| (*c.iso(), truth.intrinsics))
-                .collect(),
+            cameras: truth.cameras(),
             budget,
             targets: Vec::new(),
             plan: None,

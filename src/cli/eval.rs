@@ -42,6 +42,36 @@ pub enum EvalCommand {
     /// one, registers and scores the predicted error and its 95 % bound against the truth.
     /// Writes runs.csv (a row per run and target), summary.json and index.html.
     ErrorBudget(ErrorBudgetArgs),
+    /// Seed 002 Fig. 9 for the stereo: one simulated RGB capture of many views (80) on the two
+    /// arcs, reconstructed with all of them and with subsets of n views drawn a quarter from
+    /// each side; the share of the all-view reconstruction's head within 2 mm of each subset's,
+    /// and of the head surface any camera sees. Writes completeness.json, completeness.csv (a
+    /// row per subset) and index.html.
+    Completeness(CompletenessArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CompletenessArgs {
+    #[command(flatten)]
+    out: ExperimentOut,
+    /// Subset sizes.
+    #[arg(long, value_delimiter = ',', default_values_t = [8, 12, 16, 20, 24, 28])]
+    views: Vec<usize>,
+    /// Views captured, which the subsets are drawn from and the reference uses.
+    #[arg(long, default_value_t = 80)]
+    of: usize,
+    /// Subsets drawn per size.
+    #[arg(long, default_value_t = 10)]
+    repeats: usize,
+    /// Image size (seed 002's quarter resolution by default) and the stereo's pyramid level.
+    #[arg(long, default_value_t = 482)]
+    width: u32,
+    #[arg(long, default_value_t = 362)]
+    height: u32,
+    #[arg(long, default_value_t = 0)]
+    level: u32,
+    #[arg(long, value_enum, default_value = "supine")]
+    position: PatientPosition,
 }
 
 #[derive(Debug, Args)]
@@ -150,6 +180,7 @@ pub fn run(c: EvalCommand, g: &super::Global) -> Result<i32> {
         EvalCommand::Images(a) => images(a, g),
         EvalCommand::Representation(a) => representation(a, g),
         EvalCommand::ErrorBudget(a) => error_budget(a, g),
+        EvalCommand::Completeness(a) => completeness(a, g),
     }
 }
 
@@ -197,7 +228,8 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
         "registering",
         g.quiet,
     );
-    let rows = camreg::eval::positions(&placements, &a.methods, a.out.seed, |_| pb.inc(1))?;
+    let (rows, worst) =
+        camreg::eval::positions(&placements, &a.methods, a.out.seed, |_| pb.inc(1))?;
     pb.finish_and_clear();
     // every output of the experiment, or none of them
     camreg::io::all_or_nothing(|| {
@@ -260,7 +292,8 @@ fn positions(a: PositionsArgs, g: &super::Global) -> Result<i32> {
                 }
             );
         }
-        camreg::eval::pages::positions_page(&rows)?.write(&a.out.out, a.out.force)?;
+        camreg::eval::pages::positions_page(&rows, worst.as_ref())?
+            .write(&a.out.out, a.out.force)?;
         println!("-> {} (index.html: the report)", a.out.out.display());
         let bad = rows.iter().filter(|r| r.verdict != "ok").count();
         Ok(if bad == 0 {
@@ -286,7 +319,7 @@ fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
         "mark variations",
         g.quiet,
     );
-    let rows = camreg::eval::stability(&a.positions, a.runs, a.out.seed, || pb.inc(1))?;
+    let (rows, worst) = camreg::eval::stability(&a.positions, a.runs, a.out.seed, || pb.inc(1))?;
     pb.finish_and_clear();
     // every output of the experiment, or none of them
     camreg::io::all_or_nothing(|| {
@@ -337,7 +370,8 @@ fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
                 .unwrap_or_else(|| "-".into())
             );
         }
-        camreg::eval::pages::stability_page(&rows)?.write(&a.out.out, a.out.force)?;
+        camreg::eval::pages::stability_page(&rows, worst.as_ref())?
+            .write(&a.out.out, a.out.force)?;
         println!("-> {} (index.html: the report)", a.out.out.display());
         let (ok, runs) = rows.iter().fold((0, 0), |(o, n), r| (o + r.ok, n + r.runs));
         Ok(if ok == runs {
@@ -372,7 +406,7 @@ fn images(a: ImagesArgs, g: &super::Global) -> Result<i32> {
         camreg::limits::check_count("views", v, 1, camreg::limits::MAX_FRAMES)?;
     }
     let pb = camreg::progress::bar((a.views.len() * a.repeats) as u64, "captures", g.quiet);
-    let rows = camreg::eval::images(&a.views, &p, || pb.inc(1))?;
+    let (rows, worst) = camreg::eval::images(&a.views, &p, || pb.inc(1))?;
     pb.finish_and_clear();
     // every output of the experiment, or none of them
     camreg::io::all_or_nothing(|| {
@@ -413,7 +447,100 @@ fn images(a: ImagesArgs, g: &super::Global) -> Result<i32> {
                 c[0], c[2], c[3], c[4], c[5]
             );
         }
-        camreg::eval::pages::images_page(&rows)?.write(&a.out.out, a.out.force)?;
+        camreg::eval::pages::images_page(&rows, worst.as_ref())?.write(&a.out.out, a.out.force)?;
+        println!("-> {} (index.html: the report)", a.out.out.display());
+        Ok(0)
+    })
+}
+
+fn completeness(a: CompletenessArgs, g: &super::Global) -> Result<i32> {
+    use camreg::eval::completeness::{completeness_experiment, CompletenessParams};
+    prepare(
+        &a.out,
+        &["completeness.json", "completeness.csv", "index.html"],
+    )?;
+    let p = CompletenessParams {
+        capture: camreg::sim::rgbd::RgbdParams {
+            views: a.of,
+            width: a.width,
+            height: a.height,
+            seed: a.out.seed,
+            // exact poses: the figures are the stereo's own
+            robot_noise_mm: 0.0,
+            robot_noise_deg: 0.0,
+            hand_eye_error_mm: 0.0,
+            hand_eye_error_deg: 0.0,
+            scene: camreg::sim::scene::SceneParams {
+                placement: Placement::new(a.position),
+                ..Default::default()
+            },
+            ..Default::default()
+        },
+        mvs: camreg::reconstruct::mvs::MvsParams {
+            level: a.level,
+            ..Default::default()
+        },
+        counts: a.views.clone(),
+        repeats: a.repeats,
+        seed: a.out.seed,
+    };
+    let total: usize = a
+        .views
+        .iter()
+        .map(|&n| if n == a.of { 1 } else { a.repeats })
+        .sum();
+    let work = tempfile::tempdir().context("creating a working folder")?;
+    let pb = camreg::progress::bar(1 + total as u64, "reconstructions", g.quiet);
+    let (c, worst) = completeness_experiment(&p, work.path(), || pb.inc(1))?;
+    pb.finish_and_clear();
+    camreg::io::all_or_nothing(|| {
+        write_json(
+            &a.out.out.join("completeness.json"),
+            &json!({ "experiment": c, "seed": a.out.seed, "views_captured": a.of,
+                     "width": a.width, "height": a.height, "level": a.level }),
+            a.out.force,
+        )?;
+        let run_line = |n: usize, k: usize, r: &camreg::eval::completeness::CompletenessRun| {
+            format!(
+                "{n},{k},{},{},{},{},{}",
+                f(r.of_reference),
+                f(r.of_visible),
+                f(r.accuracy_mm),
+                r.points_head,
+                f(r.seconds)
+            )
+        };
+        let mut lines = vec![run_line(a.of, 0, &c.all)];
+        for row in &c.rows {
+            for (k, r) in row.runs.iter().enumerate() {
+                lines.push(run_line(row.views, k + 1, r));
+            }
+        }
+        write_csv(
+            &a.out.out.join("completeness.csv"),
+            "views,draw,of_reference,of_visible,accuracy_mm,points_head,seconds",
+            &lines,
+            a.out.force,
+        )?;
+        println!(
+            "{:>5} {:>8} {:>16} {:>16} {:>12}",
+            "views", "subsets", "of all-view %", "of visible %", "accuracy mm"
+        );
+        for row in &c.rows {
+            let mean = |v: fn(&camreg::eval::completeness::CompletenessRun) -> f64| {
+                row.runs.iter().map(v).sum::<f64>() / row.runs.len().max(1) as f64
+            };
+            println!(
+                "{:>5} {:>8} {:>16.1} {:>16.1} {:>12.3}",
+                row.views,
+                row.runs.len(),
+                100.0 * mean(|r| r.of_reference),
+                100.0 * mean(|r| r.of_visible),
+                mean(|r| r.accuracy_mm)
+            );
+        }
+        camreg::eval::pages::completeness_page(&c, &p, worst.as_ref())?
+            .write(&a.out.out, a.out.force)?;
         println!("-> {} (index.html: the report)", a.out.out.display());
         Ok(0)
     })
@@ -516,7 +643,7 @@ fn representation(a: RepresentationArgs, g: &super::Global) -> Result<i32> {
         ..d
     };
     let pb = camreg::progress::bar(levels.len() as u64, "captures", g.quiet);
-    let rows = camreg::eval::representation(&levels, &capture, a.out.seed, || pb.inc(1))?;
+    let (rows, worst) = camreg::eval::representation(&levels, &capture, a.out.seed, || pb.inc(1))?;
     pb.finish_and_clear();
     // every output of the experiment, or none of them
     camreg::io::all_or_nothing(|| {
@@ -550,7 +677,8 @@ fn representation(a: RepresentationArgs, g: &super::Global) -> Result<i32> {
         &lines,
         a.out.force,
     )?;
-        camreg::eval::pages::representation_page(&rows)?.write(&a.out.out, a.out.force)?;
+        camreg::eval::pages::representation_page(&rows, worst.as_ref())?
+            .write(&a.out.out, a.out.force)?;
         println!(
             "{:>16} {:>16} {:>18} {:>18}",
             "hand-eye mm/°", "points", "representation mm", "localisation mm"
@@ -579,7 +707,7 @@ fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
         height: a.height,
     };
     let pb = camreg::progress::bar(a.runs as u64, "runs", g.quiet);
-    let runs = eb::error_budget(&p, || pb.inc(1))?;
+    let (runs, worst) = eb::error_budget(&p, || pb.inc(1))?;
     pb.finish_and_clear();
     let summary = eb::summarise(&runs)?;
     let lines: Vec<String> = runs
@@ -611,7 +739,8 @@ fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
             &json!({ "summary": summary, "params": p, "runs": runs }),
             a.out.force,
         )?;
-        camreg::eval::pages::error_budget_page(&runs, &summary)?.write(&a.out.out, a.out.force)?;
+        camreg::eval::pages::error_budget_page(&runs, &summary, worst.as_ref())?
+            .write(&a.out.out, a.out.force)?;
         println!(
         "{} runs ({} failed, {} rejected by their verdict), {} targets: median true/predicted {:.3} (true/predicted median {:.3}, RMS ratio {:.3}), 95 % bound covers {:.1} %, Spearman {:.3} (a perfect predictor: {:.3}, 5–95 % {:.3}–{:.3}); true RMS TRE {:.2}–{:.2} mm",
         summary.runs,

@@ -9,6 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 
+use super::Exemplar;
 use crate::calib::handeye::{self, RefineOptions};
 use crate::capture::Capture;
 use crate::geometry::{Iso3, Point3};
@@ -159,26 +160,42 @@ pub struct BudgetSummary {
     pub true_rms_max_mm: f64,
 }
 
-/// Runs the experiment; `progress` is called after each run.
-pub fn error_budget(p: &BudgetParams, mut progress: impl FnMut()) -> Result<Vec<BudgetRun>> {
+/// Runs the experiment; `progress` is called after each run. Also returns the run the
+/// prediction understated most (largest true over predicted RMS TRE), for the page to draw.
+pub fn error_budget(
+    p: &BudgetParams,
+    mut progress: impl FnMut(),
+) -> Result<(Vec<BudgetRun>, Option<Exemplar>)> {
     if p.runs == 0 || p.runs > 100_000 {
         return Err(Error::param("runs", p.runs, "must be between 1 and 100000"));
     }
     let work = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
     let mut out = Vec::with_capacity(p.runs);
+    let mut worst: Option<(f64, Exemplar)> = None;
     for run in 0..p.runs {
         let seed = p.seed.wrapping_mul(100_003).wrapping_add(run as u64);
         let dir = work.path().join(format!("run{run}"));
-        out.push(one_run(run, seed, p, &dir));
+        let (r, ex) = one_run(run, seed, p, &dir);
+        let ratio = r.true_rms_mm / r.predicted_rms_mm;
+        if let Some(ex) = ex.filter(|_| worst.as_ref().is_none_or(|(w, _)| ratio > *w)) {
+            worst = Some((ratio, ex));
+        }
+        out.push(r);
         if dir.exists() {
             std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         }
         progress();
     }
-    Ok(out)
+    Ok((out, worst.map(|(_, e)| e)))
 }
 
-fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> BudgetRun {
+/// One run, and its registration as an exemplar when it got that far.
+fn one_run(
+    run: usize,
+    seed: u64,
+    p: &BudgetParams,
+    dir: &std::path::Path,
+) -> (BudgetRun, Option<Exemplar>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let log_uniform = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| {
         (lo.ln() + rng.random::<f64>() * (hi.ln() - lo.ln())).exp()
@@ -220,7 +237,7 @@ fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> Bu
         anatomy: None,
         error: None,
     };
-    let result = (|| -> Result<()> {
+    let result = (|| -> Result<Exemplar> {
         // 1. calibrate the mount from board stations
         let x_true = *true_flange_from_cam().iso();
         let set = crate::sim::handeye::handeye_set(seed, stations, 0.0, 0.0);
@@ -335,14 +352,33 @@ fn one_run(run: usize, seed: u64, p: &BudgetParams, dir: &std::path::Path) -> Bu
         let total: nalgebra::Matrix6<f64> = b.covariance.iter().sum();
         let cts: Vec<Point3> = named.iter().map(|(_, t)| *t).collect();
         r.oracle_rms_mm = oracle_draws(&total, &b.centre, &cts, ORACLE_DRAWS, seed ^ 0x0_5eed);
-        r.verdict = reg.verdict;
-        Ok(())
+        r.verdict = reg.verdict.clone();
+        Ok(Exemplar {
+            caption: format!(
+                "The run the prediction understated most: run {run}, {} views, {}, RMS TRE \
+                 {:.3} mm against {:.3} mm predicted, verdict {}.",
+                truth.base_from_cam.len(),
+                position.name(),
+                r.true_rms_mm,
+                r.predicted_rms_mm,
+                reg.verdict
+            ),
+            skin: truth.head_ct.clone(),
+            registration: Some(reg),
+            targets_ct: cts,
+            base_from_ct: *truth.base_from_ct.iso(),
+            cameras: truth.cameras(),
+            cloud,
+        })
     })();
-    if let Err(e) = result {
-        tracing::warn!("error-budget run {run}: {e}");
-        r.error = Some(e.to_string());
+    match result {
+        Ok(ex) => (r, Some(ex)),
+        Err(e) => {
+            tracing::warn!("error-budget run {run}: {e}");
+            r.error = Some(e.to_string());
+            (r, None)
+        }
     }
-    r
 }
 
 /// The verdict figures over the runs that succeeded.

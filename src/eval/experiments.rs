@@ -64,6 +64,52 @@ impl HeadCase {
     }
 }
 
+/// The run of an experiment its page draws in 3D: the worst one (largest error), so the view
+/// shows where the method fails first.
+#[derive(Debug, Clone)]
+pub struct Exemplar {
+    /// Which run it is, in words.
+    pub caption: String,
+    /// Its cloud (base frame) and the surface it was scored against (CT frame).
+    pub cloud: PointCloud,
+    pub skin: TriangleMesh,
+    /// The registration, when the run was one (the representation experiment scores a
+    /// reconstruction against the true head where it lies: none).
+    pub registration: Option<HeadRegistration>,
+    /// Targets in CT and the true `T_base_ct`.
+    pub targets_ct: Vec<Point3>,
+    pub base_from_ct: Iso3,
+    /// `T_base_cam` and intrinsics of the capture's views (none for a point-level scene).
+    pub cameras: Vec<(Iso3, crate::camera::Intrinsics)>,
+}
+
+/// Keeps in `worst` the exemplar of the largest `error` seen (NaN never wins); `make` runs
+/// only for a new worst.
+pub(super) fn keep_worst(
+    worst: &mut Option<(f64, Exemplar)>,
+    error: f64,
+    make: impl FnOnce() -> Exemplar,
+) {
+    if error.is_finite() && worst.as_ref().is_none_or(|(e, _)| error > *e) {
+        *worst = Some((error, make()));
+    }
+}
+
+impl HeadCase {
+    /// This case's run `r` as an exemplar.
+    fn exemplar(&self, caption: String, r: &HeadRegistration) -> Exemplar {
+        Exemplar {
+            caption,
+            cloud: self.cloud.clone(),
+            skin: self.skin.clone(),
+            registration: Some(r.clone()),
+            targets_ct: self.scene.targets_ct.clone(),
+            base_from_ct: *self.scene.base_from_ct.iso(),
+            cameras: Vec::new(),
+        }
+    }
+}
+
 /// One registration of the positions experiment (`002` Table 2).
 #[derive(Debug, Clone, Serialize)]
 pub struct PositionRow {
@@ -106,18 +152,19 @@ impl PositionRow {
 }
 
 /// Every placement registered with every method (the patient position given, as in the
-/// theatre). `progress` is called after each registration.
+/// theatre), and the run of the largest mean fine TRE. `progress` is called after each
+/// registration.
 pub fn positions(
     placements: &[Placement],
     methods: &[CoarseMethod],
     seed: u64,
     mut progress: impl FnMut(&PositionRow),
-) -> Result<Vec<PositionRow>> {
+) -> Result<(Vec<PositionRow>, Option<Exemplar>)> {
     let p0 = PipelineParams {
         seed,
         ..Default::default()
     };
-    let mut rows = Vec::new();
+    let (mut rows, mut worst) = (Vec::new(), None);
     for (k, &pl) in placements.iter().enumerate() {
         let case = HeadCase::new(pl, seed.wrapping_add(1 + k as u64))?;
         let ct = PreparedCt::new(&case.skin, &p0)?;
@@ -131,6 +178,19 @@ pub fn positions(
             let row = match register_prepared(&case.cloud, &ct, &p) {
                 Ok(r) => {
                     let (coarse, fine) = (case.tre(&r.coarse)?, case.tre(&r.ct_from_base)?);
+                    keep_worst(&mut worst, fine.stats.mean_mm, || {
+                        let caption = format!(
+                            "The worst run: {} (roll {}°, yaw {}°), method {}, mean TRE {:.3} \
+                             mm, verdict {}.",
+                            pl.position.name(),
+                            pl.roll_deg,
+                            pl.yaw_deg,
+                            r.method.name(),
+                            fine.stats.mean_mm,
+                            r.verdict
+                        );
+                        case.exemplar(caption, &r)
+                    });
                     PositionRow {
                         placement: pl,
                         method: r.method,
@@ -152,7 +212,7 @@ pub fn positions(
             rows.push(row);
         }
     }
-    Ok(rows)
+    Ok((rows, worst.map(|(_, e)| e)))
 }
 
 /// The stability experiment of `002` for one position: the mark's strip drawn anew `runs`
@@ -191,17 +251,18 @@ pub fn random_strip(rng: &mut impl Rng) -> Strip {
     }
 }
 
+/// The rows per position, and the run of the largest mean fine TRE.
 pub fn stability(
     positions: &[PatientPosition],
     runs: usize,
     seed: u64,
     mut progress: impl FnMut(),
-) -> Result<Vec<StabilityRow>> {
+) -> Result<(Vec<StabilityRow>, Option<Exemplar>)> {
     let p0 = PipelineParams {
         seed,
         ..Default::default()
     };
-    let mut rows = Vec::new();
+    let (mut rows, mut worst) = (Vec::new(), None);
     for (k, &pos) in positions.iter().enumerate() {
         let case = HeadCase::new(Placement::new(pos), seed.wrapping_add(20 + k as u64))?;
         let ct = PreparedCt::new(&case.skin, &p0)?;
@@ -229,11 +290,26 @@ pub fn stability(
                 Ok(r) => {
                     row.converged += r.fine.converged as usize;
                     row.ok += (r.verdict == "ok") as usize;
+                    let fine_tre_mm = case.tre(&r.ct_from_base)?.stats.mean_mm;
                     row.samples.push(StabilitySample {
                         strip,
                         coarse_tre_mm: case.tre(&r.coarse)?.stats.mean_mm,
-                        fine_tre_mm: case.tre(&r.ct_from_base)?.stats.mean_mm,
+                        fine_tre_mm,
                         verdict_ok: r.verdict == "ok",
+                    });
+                    keep_worst(&mut worst, fine_tre_mm, || {
+                        let caption = format!(
+                            "The worst run: {}, strip {:.0}/{:.0} mm along, {:.0}/{:.0} mm \
+                             across, {:.1}° deflection, mean TRE {fine_tre_mm:.3} mm, verdict {}.",
+                            pos.name(),
+                            strip.along_mm[0],
+                            strip.along_mm[1],
+                            strip.across_mm[0],
+                            strip.across_mm[1],
+                            strip.deflection_rad.to_degrees(),
+                            r.verdict
+                        );
+                        case.exemplar(caption, &r)
                     });
                 }
                 Err(e) => {
@@ -249,7 +325,7 @@ pub fn stability(
         row.fine_tre_mm = Quartiles::of(&f);
         rows.push(row);
     }
-    Ok(rows)
+    Ok((rows, worst.map(|(_, e)| e)))
 }
 
 /// The images experiment of `002` (Figs. 8–9): RGB-D captures with fewer or more views.
@@ -290,11 +366,12 @@ pub struct ImagesRow {
     pub verdicts: Vec<String>,
 }
 
+/// The rows per view count, and the capture of the largest mean TRE.
 pub fn images(
     view_counts: &[usize],
     p: &ImagesParams,
     mut progress: impl FnMut(),
-) -> Result<Vec<ImagesRow>> {
+) -> Result<(Vec<ImagesRow>, Option<Exemplar>)> {
     if view_counts.is_empty() || p.repeats == 0 {
         return Err(Error::param(
             "views/repeats",
@@ -309,8 +386,8 @@ pub fn images(
         ..Default::default()
     };
     // the CT and its prepared skin do not change with the views
-    let mut prepared: Option<(PreparedCt, Vec<Point3>)> = None;
-    let mut rows = Vec::new();
+    let mut prepared: Option<(PreparedCt, Vec<Point3>, TriangleMesh)> = None;
+    let (mut rows, mut worst) = (Vec::new(), None);
     for &views in view_counts {
         let mut row = ImagesRow {
             views,
@@ -335,7 +412,7 @@ pub fn images(
             };
             let truth = simulate_rgbd(&dir, &cp, false)?;
             let cloud = fuse_rgbd(&Capture::open(&dir)?, &FusionParams::default())?;
-            let (ct, targets_ct) = match &prepared {
+            let (ct, targets_ct, skin) = match &prepared {
                 Some(p) => p,
                 None => {
                     let ct = synthesize_ct_tilted(
@@ -344,7 +421,8 @@ pub fn images(
                         p.capture.ct_tilt_deg,
                     )?;
                     let skin = skin_surface(&ct, &SkinParams::default())?;
-                    prepared.insert((PreparedCt::new(&skin, &pp)?, truth.targets_ct.clone()))
+                    let ct = PreparedCt::new(&skin, &pp)?;
+                    prepared.insert((ct, truth.targets_ct.clone(), skin))
                 }
             };
             row.completeness.push(completeness(&cloud, &truth, 2.0)?);
@@ -354,8 +432,22 @@ pub fn images(
                 .iter()
                 .map(|t| truth.base_from_ct.transform_point(t))
                 .collect();
-            row.tre_mm
-                .push(tre(targets_ct, &truth_base, &base_from_ct)?.stats.mean_mm);
+            let tre_mm = tre(targets_ct, &truth_base, &base_from_ct)?.stats.mean_mm;
+            row.tre_mm.push(tre_mm);
+            keep_worst(&mut worst, tre_mm, || Exemplar {
+                caption: format!(
+                    "The worst capture: {views} views (repeat {}), mean TRE {tre_mm:.3} mm, \
+                     verdict {}.",
+                    rep + 1,
+                    r.verdict
+                ),
+                cloud: cloud.clone(),
+                skin: skin.clone(),
+                registration: Some(r.clone()),
+                targets_ct: targets_ct.clone(),
+                base_from_ct: *truth.base_from_ct.iso(),
+                cameras: truth.cameras(),
+            });
             mapped.push(targets_ct.iter().map(|t| base_from_ct * t).collect());
             row.points_head.push(r.points_head);
             row.verdicts.push(r.verdict);
@@ -366,7 +458,7 @@ pub fn images(
         row.repeatability_mm = spread(&mapped);
         rows.push(row);
     }
-    Ok(rows)
+    Ok((rows, worst.map(|(_, e)| e)))
 }
 
 /// RMS over targets of each target's distance from its mean position across runs.
@@ -388,6 +480,29 @@ fn spread(runs: &[Vec<Point3>]) -> f64 {
             / n as f64;
     }
     (sum / m as f64).sqrt()
+}
+
+/// Every `stride`-th point whose nearest true surface is the head's (`head` in the same frame as
+/// the points, `scene` everything the cameras saw), within 5 mm of it: the head cut out with the
+/// known truth, as a person would cut it out of a real reconstruction.
+pub(super) fn head_points(
+    points: &[Point3],
+    stride: usize,
+    head: &Bvh,
+    scene: &Bvh,
+) -> Vec<Point3> {
+    points
+        .par_iter()
+        .step_by(stride.max(1))
+        .filter(|p| {
+            head.closest(p, 5.0).is_some_and(|h| {
+                scene
+                    .closest(p, 5.0)
+                    .is_none_or(|s| h.distance <= s.distance + 1e-6)
+            })
+        })
+        .copied()
+        .collect()
 }
 
 /// Share of the head surface seen by at least one camera of the capture (unoccluded, facing
@@ -474,12 +589,14 @@ impl ErrorLevel {
     }
 }
 
+/// The rows per level, and the reconstruction of the largest localisation error where it lies
+/// against the true head.
 pub fn representation(
     levels: &[ErrorLevel],
     capture: &RgbdParams,
     seed: u64,
     mut progress: impl FnMut(),
-) -> Result<Vec<RepresentationRow>> {
+) -> Result<(Vec<RepresentationRow>, Option<Exemplar>)> {
     if levels.is_empty() {
         return Err(Error::invalid(
             "levels",
@@ -487,7 +604,7 @@ pub fn representation(
         ));
     }
     let work = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
-    let mut rows = Vec::new();
+    let (mut rows, mut worst) = (Vec::new(), None);
     for (k, l) in levels.iter().enumerate() {
         let dir = work.path().join(format!("level{k}"));
         let cp = RgbdParams {
@@ -507,19 +624,7 @@ pub fn representation(
         // the head's points: the head is their nearest true surface, within 5 mm (every k-th
         // point of the cloud, about 40 k: the statistics do not need more)
         let stride = (cloud.len() / 40_000).max(1);
-        let points: Vec<Point3> = cloud
-            .points
-            .par_iter()
-            .step_by(stride)
-            .filter(|p| {
-                head_bvh.closest(p, 5.0).is_some_and(|h| {
-                    scene_bvh
-                        .closest(p, 5.0)
-                        .is_none_or(|s| h.distance <= s.distance + 1e-6)
-                })
-            })
-            .copied()
-            .collect();
+        let points = head_points(&cloud.points, stride, &head_bvh, &scene_bvh);
         crate::cloud::check_points(&points, "reconstructed head", 100)?;
         let distances = |t: &Iso3| -> Vec<f64> {
             points
@@ -539,6 +644,24 @@ pub fn representation(
             },
         )?;
         let representation = DistanceStats::of(&distances(&fit.target_from_source))?;
+        keep_worst(&mut worst, localisation.rms_mm, || Exemplar {
+            caption: format!(
+                "The level of the largest localisation error: hand-eye error {:.2} mm / {:.2}°, \
+                 robot noise {:.2} mm / {:.2}°; its head points where the reconstruction puts \
+                 them, by signed distance to the true head (base frame, RMSE {:.3} mm).",
+                l.hand_eye_error_mm,
+                l.hand_eye_error_deg,
+                l.robot_noise_mm,
+                l.robot_noise_deg,
+                localisation.rms_mm
+            ),
+            cloud: PointCloud::from_points(points.clone()),
+            skin: truth.head_ct.clone(),
+            registration: None,
+            targets_ct: truth.targets_ct.clone(),
+            base_from_ct: *truth.base_from_ct.iso(),
+            cameras: truth.cameras(),
+        });
         rows.push(RepresentationRow {
             hand_eye_error_mm: l.hand_eye_error_mm,
             hand_eye_error_deg: l.hand_eye_error_deg,
@@ -551,5 +674,5 @@ pub fn representation(
         std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         progress();
     }
-    Ok(rows)
+    Ok((rows, worst.map(|(_, e)| e)))
 }

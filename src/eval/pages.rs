@@ -3,7 +3,7 @@
 
 use super::render::{distance_colour, png_bytes, render, Splat, View};
 use super::report::{bars_svg, boxplot_svg, histogram_svg, lines_svg, Report};
-use super::{ImagesRow, PositionRow, StabilityRow};
+use super::{Exemplar, ImagesRow, PositionRow, StabilityRow};
 use crate::cloud::downsample::leaf_centroids;
 use crate::cloud::PointCloud;
 use crate::geometry::{Iso3, Point3};
@@ -53,22 +53,41 @@ pub const VIEW_POINTS: usize = 300_000;
 /// Name of the whole registered cloud beside a report whose view thins it.
 pub const FULL_CLOUD: &str = "registered_cloud.ply";
 
-/// The registration in 3D, in CT: the skin, the cloud moved in (by signed distance within
-/// 10 mm of the skin, the rest apart and hidden), the targets, the mark and its template, the
-/// cameras as frusta and the plan.
-fn registration_view(
+/// What a 3D view draws beyond the cloud and the surface it is scored against.
+#[derive(Default)]
+struct Overlay<'a> {
+    /// Heading text before the layer list.
+    caption: String,
+    /// The surface's frame, as the view names it, the surface's and the cloud's layer names.
+    frame: &'a str,
+    surface: &'a str,
+    cloud: &'a str,
+    /// Targets (surface frame), by name.
+    targets: Vec<(String, Point3)>,
+    /// The mark's ink (cloud frame) and the number of the template it matched.
+    mark: Option<(&'a [Point3], u8)>,
+    /// `T_base_cam` and intrinsics of the views.
+    cameras: &'a [(Iso3, crate::camera::Intrinsics)],
+    plan: Option<(Point3, Point3)>,
+}
+
+/// A cloud against a surface in 3D, in the surface's frame (`surface_from_cloud` maps the cloud
+/// there): the surface, the cloud by signed distance within 10 mm of it (the rest apart and
+/// hidden), and the overlay (targets, the mark and its template, the cameras as frusta, the
+/// plan).
+fn distance_view(
     rep: &mut Report,
-    cloud: &PointCloud,
-    skin: &TriangleMesh,
-    r: &HeadRegistration,
-    cx: &Context,
+    cloud: &[Point3],
+    surface: &TriangleMesh,
+    surface_from_cloud: &Iso3,
+    o: &Overlay,
 ) -> Result<()> {
     use crate::view::{signed_distances, Paint, Scene, SKIN_RGB};
-    let bvh = Bvh::new(skin)?;
-    let in_ct: Vec<Point3> = cloud.points.iter().map(|p| r.ct_from_base * p).collect();
-    let (near, d) = signed_distances(&in_ct, &bvh, 10.0);
-    let mut s = Scene::new("CT (LPS)");
-    s.mesh("CT skin", skin.clone(), SKIN_RGB);
+    let bvh = Bvh::new(surface)?;
+    let moved: Vec<Point3> = cloud.iter().map(|p| surface_from_cloud * p).collect();
+    let (near, d) = signed_distances(&moved, &bvh, 10.0);
+    let mut s = Scene::new(o.frame);
+    s.mesh(o.surface, surface.clone(), SKIN_RGB);
     let full = (near.len() > VIEW_POINTS).then(|| FULL_CLOUD.to_string());
     if full.is_some() {
         let mut c = PointCloud::from_points(near.clone());
@@ -76,10 +95,10 @@ fn registration_view(
         rep.attachments.push((FULL_CLOUD.into(), c));
     }
     s.points(
-        "registered cloud",
+        o.cloud,
         near,
         Paint::Signed {
-            name: "signed distance to the skin".into(),
+            name: "signed distance to the surface".into(),
             unit: "mm".into(),
             values: d,
             range: RANGE_MM,
@@ -90,14 +109,14 @@ fn registration_view(
             *f = full;
         }
     }
-    let far: Vec<Point3> = in_ct
+    let far: Vec<Point3> = moved
         .iter()
         .filter(|p| bvh.closest(p, 10.0).is_none())
         .copied()
         .collect();
     if !far.is_empty() {
         s.points(
-            "points over 10 mm from the skin",
+            "points over 10 mm from the surface",
             far,
             Paint::Uniform([90, 90, 90]),
         );
@@ -105,34 +124,22 @@ fn registration_view(
             l.visible = false;
         }
     }
-    let targets: Vec<(String, Point3)> = if cx.targets.is_empty() {
-        cx.truth
-            .iter()
-            .flat_map(|(ts, _)| {
-                ts.iter()
-                    .enumerate()
-                    .map(|(i, p)| (format!("T{:02}", i + 1), *p))
-            })
-            .collect()
-    } else {
-        cx.targets.clone()
-    };
-    if !targets.is_empty() {
-        s.markers("targets", targets, [230, 120, 0]);
+    if !o.targets.is_empty() {
+        s.markers("targets", o.targets.clone(), [230, 120, 0]);
     }
-    if let (Some(m), Some(n)) = (&r.mark, r.template) {
+    if let Some((ink, n)) = o.mark {
         let t = Template::number(n)?;
         let region: Vec<Point3> = t
-            .region(&skin.vertices, 30)?
+            .region(&surface.vertices, 30)?
             .iter()
-            .map(|&i| skin.vertices[i])
+            .map(|&i| surface.vertices[i])
             .collect();
         s.points(
             format!("template {n} ({})", t.side()),
             region,
             Paint::Uniform([90, 190, 90]),
         );
-        let ink: Vec<Point3> = m.ink.iter().map(|p| r.ct_from_base * p).collect();
+        let ink: Vec<Point3> = ink.iter().map(|p| surface_from_cloud * p).collect();
         s.points("mark", ink, Paint::Uniform([140, 40, 170]));
         if let Some(crate::view::Layer {
             shape: crate::view::Shape::Points { size_px, .. },
@@ -142,20 +149,22 @@ fn registration_view(
             *size_px = 3.0;
         }
     }
-    if !cx.cameras.is_empty() {
-        let in_ct: Vec<_> = cx
+    if !o.cameras.is_empty() {
+        let moved: Vec<_> = o
             .cameras
             .iter()
-            .map(|(b, k)| (r.ct_from_base * b, *k))
+            .map(|(b, k)| (surface_from_cloud * b, *k))
             .collect();
-        s.frusta("cameras", &in_ct, 40.0);
+        s.frusta("cameras", &moved, 40.0);
     }
-    if let Some((entry, target)) = cx.plan {
+    if let Some((entry, target)) = o.plan {
         s.trajectory("plan", entry, target);
     }
     rep.heading("3D view").view(
         &format!(
-            "The registration in CT: drag to orbit, wheel to zoom, click a point for its signed              distance to the skin (blue {RANGE_MM} mm inside, red {RANGE_MM} mm outside). Layers: {}.",
+            "{} Drag to orbit, wheel to zoom, click a point for its signed distance to the \
+             surface (blue {RANGE_MM} mm inside, red {RANGE_MM} mm outside). Layers: {}.",
+            o.caption,
             crate::view::summary(&s)
         ),
         &s,
@@ -165,6 +174,86 @@ fn registration_view(
         },
     )?;
     Ok(())
+}
+
+/// The registration in 3D, in CT (see [`distance_view`]); `caption` says which one it is.
+fn registration_view(
+    rep: &mut Report,
+    cloud: &PointCloud,
+    skin: &TriangleMesh,
+    r: &HeadRegistration,
+    cx: &Context,
+    caption: &str,
+) -> Result<()> {
+    let targets: Vec<(String, Point3)> = if cx.targets.is_empty() {
+        cx.truth
+            .iter()
+            .flat_map(|(ts, _)| named_targets(ts))
+            .collect()
+    } else {
+        cx.targets.clone()
+    };
+    let overlay = Overlay {
+        caption: caption.into(),
+        frame: "CT (LPS)",
+        surface: "CT skin",
+        cloud: "registered cloud",
+        targets,
+        mark: match (&r.mark, r.template) {
+            (Some(m), Some(n)) => Some((m.ink.as_slice(), n)),
+            _ => None,
+        },
+        cameras: &cx.cameras,
+        plan: cx.plan,
+    };
+    distance_view(rep, &cloud.points, skin, &r.ct_from_base, &overlay)
+}
+
+/// Targets named T01, T02, … in order.
+fn named_targets(ts: &[Point3]) -> impl Iterator<Item = (String, Point3)> + '_ {
+    ts.iter()
+        .enumerate()
+        .map(|(i, p)| (format!("T{:02}", i + 1), *p))
+}
+
+/// The 3D view of an experiment's exemplar run, when it has one.
+fn exemplar_view(rep: &mut Report, ex: Option<&Exemplar>) -> Result<()> {
+    let Some(ex) = ex else { return Ok(()) };
+    let caption = format!(
+        "{} The registered cloud in CT, by signed distance to the skin; the targets where they \
+         truly are.",
+        ex.caption
+    );
+    match &ex.registration {
+        Some(r) => {
+            let cx = Context {
+                truth: Some((&ex.targets_ct, ex.base_from_ct)),
+                cameras: ex.cameras.clone(),
+                ..Default::default()
+            };
+            registration_view(rep, &ex.cloud, &ex.skin, r, &cx, &caption)
+        }
+        None => {
+            let overlay = Overlay {
+                caption: ex.caption.clone(),
+                frame: "base",
+                surface: "true head",
+                cloud: "reconstructed head",
+                targets: named_targets(&ex.targets_ct)
+                    .map(|(n, p)| (n, ex.base_from_ct * p))
+                    .collect(),
+                cameras: &ex.cameras,
+                ..Default::default()
+            };
+            distance_view(
+                rep,
+                &ex.cloud.points,
+                &ex.skin.transformed(&ex.base_from_ct),
+                &Iso3::identity(),
+                &overlay,
+            )
+        }
+    }
 }
 
 /// The page of one registration of `cloud` (base frame) to `skin` (CT frame).
@@ -218,7 +307,7 @@ pub fn registration_page(
         None => None,
     };
     rep.heading("Result").table(&["quantity", "value"], rows);
-    registration_view(&mut rep, cloud, skin, r, cx)?;
+    registration_view(&mut rep, cloud, skin, r, cx, "The registration in CT.")?;
 
     // pictures: the head points in CT, coloured by their signed distance to the skin
     let bvh = Bvh::new(skin)?;
@@ -389,7 +478,7 @@ pub fn registration_page(
 }
 
 /// The page of `camreg eval positions`.
-pub fn positions_page(rows: &[PositionRow]) -> Result<Report> {
+pub fn positions_page(rows: &[PositionRow], worst: Option<&Exemplar>) -> Result<Report> {
     let mut rep = Report::new("camreg eval positions (seed 002, Table 2)");
     rep.text(
         "Each placement of Table 1 registered on a simulated head scene (table, head frame, 0.3 mm \
@@ -480,11 +569,12 @@ pub fn positions_page(rows: &[PositionRow]) -> Result<Report> {
          pairs points within (its basin, conservatively); above half, the coarse pose only just \
          landed.",
     );
+    exemplar_view(&mut rep, worst)?;
     Ok(rep)
 }
 
 /// The page of `camreg eval stability`.
-pub fn stability_page(rows: &[StabilityRow]) -> Result<Report> {
+pub fn stability_page(rows: &[StabilityRow], worst: Option<&Exemplar>) -> Result<Report> {
     let mut rep = Report::new("camreg eval stability (seed 002)");
     rep.text(
         "The mark's strip redrawn at random per run (length 25–70 mm and width 5–30 mm either side, \
@@ -579,11 +669,12 @@ pub fn stability_page(rows: &[StabilityRow]) -> Result<Report> {
         ],
         runs,
     );
+    exemplar_view(&mut rep, worst)?;
     Ok(rep)
 }
 
 /// The page of `camreg eval images`.
-pub fn images_page(rows: &[ImagesRow]) -> Result<Report> {
+pub fn images_page(rows: &[ImagesRow], worst: Option<&Exemplar>) -> Result<Report> {
     let mut rep = Report::new("camreg eval images (seed 002, Figs. 8–9)");
     rep.text(
         "Simulated RGB-D captures with fewer or more views, each fused and registered; \
@@ -638,11 +729,119 @@ pub fn images_page(rows: &[ImagesRow]) -> Result<Report> {
         ],
         table,
     );
+    exemplar_view(&mut rep, worst)?;
+    Ok(rep)
+}
+
+/// The page of `camreg eval completeness` (seed `002` Fig. 9, for the stereo).
+pub fn completeness_page(
+    c: &super::completeness::Completeness,
+    p: &super::completeness::CompletenessParams,
+    worst: Option<&Exemplar>,
+) -> Result<Report> {
+    use super::completeness::CompletenessRun;
+    let mut rep = Report::new("camreg eval completeness (seed 002, Fig. 9, stereo)");
+    rep.text(format!(
+        "One simulated RGB capture of {} views on the two arcs ({}×{} px, stereo at level {}; \
+         robot noise {} mm, hand-eye error {} mm), reconstructed with all of them and with subsets drawn a quarter from each side of the \
+         head. Completeness is the share of the all-view reconstruction's head points with a \
+         point of the subset's within 2 mm (seed 002's definition; the paper reached about 95 % \
+         with 20 of 80 images), and, with the truth known, the share of the head surface any of \
+         the {} cameras sees that the subset covers. Accuracy is the mean distance of the \
+         subset's head points to the true head. The all-view reconstruction: {} head points, \
+         {:.1} % of the visible head, accuracy {:.3} mm, {:.1} s.",
+        p.capture.views,
+        p.capture.width,
+        p.capture.height,
+        p.mvs.level,
+        p.capture.robot_noise_mm,
+        p.capture.hand_eye_error_mm,
+        p.capture.views,
+        c.all.points_head,
+        100.0 * c.all.of_visible,
+        c.all.accuracy_mm,
+        c.all.seconds
+    ));
+    let mean = |runs: &[CompletenessRun], f: fn(&CompletenessRun) -> f64| {
+        runs.iter().map(f).sum::<f64>() / runs.len().max(1) as f64
+    };
+    let pts = |f: fn(&CompletenessRun) -> f64, scale: f64| -> Vec<(f64, f64)> {
+        c.rows
+            .iter()
+            .map(|r| (r.views as f64, scale * mean(&r.runs, f)))
+            .collect()
+    };
+    rep.svg(
+        "completeness against the number of views (mean over the subsets)",
+        lines_svg(
+            &[
+                (
+                    "of the all-view reconstruction",
+                    pts(|r| r.of_reference, 100.0),
+                ),
+                ("of the head any view sees", pts(|r| r.of_visible, 100.0)),
+            ],
+            "views",
+            "% within 2 mm",
+        )?,
+    );
+    rep.svg(
+        "stereo time against the number of views (seed 002 Fig. 11a)",
+        lines_svg(&[("seconds", pts(|r| r.seconds, 1.0))], "views", "s")?,
+    );
+    let pct = |q: Option<super::Quartiles>, f: fn(&super::Quartiles) -> f64| {
+        q.map_or("-".into(), |q| format!("{:.1}", 100.0 * f(&q)))
+    };
+    let all = &c.all;
+    let reference = vec![
+        p.capture.views.to_string(),
+        "all views (the reference)".into(),
+        "100.0".into(),
+        "-".into(),
+        "-".into(),
+        format!("{:.1}", 100.0 * all.of_visible),
+        f3(all.accuracy_mm),
+        all.points_head.to_string(),
+        format!("{:.2}", all.seconds),
+    ];
+    let table = std::iter::once(reference)
+        .chain(c.rows.iter().map(|r| {
+            vec![
+                r.views.to_string(),
+                r.runs.len().to_string(),
+                pct(r.of_reference, |q| q.mean),
+                pct(r.of_reference, |q| q.min),
+                pct(r.of_reference, |q| q.max),
+                pct(r.of_visible, |q| q.mean),
+                f3(mean(&r.runs, |r| r.accuracy_mm)),
+                format!("{:.0}", mean(&r.runs, |r| r.points_head as f64)),
+                format!("{:.2}", mean(&r.runs, |r| r.seconds)),
+            ]
+        }))
+        .collect();
+    rep.table(
+        &[
+            "views",
+            "subsets",
+            "of all-view % mean",
+            "min",
+            "max",
+            "of visible head % mean",
+            "accuracy mm",
+            "head points",
+            "seconds",
+        ],
+        table,
+    );
+    exemplar_view(&mut rep, worst)?;
     Ok(rep)
 }
 
 /// The page of `camreg eval representation` (seed `003`'s two criteria).
-pub fn representation_page(rows: &[super::RepresentationRow]) -> Result<Report> {
+pub fn representation_page(
+    rows: &[super::RepresentationRow],
+    worst: Option<&Exemplar>,
+) -> Result<Report> {
     let mut rep = Report::new("camreg eval representation (seed 003)");
     rep.text(
         "One RGB-D capture per calibration error level, fused in the base frame. Geometric \
@@ -707,6 +906,7 @@ pub fn representation_page(rows: &[super::RepresentationRow]) -> Result<Report> 
         ],
         table,
     );
+    exemplar_view(&mut rep, worst)?;
     Ok(rep)
 }
 
@@ -971,6 +1171,7 @@ fn error_budget_section(
 pub fn error_budget_page(
     runs: &[super::error_budget::BudgetRun],
     s: &super::error_budget::BudgetSummary,
+    worst: Option<&Exemplar>,
 ) -> Result<Report> {
     use super::report::scatter_svg;
     let mut rep = Report::new("camreg eval error-budget: predicted against true target error");
@@ -1036,5 +1237,6 @@ pub fn error_budget_page(
         ],
         table,
     );
+    exemplar_view(&mut rep, worst)?;
     Ok(rep)
 }

@@ -223,8 +223,7 @@ pub struct RgbdTruth {
 /// Camera poses on two arcs over a head centred at `c` (base frame, z up): one of `~180°` across
 /// the head from ear to ear, one of `~90°` along it (seed `002` Fig. 2), looking at the centre.
 pub fn arc_views(c: &Point3, distance_mm: f64, n: usize) -> Vec<Pose<Base, Cam>> {
-    let n1 = (n * 2).div_ceil(3).max(1);
-    let n2 = n - n1.min(n);
+    let (n1, n2) = arc_split(n);
     let mut eyes = Vec::new();
     for i in 0..n1 {
         // across: angle from −80° to +80° about the base x axis (head axis)
@@ -241,6 +240,22 @@ pub fn arc_views(c: &Point3, distance_mm: f64, n: usize) -> Vec<Pose<Base, Cam>>
         );
     }
     eyes.iter().map(|e| look_at(e, c)).collect()
+}
+
+/// How many of `n` [`arc_views`] lie on the arc across the head and how many on the one along.
+fn arc_split(n: usize) -> (usize, usize) {
+    let n1 = (n * 2).div_ceil(3).max(1);
+    (n1, n - n1.min(n))
+}
+
+/// The four sides of `n` [`arc_views`], as ranges of their indices: each arc split in half
+/// (left and right across the head; back and front along it). Seed `002` draws a subset of its
+/// 80 images a quarter from each side.
+pub fn arc_groups(n: usize) -> [std::ops::Range<usize>; 4] {
+    let (n1, n2) = arc_split(n);
+    let n1 = n1.min(n);
+    let (h1, h2) = (n1 / 2, n1 + n2 / 2);
+    [0..h1, h1..n1, n1..h2, h2..n1 + n2]
 }
 
 /// `T_base_cam` of a camera at `eye` looking at `at` (z forward, y down as close to −z_base as
@@ -657,6 +672,14 @@ fn simulated_uncertainty(
 }
 
 impl RgbdTruth {
+    /// The true `T_base_cam` of every view with the true intrinsics.
+    pub fn cameras(&self) -> Vec<(Iso3, Intrinsics)> {
+        self.base_from_cam
+            .iter()
+            .map(|c| (*c.iso(), self.intrinsics))
+            .collect()
+    }
+
     /// Writes `truth.json` (`T_base_ct`, `T_flange_cam`, `targets_base`, the noise settings),
     /// `targets_ct.csv` (LPS), `ct_skin.ply` (the true head surface in CT) and `ct.nii.gz` (a CT
     /// synthesised from it, see [`crate::sim::ct`]) into `dir`.

@@ -443,3 +443,32 @@ pub fn assert_view_draws(page: &Path, layers: &[&str], skin: bool) {
         page.display()
     );
 }
+
+/// An experiment's page draws its worst run in 3D: the exemplar's registration, scored again
+/// here against its truth, has the worst row's mean TRE (`worst_tre_mm`), and the page's view
+/// draws the CT skin, the registered cloud, the targets and `layers`.
+pub fn assert_shows_the_worst(
+    page: &camreg::eval::report::Report,
+    worst: Option<&camreg::eval::Exemplar>,
+    worst_tre_mm: f64,
+    layers: &[&str],
+) {
+    let ex = worst.expect("an exemplar run");
+    let r = ex.registration.as_ref().expect("a registration");
+    let truth: Vec<_> = ex.targets_ct.iter().map(|t| ex.base_from_ct * t).collect();
+    let tre = camreg::metrics::tre(&ex.targets_ct, &truth, &r.ct_from_base.inverse()).unwrap();
+    assert!(
+        (tre.stats.mean_mm - worst_tre_mm).abs() < 1e-9,
+        "exemplar TRE {} against the worst row's {worst_tre_mm}",
+        tre.stats.mean_mm
+    );
+    assert!(page.has_view(), "no 3D view on the page");
+    let dir = tempfile::tempdir().unwrap();
+    let path = page.write(dir.path(), false).unwrap();
+    assert!(std::fs::read_to_string(&path)
+        .unwrap()
+        .contains("The worst"));
+    let mut want = vec!["CT skin", "registered cloud", "targets"];
+    want.extend_from_slice(layers);
+    assert_view_draws(&path, &want, true);
+}

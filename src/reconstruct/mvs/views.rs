@@ -11,6 +11,7 @@ use crate::geometry::{Iso3, Point3, Vector3};
 use crate::{Error, Result};
 
 /// One view at the working level: grey and colour pixels (row-major) and its camera.
+#[derive(Clone)]
 pub struct View {
     pub width: usize,
     pub height: usize,
