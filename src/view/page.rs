@@ -72,6 +72,12 @@ fn all_points(scene: &Scene) -> impl Iterator<Item = Point3> + '_ {
 
 /// The scene as the JSON the viewer reads.
 pub fn scene_json(scene: &Scene, opts: &PageOptions) -> Result<Value> {
+    // a bad mesh says what is wrong with it before the scene is found empty for want of it
+    for l in &scene.layers {
+        if let Shape::Mesh { mesh, .. } = &l.shape {
+            mesh.validate(&format!("view layer {}", l.name))?;
+        }
+    }
     let mut lo = Point3::from([f64::INFINITY; 3]);
     let mut hi = Point3::from([f64::NEG_INFINITY; 3]);
     for p in all_points(scene) {
@@ -168,7 +174,6 @@ pub fn scene_json(scene: &Scene, opts: &PageOptions) -> Result<Value> {
                 }
             }
             Shape::Mesh { mesh, rgb } => {
-                mesh.validate(&format!("view layer {}", l.name))?;
                 let m = cluster_mesh(mesh, opts.max_faces);
                 let idx: Vec<u8> = m
                     .faces

@@ -106,20 +106,22 @@ struct FeedState {
 impl Feed {
     /// Replaces the latest message (one JSON text, no newline) and wakes the clients.
     pub fn publish(&self, json: String) {
-        let (m, cv) = &*self.inner;
-        if let Ok(mut s) = m.lock() {
-            s.seq += 1;
-            s.latest = Some(json.replace('\n', " "));
-        }
-        cv.notify_all();
+        self.put(json, false);
     }
 
     /// Publishes a last message; clients get it and their streams end.
     pub fn close(&self, last: String) {
-        self.publish(last);
+        self.put(last, true);
+    }
+
+    /// The message and whether it is the last, in one step: a client that reads the last
+    /// message also reads that the feed closed.
+    fn put(&self, json: String, last: bool) {
         let (m, cv) = &*self.inner;
         if let Ok(mut s) = m.lock() {
-            s.closed = true;
+            s.seq += 1;
+            s.latest = Some(json.replace('\n', " "));
+            s.closed |= last;
         }
         cv.notify_all();
     }
@@ -137,9 +139,10 @@ impl Feed {
         let (s, _) = cv
             .wait_timeout_while(guard, wait, |s| s.seq <= seen && !s.closed)
             .ok()?;
-        if s.seq <= seen {
+        if s.seq <= seen && !s.closed {
             return None;
         }
+        // (a closed feed ends every stream, with its last message)
         s.latest.clone().map(|l| (s.seq, l, s.closed))
     }
 
@@ -256,8 +259,13 @@ mod tests {
         let (mut a, mut b) = (open(), open());
         let data_lines = |r: &mut BufReader<std::net::TcpStream>| {
             let mut out = Vec::new();
+            // to the chunked body's last chunk: the server keeps the connection, as HTTP/1.1
+            // may, so the stream ends there and not at a close
             for line in r.lines() {
                 let line = line.unwrap();
+                if line == "0" {
+                    break;
+                }
                 if let Some(d) = line.strip_prefix("data: ") {
                     out.push(d.to_string());
                 }
