@@ -4,7 +4,8 @@
 #   tools/eval_experiments.sh [OUT_DIR] [--quick]
 # --quick runs them small (a few minutes); the full set is 002's sizes (8 placements, 100 mark
 # variations per position, 8…28 views × 3 captures, the stereo's completeness over 80 views ×
-# 10 subsets) and takes about an hour on 2 cores.
+# 10 subsets) and takes about 35 minutes on 2 cores (the completeness about 5 of them: 80 views
+# × 3 subsets per size took 2 min 17 s in release).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-target/eval}
