@@ -24,8 +24,7 @@ use camreg::cloud::PointCloud;
 use camreg::geometry::{Iso3, Point3, Vector3};
 use camreg::io::Unit;
 use camreg::register::{
-    CloudTarget, ConvergenceCriteria, IcpParams, MeshTarget, Method, Registration as Reg,
-    Rejection, RobustKernel, Target,
+    CloudTarget, IcpParams, KernelName, MeshTarget, Method, Registration as Reg, Target,
 };
 
 /// camreg's error as the Python exception that fits it.
@@ -283,38 +282,14 @@ fn align(
         Some(a) => transform(a, "init")?,
         None => Iso3::identity(),
     };
-    let kernel = match kernel {
-        "none" => RobustKernel::None,
-        "huber" => RobustKernel::Huber {
-            k_mm: kernel_scale_mm,
-        },
-        "tukey" => RobustKernel::Tukey {
-            c_mm: kernel_scale_mm,
-        },
-        other => {
-            return Err(value_err(
-                "kernel",
-                format!("{other:?}: expected \"none\", \"huber\" or \"tukey\""),
-            ))
-        }
-    };
-    let params = IcpParams {
+    let kernel: KernelName = choice(kernel, "kernel")?;
+    let params = IcpParams::with_options(
         method,
         max_correspondence_mm,
-        rejection: if rejection_factor == 0.0 {
-            Rejection::None
-        } else {
-            Rejection::MeanMultiple {
-                factor: rejection_factor,
-            }
-        },
-        kernel,
-        criteria: ConvergenceCriteria {
-            max_iterations,
-            ..Default::default()
-        },
-        ..Default::default()
-    };
+        rejection_factor,
+        kernel.with_scale(kernel_scale_mm),
+        max_iterations,
+    );
     let faces = target_triangles
         .as_ref()
         .map(|t| triangles(t, "target_triangles", tgt.len()))

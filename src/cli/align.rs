@@ -11,8 +11,7 @@ use camreg::cloud::normals::{estimate_normals, Orientation};
 use camreg::geometry::Iso3;
 use camreg::io::{self, json, Surface, Unit};
 use camreg::register::{
-    icp, CloudTarget, ConvergenceCriteria, IcpParams, MeshTarget, Method, Registration, Rejection,
-    RobustKernel, Target, Verdict,
+    icp, CloudTarget, IcpParams, KernelName, MeshTarget, Method, Registration, Target, Verdict,
 };
 
 use super::Global;
@@ -56,7 +55,7 @@ pub struct AlignArgs {
     rejection_factor: f64,
     /// Robust kernel on residuals.
     #[arg(long, value_enum, default_value = "none")]
-    kernel: KernelArg,
+    kernel: KernelName,
     /// Kernel scale (mm): Huber's k or Tukey's c.
     #[arg(long, default_value_t = 1.0)]
     kernel_scale_mm: f64,
@@ -83,13 +82,6 @@ pub struct AlignArgs {
     /// Replace outputs that exist.
     #[arg(long)]
     force: bool,
-}
-
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-enum KernelArg {
-    None,
-    Huber,
-    Tukey,
 }
 
 #[derive(Serialize)]
@@ -130,33 +122,13 @@ pub fn run(a: AlignArgs, g: &Global) -> Result<i32> {
         io::check_output(p, a.force)?;
         io::format_of(p)?;
     }
-    let rejection = if a.rejection_factor == 0.0 {
-        Rejection::None
-    } else {
-        Rejection::MeanMultiple {
-            factor: a.rejection_factor,
-        }
-    };
-    let kernel = match a.kernel {
-        KernelArg::None => RobustKernel::None,
-        KernelArg::Huber => RobustKernel::Huber {
-            k_mm: a.kernel_scale_mm,
-        },
-        KernelArg::Tukey => RobustKernel::Tukey {
-            c_mm: a.kernel_scale_mm,
-        },
-    };
-    let params = IcpParams {
-        method: a.method,
-        max_correspondence_mm: a.max_correspondence_mm,
-        rejection,
-        kernel,
-        criteria: ConvergenceCriteria {
-            max_iterations: a.max_iterations,
-            ..Default::default()
-        },
-        ..Default::default()
-    };
+    let params = IcpParams::with_options(
+        a.method,
+        a.max_correspondence_mm,
+        a.rejection_factor,
+        a.kernel.with_scale(a.kernel_scale_mm),
+        a.max_iterations,
+    );
     let init = match &a.init {
         Some(p) => json::read_transform(p, &a.init_key)
             .with_context(|| format!("reading --init {}", p.display()))?,

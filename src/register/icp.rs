@@ -69,7 +69,40 @@ impl Default for IcpParams {
     }
 }
 
+impl Rejection {
+    /// Rejection beyond `factor ×` the mean pair distance; none for a factor of 0.
+    pub fn mean_multiple(factor: f64) -> Rejection {
+        if factor == 0.0 {
+            Rejection::None
+        } else {
+            Rejection::MeanMultiple { factor }
+        }
+    }
+}
+
 impl IcpParams {
+    /// The options `camreg align` and the Python module's `align` expose, the rest default
+    /// (checked when the ICP runs).
+    pub fn with_options(
+        method: Method,
+        max_correspondence_mm: f64,
+        rejection_factor: f64,
+        kernel: RobustKernel,
+        max_iterations: usize,
+    ) -> IcpParams {
+        IcpParams {
+            method,
+            max_correspondence_mm,
+            rejection: Rejection::mean_multiple(rejection_factor),
+            kernel,
+            criteria: ConvergenceCriteria {
+                max_iterations,
+                ..Default::default()
+            },
+            ..Default::default()
+        }
+    }
+
     fn validate(&self) -> Result<()> {
         if !(self.max_correspondence_mm.is_finite() && self.max_correspondence_mm > 0.0) {
             return Err(Error::param(

@@ -15,6 +15,26 @@ pub enum RobustKernel {
     Tukey { c_mm: f64 },
 }
 
+/// A kernel by the name the CLI and the Python module take (`none`, `huber`, `tukey`); its
+/// scale comes apart, in mm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum KernelName {
+    None,
+    Huber,
+    Tukey,
+}
+
+impl KernelName {
+    /// The kernel with its scale (Huber's k, Tukey's c; unused for none).
+    pub fn with_scale(self, scale_mm: f64) -> RobustKernel {
+        match self {
+            KernelName::None => RobustKernel::None,
+            KernelName::Huber => RobustKernel::Huber { k_mm: scale_mm },
+            KernelName::Tukey => RobustKernel::Tukey { c_mm: scale_mm },
+        }
+    }
+}
+
 impl RobustKernel {
     /// IRLS weight of residual `r` (mm).
     pub fn weight(&self, r: f64) -> f64 {

@@ -21,6 +21,6 @@ pub mod template;
 
 pub use criteria::ConvergenceCriteria;
 pub use icp::{icp, IcpParams, Method, Rejection};
-pub use kernel::RobustKernel;
+pub use kernel::{KernelName, RobustKernel};
 pub use result::{evaluate, Fit, Registration, Verdict, VerdictThresholds};
 pub use target::{CloudTarget, Correspondence, MeshTarget, Target};
