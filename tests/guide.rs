@@ -32,6 +32,27 @@ fn rows(t: &Iso3) -> serde_json::Value {
         .collect::<Vec<_>>())
 }
 
+/// `camreg guide` on the files of [`set_up`] and a robot address, then `extra` options.
+fn guide_args<'a>(
+    files: &'a (PathBuf, PathBuf, PathBuf),
+    robot: &'a str,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
+    let mut a = vec![
+        "guide",
+        "--registration",
+        s(&files.0),
+        "--tool",
+        s(&files.1),
+        "--plan",
+        s(&files.2),
+        "--robot",
+        robot,
+    ];
+    a.extend_from_slice(extra);
+    a
+}
+
 /// A registration whose verdict is `verdict` (CT 400 mm in front of the base, turned), a skin
 /// it names, a tool 150 mm along the flange z axis and a plan from the vertex into the head.
 fn set_up(d: &Path, verdict: &str) -> (PathBuf, PathBuf, PathBuf) {
@@ -257,21 +278,11 @@ fn the_guide_follows_the_robot_to_the_goal_as_position_reckons_it() {
     let acks = d.join("acks");
     std::fs::create_dir(&acks).unwrap();
     let robot_thread = fake_robot(l, poses.clone(), acks.clone());
-    let (mut child, url) = start_guide(&[
-        "guide",
-        "--registration",
-        s(&files.0),
-        "--tool",
-        s(&files.1),
-        "--plan",
-        s(&files.2),
-        "--robot",
+    let (mut child, url) = start_guide(&guide_args(
+        &files,
         &robot,
-        "--serve",
-        "127.0.0.1:0",
-        "--stale-ms",
-        "400",
-    ]);
+        &["--serve", "127.0.0.1:0", "--stale-ms", "400"],
+    ));
     let events = read_events(&url);
 
     let field = |id: &str| format!("document.getElementById('{id}').textContent");
@@ -436,19 +447,11 @@ fn the_guide_follows_the_robot_to_the_goal_as_position_reckons_it() {
 fn the_guide_refuses_a_registration_that_is_not_ok() {
     let dir = tempfile::tempdir().unwrap();
     let files = set_up(dir.path(), "ambiguous");
-    let o = camreg(&[
-        "guide",
-        "--registration",
-        s(&files.0),
-        "--tool",
-        s(&files.1),
-        "--plan",
-        s(&files.2),
-        "--robot",
+    let o = camreg(&guide_args(
+        &files,
         "127.0.0.1:9",
-        "--serve",
-        "127.0.0.1:0",
-    ]);
+        &["--serve", "127.0.0.1:0"],
+    ));
     assert_ne!(o.status.code(), Some(0));
     assert!(
         stderr(&o).contains("refusing to guide the robot"),
@@ -460,19 +463,8 @@ fn the_guide_refuses_a_registration_that_is_not_ok() {
     let l = TcpListener::bind("127.0.0.1:0").unwrap();
     let port = l.local_addr().unwrap().port();
     drop(l);
-    let o = camreg(&[
-        "guide",
-        "--registration",
-        s(&files.0),
-        "--tool",
-        s(&files.1),
-        "--plan",
-        s(&files.2),
-        "--robot",
-        &format!("127.0.0.1:{port}"),
-        "--serve",
-        "127.0.0.1:0",
-    ]);
+    let robot = format!("127.0.0.1:{port}");
+    let o = camreg(&guide_args(&files, &robot, &["--serve", "127.0.0.1:0"]));
     assert_ne!(o.status.code(), Some(0));
     assert!(
         stderr(&o).contains(&format!("127.0.0.1:{port}")),
@@ -484,19 +476,7 @@ fn the_guide_refuses_a_registration_that_is_not_ok() {
         (["--tolerance-deg", "nan"], "NaN°"),
         (["--rate-hz", "1e9"], "--rate-hz"),
     ] {
-        let mut a = vec![
-            "guide",
-            "--registration",
-            s(&files.0),
-            "--tool",
-            s(&files.1),
-            "--plan",
-            s(&files.2),
-            "--robot",
-            "127.0.0.1:9",
-        ];
-        a.extend(bad);
-        let o = camreg(&a);
+        let o = camreg(&guide_args(&files, "127.0.0.1:9", &bad));
         assert_ne!(o.status.code(), Some(0), "{bad:?}");
         assert!(stderr(&o).contains(says), "{bad:?}: {}", stderr(&o));
     }

@@ -31,15 +31,8 @@ const PLAN_RGB: [u8; 3] = [40, 90, 220];
 
 #[derive(Debug, Args)]
 pub struct GuideArgs {
-    /// Registration result with "T_base_ct" and its verdict (from `camreg register`).
-    #[arg(long)]
-    registration: PathBuf,
-    /// Tool calibration with "T_flange_tool".
-    #[arg(long)]
-    tool: PathBuf,
-    /// The plan in CT (as `camreg position --plan`).
-    #[arg(long)]
-    plan: PathBuf,
+    #[command(flatten)]
+    files: super::position::SetupFiles,
     /// The robot's OpenIGTLink server, HOST:PORT, streaming its flange pose.
     #[arg(long)]
     robot: String,
@@ -80,8 +73,7 @@ pub fn run(a: GuideArgs) -> Result<i32> {
         bail!("--stale-ms {}: expected 10 to 60000", a.stale_ms);
     }
     let tolerance = Tolerance::new(a.tolerance_mm, a.tolerance_deg)?;
-    let setup =
-        super::position::load_setup(&a.registration, &a.tool, &a.plan, "guide the robot", false)?;
+    let setup = super::position::load_setup(&a.files, "guide the robot", false)?;
     let reach = super::position::reach_box(a.reach_box.as_deref())?;
     let (robot_host, robot_port) = super::parse_host_port(&a.robot, "--robot")?;
     let predicted = setup.predicted.as_ref().and_then(|p| p.last().cloned());
@@ -95,7 +87,7 @@ pub fn run(a: GuideArgs) -> Result<i32> {
     };
 
     // the scene: what the result names (cloud, CT) and --show, the plan, and the tool
-    let mut inputs = vec![a.registration.clone()];
+    let mut inputs = vec![a.files.registration.clone()];
     inputs.extend(a.show.iter().cloned());
     let mut scene = scene_of(
         &inputs,
@@ -112,7 +104,7 @@ pub fn run(a: GuideArgs) -> Result<i32> {
     {
         tracing::warn!(
             "no CT skin to draw: {} names no CT; pass it with --show ct.nii.gz",
-            a.registration.display()
+            a.files.registration.display()
         );
     }
     let (entry, target) = setup.plan.path();
@@ -150,10 +142,10 @@ pub fn run(a: GuideArgs) -> Result<i32> {
     let mut notes = vec![
         format!(
             "registration {} (verdict {})",
-            a.registration.display(),
+            a.files.registration.display(),
             setup.verdict.as_deref().unwrap_or("none")
         ),
-        format!("plan {}, tool {}", a.plan.display(), a.tool.display()),
+        format!("plan {}, tool {}", a.files.plan.display(), a.files.tool.display()),
         format!(
             "robot {} (device {}); in tolerance: tool origin within {} mm and axis within {}° of the plan",
             a.robot, a.robot_device, tolerance.mm, tolerance.deg

@@ -20,17 +20,24 @@ plan.json: {\"entry_ct\": [x,y,z], \"target_ct\": [x,y,z], \"standoff_mm\": d} o
 LPS mm; the tool's z axis runs from entry to target and its origin stops d short of the target.
 tool.json holds \"T_flange_tool\" (e.g. from `camreg calibrate pivot`); flange.json \"T_base_flange\".";
 
+/// The files a plan is reached from (`camreg position` and `camreg guide`).
 #[derive(Debug, Args)]
-pub struct PositionArgs {
-    /// Registration result with "T_base_ct" (from `camreg register`).
+pub struct SetupFiles {
+    /// Registration result with "T_base_ct" and its verdict (from `camreg register`).
     #[arg(long)]
-    registration: PathBuf,
+    pub registration: PathBuf,
     /// Tool calibration with "T_flange_tool".
     #[arg(long)]
-    tool: PathBuf,
-    /// The plan in CT.
+    pub tool: PathBuf,
+    /// The plan in CT (entry_ct, target_ct, standoff_mm).
     #[arg(long)]
-    plan: PathBuf,
+    pub plan: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct PositionArgs {
+    #[command(flatten)]
+    files: SetupFiles,
     /// Current flange pose with "T_base_flange" (for the move and to keep the tool's roll).
     #[arg(long)]
     current: Option<PathBuf>,
@@ -95,13 +102,12 @@ pub struct Setup {
 }
 
 /// Reads and checks the registration (the safety gate, for `action`), the tool and the plan.
-pub fn load_setup(
-    registration: &std::path::Path,
-    tool: &std::path::Path,
-    plan: &std::path::Path,
-    action: &str,
-    force_unverified: bool,
-) -> Result<Setup> {
+pub fn load_setup(files: &SetupFiles, action: &str, force_unverified: bool) -> Result<Setup> {
+    let SetupFiles {
+        registration,
+        tool,
+        plan,
+    } = files;
     let reg = camreg::io::json::read_value(registration)?;
     let file = registration.display().to_string();
     let verdict = reg
@@ -168,13 +174,7 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         flange_from_tool,
         plan,
         predicted,
-    } = load_setup(
-        &a.registration,
-        &a.tool,
-        &a.plan,
-        "position the robot",
-        a.force_unverified,
-    )?;
+    } = load_setup(&a.files, "position the robot", a.force_unverified)?;
     let current: Option<Pose<Base, Flange>> = a
         .current
         .as_ref()
@@ -202,7 +202,7 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         "move": g.movement,
         "reachable": g.reachable,
         "reach_box_mm": reach,
-        "registration": a.registration,
+        "registration": a.files.registration,
         "registration_verdict": verdict,
         "forced_unverified": forced,
     });

@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::experiments::{completeness, head_points, keep_worst};
+use super::experiments::{head_points, keep_worst, VisibleHead};
 use super::{Exemplar, Quartiles};
 use crate::capture::Capture;
 use crate::cloud::{KdTree, PointCloud};
@@ -22,7 +22,7 @@ use crate::geometry::Point3;
 use crate::mesh::Bvh;
 use crate::reconstruct::mvs::views::{load_views, View};
 use crate::reconstruct::mvs::{reconstruct_views, MvsParams};
-use crate::sim::rgbd::{arc_groups, simulate_rgbd, RgbdParams, RgbdTruth};
+use crate::sim::rgbd::{arc_groups, simulate_rgbd, RgbdParams};
 use crate::{Error, Result};
 
 /// A reconstructed point covers a reference point within this distance (mm), as in `002`.
@@ -115,8 +115,8 @@ pub fn draw_views(total: usize, n: usize, rng: &mut ChaCha8Rng) -> Result<Vec<us
 }
 
 /// What one reconstruction is scored against.
-struct Truth<'a> {
-    truth: &'a RgbdTruth,
+struct Truth {
+    visible: VisibleHead,
     head: Bvh,
     scene: Bvh,
 }
@@ -154,7 +154,9 @@ fn run(
                 / r.len() as f64
         }
     };
-    let of_visible = completeness(&PointCloud::from_points(head.clone()), t.truth, WITHIN_MM)?;
+    let of_visible = t
+        .visible
+        .covered(&PointCloud::from_points(head.clone()), WITHIN_MM)?;
     Ok((
         CompletenessRun {
             views: chosen,
@@ -208,7 +210,7 @@ pub fn completeness_experiment(
     let t = Truth {
         head: Bvh::new(&truth.head_ct.transformed(truth.base_from_ct.iso()))?,
         scene: Bvh::new(&truth.scene_mesh)?,
-        truth: &truth,
+        visible: VisibleHead::new(&truth)?,
     };
     let cameras = truth.cameras();
     let (all, reference) = run(&views, (0..total).collect(), &p.mvs, &t, None)?;

@@ -508,45 +508,71 @@ pub(super) fn head_points(
 /// Share of the head surface seen by at least one camera of the capture (unoccluded, facing
 /// it, inside the image) that has a reconstructed point within `within_mm`.
 pub fn completeness(cloud: &PointCloud, truth: &RgbdTruth, within_mm: f64) -> Result<f64> {
-    let head_base = truth.head_ct.transformed(truth.base_from_ct.iso());
-    let rays = Bvh::new(&truth.scene_mesh)?;
-    let samples = head_base.sample_surface(20_000, 3)?;
-    if cloud.is_empty() {
-        return Ok(0.0);
+    VisibleHead::new(truth)?.covered(cloud, within_mm)
+}
+
+/// Samples of the true head surface that at least one camera of a capture sees (unoccluded,
+/// facing it, inside the image): what [`completeness`] scores against, found once for a
+/// capture whose subsets are scored again and again.
+pub struct VisibleHead {
+    points: Vec<Point3>,
+}
+
+impl VisibleHead {
+    pub fn new(truth: &RgbdTruth) -> Result<VisibleHead> {
+        let head_base = truth.head_ct.transformed(truth.base_from_ct.iso());
+        let rays = Bvh::new(&truth.scene_mesh)?;
+        let samples = head_base.sample_surface(20_000, 3)?;
+        let intr = &truth.intrinsics;
+        let normals = samples
+            .normals
+            .as_ref()
+            .ok_or_else(|| Error::invalid("surface sample", "has no normals"))?;
+        let seen = |p: &Point3, n: &nalgebra::Vector3<f64>| {
+            truth.base_from_cam.iter().any(|bc| {
+                let eye = Point3::from(bc.iso().translation.vector);
+                let Some((u, v)) = intr.project(&bc.inverse().transform_point(p)) else {
+                    return false;
+                };
+                let inside = u >= 0.0
+                    && v >= 0.0
+                    && u <= intr.width as f64 - 1.0
+                    && v <= intr.height as f64 - 1.0;
+                let dir = (p - eye).normalize();
+                inside
+                    && n.dot(&dir) < -0.2
+                    && rays
+                        .ray_cast(&eye, &dir, 1e4)
+                        .is_some_and(|h| (h.point - p).norm() < 0.5)
+            })
+        };
+        let points = samples
+            .points
+            .iter()
+            .zip(normals)
+            .filter(|(p, n)| seen(p, n))
+            .map(|(p, _)| *p)
+            .collect();
+        Ok(VisibleHead { points })
     }
-    let recon = KdTree::new(&cloud.points)?;
-    let intr = &truth.intrinsics;
-    let normals = samples
-        .normals
-        .as_ref()
-        .ok_or_else(|| Error::invalid("surface sample", "has no normals"))?;
-    let (mut visible, mut covered) = (0usize, 0usize);
-    for (p, n) in samples.points.iter().zip(normals) {
-        let seen = truth.base_from_cam.iter().any(|bc| {
-            let eye = Point3::from(bc.iso().translation.vector);
-            let Some((u, v)) = intr.project(&bc.inverse().transform_point(p)) else {
-                return false;
-            };
-            let inside = u >= 0.0
-                && v >= 0.0
-                && u <= intr.width as f64 - 1.0
-                && v <= intr.height as f64 - 1.0;
-            let dir = (p - eye).normalize();
-            inside
-                && n.dot(&dir) < -0.2
-                && rays
-                    .ray_cast(&eye, &dir, 1e4)
-                    .is_some_and(|h| (h.point - p).norm() < 0.5)
-        });
-        if seen {
-            visible += 1;
-            covered += recon.nearest_within(p, within_mm).is_some() as usize;
+
+    /// The share of the visible head with a point of `cloud` within `within_mm` (0 for an empty
+    /// cloud).
+    pub fn covered(&self, cloud: &PointCloud, within_mm: f64) -> Result<f64> {
+        if cloud.is_empty() {
+            return Ok(0.0);
         }
+        if self.points.is_empty() {
+            return Err(Error::invalid("capture", "no camera sees the head"));
+        }
+        let recon = KdTree::new(&cloud.points)?;
+        let covered = self
+            .points
+            .iter()
+            .filter(|p| recon.nearest_within(p, within_mm).is_some())
+            .count();
+        Ok(covered as f64 / self.points.len() as f64)
     }
-    if visible == 0 {
-        return Err(Error::invalid("capture", "no camera sees the head"));
-    }
-    Ok(covered as f64 / visible as f64)
 }
 
 /// The two criteria of seed `003` for a reconstruction, per calibration error level: the
