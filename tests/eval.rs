@@ -319,7 +319,7 @@ fn stereo_completeness_grows_with_the_views_against_the_reference_and_the_truth(
             level: 0,
             ..Default::default()
         },
-        counts: vec![6, 10, 16],
+        counts: vec![8, 10, 16],
         repeats: 2,
         seed: 5,
     };
@@ -362,9 +362,9 @@ fn stereo_completeness_grows_with_the_views_against_the_reference_and_the_truth(
             assert!(run.of_visible <= c.all.of_visible + 0.02);
         }
     }
-    // against the truth: the stereo's head points lie on the true head (mean within 0.3 mm at
+    // against the truth: the stereo's head points lie on the true head (measured 0.107 mm, within 0.15 at
     // this resolution), and the views together cover most of what they see
-    assert!(c.all.accuracy_mm < 0.3, "{}", c.all.accuracy_mm);
+    assert!(c.all.accuracy_mm < 0.15, "{}", c.all.accuracy_mm);
     assert!(c.all.of_visible > 0.5, "{}", c.all.of_visible);
     // the page draws the subset of the lowest completeness with its cameras
     let lowest = c

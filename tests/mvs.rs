@@ -46,6 +46,8 @@ struct Score {
     /// keeps), mm.
     head_mean: f64,
     head_median: f64,
+    /// Share of those points 1–5 mm off the skin (the floaters).
+    floaters: f64,
     /// Median distance of every point to the whole true scene (head, table, frame), mm.
     scene_median: f64,
     /// Share of the visible head (the RGB-D fusion's points on the true skin) with a stereo
@@ -90,6 +92,7 @@ fn score(
         .filter_map(|x| head.closest(x, 5.0).map(|h| (h.point - x).norm()))
         .collect();
     let head_mean = on_head.iter().sum::<f64>() / on_head.len() as f64;
+    let floaters = on_head.iter().filter(|&&d| d > 1.0).count() as f64 / on_head.len() as f64;
     let n_head = on_head.len();
     let head_median = median(on_head);
 
@@ -140,7 +143,7 @@ fn score(
     let covered_reachable = share(&reachable);
     eprintln!(
         "{} points, {far:.4} over 2 mm from the scene (median {scene_median:.3} mm); head: {n_head} \
-         points, mean {head_mean:.3} mm, median {head_median:.3}; completeness {covered:.3} of \
+         points, mean {head_mean:.3} mm, median {head_median:.3}, {floaters:.4} 1–5 mm off; completeness {covered:.3} of \
          the head any view sees, {covered_reachable:.3} of the {:.3} of it {} views see within {}°",
         cloud.len(),
         reachable.len() as f64 / seen.len() as f64,
@@ -150,6 +153,7 @@ fn score(
     Score {
         head_mean,
         head_median,
+        floaters,
         scene_median,
         covered,
         covered_reachable,
@@ -175,13 +179,19 @@ fn simulated_head_is_reconstructed_close_to_the_truth() {
     assert!(cloud.len() > 5_000, "{} points", cloud.len());
 
     let s = score(&cloud, &cap, &truth, &p, &params);
-    // measured: head mean 0.25, median 0.17 mm; of the head three views see, 0.98 covered
-    // (0.71 of all the head any view sees: the rest is seen by one or two views or grazed)
+    // measured: head mean 0.19, median 0.15 mm (0.25 and 0.17 before the depth polish and the
+    // surface test); of the head three views see, 0.98 covered (0.71 of all the head any view
+    // sees: the rest is seen by one or two views or grazed)
     assert!(
-        s.head_median < 0.25 && s.head_mean < 0.3,
+        s.head_median < 0.2 && s.head_mean < 0.25,
         "head mean {}, median {}",
         s.head_mean,
         s.head_median
+    );
+    assert!(
+        s.floaters < 0.01,
+        "{} of the head points 1–5 mm off",
+        s.floaters
     );
     assert!(s.scene_median < 0.3, "scene median {}", s.scene_median);
     assert!(s.covered > 0.65, "completeness {}", s.covered);
@@ -189,6 +199,21 @@ fn simulated_head_is_reconstructed_close_to_the_truth() {
         s.covered_reachable > 0.95,
         "completeness {}",
         s.covered_reachable
+    );
+
+    // the two-view round covers more of the head, at a cost in accuracy under pose noise
+    let wide = MvsParams {
+        two_view_baseline_deg: 10.0,
+        ..params
+    };
+    let (two, _) = in_pool(2, || reconstruct(&cap, &wide)).unwrap();
+    let t = score(&two, &cap, &truth, &p, &wide);
+    assert!(
+        t.covered > s.covered + 0.05 && t.head_mean < 0.3,
+        "two-view round: {} covered, mean {} mm; without: {}",
+        t.covered,
+        t.head_mean,
+        s.covered
     );
 
     // the same output on 1 thread
@@ -222,7 +247,7 @@ fn twenty_views_meet_accuracy_completeness_and_the_tre_of_the_rgbd_path() {
     };
     let (stereo, _) = in_pool(2, || reconstruct(&cap, &params)).unwrap();
     // issue 6's checks on this capture: mean ≤ 0.3 mm, ≥ 95 % of the reachable head covered
-    // (measured 0.26 mm and 0.99)
+    // (measured 0.21 mm and 0.99)
     let s = score(&stereo, &cap, &truth, &p, &params);
     assert!(s.head_mean <= 0.3, "head mean {}", s.head_mean);
     assert!(
@@ -254,8 +279,8 @@ fn twenty_views_meet_accuracy_completeness_and_the_tre_of_the_rgbd_path() {
         "TRE RMS {:.3} mm (max {:.3}) on the stereo cloud, {:.3} (max {:.3}) on the RGB-D fusion",
         on_stereo.rms_mm, on_stereo.stats.max_mm, on_fused.rms_mm, on_fused.stats.max_mm
     );
-    // measured 0.15 mm on the stereo cloud against 0.39 on the fusion (seed 2 at 482×362:
-    // 0.46 against 0.35): the same within the 0.2 mm the two paths differ by either way
+    // measured 0.19 mm on the stereo cloud against 0.40 on the fusion (seed 2 at 482×362:
+    // 0.42 against 0.35): the same within the 0.2 mm the two paths differ by either way
     assert!(
         on_stereo.rms_mm <= on_fused.rms_mm + 0.2,
         "stereo {on_stereo:?} against fusion {on_fused:?}"
@@ -290,7 +315,9 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
         "{c}"
     );
 
-    // through the command line, with the statistics and the report
+    // through the command line, with the statistics and the report; with the two-view round,
+    // as for any capture whose poses are exact calibrations (without it 12 411 points inside:
+    // the expansion no longer makes two patches of one spot, and the surface test drops ~1000)
     let (out, stats_json, report) = (
         dir.path().join("temple.ply"),
         dir.path().join("stats.json"),
@@ -302,6 +329,8 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
         common::s(&cap_dir),
         "--threads",
         "2",
+        "--two-view-baseline",
+        "10",
         "--out",
         common::s(&out),
         "--stats",
@@ -331,7 +360,8 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
     );
     // PMVS2 at level 1: 16 397 points, 80 % inside → 13 118 inside
     assert!(inside >= 13_118, "{inside} inside");
-    // measured 0.875 (PMVS2 0.80; issue 6 asks 0.85): the rest is the textured cloth behind
+    // measured 0.851, 14 209 inside (PMVS2 0.80; issue 6 asks 0.85): the rest is the textured
+    // cloth behind
     assert!(share >= 0.85, "{share}");
     assert_eq!(
         stats["suspect_views"].as_array().map(Vec::len),

@@ -289,6 +289,8 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
         threshold: a.threshold,
         window: a.wsize,
         min_images: a.min_images,
+        max_angle_deg: a.max_angle,
+        two_view_baseline_deg: a.two_view_baseline,
         ..Default::default()
     };
     camreg::limits::check_count("threads", a.threads, 0, camreg::limits::MAX_THREADS)?;
@@ -493,6 +495,13 @@ pub struct ReconstructArgs {
     /// Views that must see a patch (PMVS `minImageNum`).
     #[arg(long, default_value_t = 3)]
     min_images: usize,
+    /// Largest angle between a patch's normal and a view that sees it (degrees).
+    #[arg(long, default_value_t = 60.0)]
+    max_angle: f64,
+    /// A last round in which two views at least this far apart (degrees) make a patch no
+    /// third view sees (more of the head, less accurate under pose noise; e.g. 10); 0 for none.
+    #[arg(long, default_value_t = 0.0)]
+    two_view_baseline: f64,
     /// Write the stereo's statistics (patches per round, seconds per stage, per-view
     /// consistency) as JSON.
     #[arg(long)]

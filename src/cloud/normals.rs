@@ -73,10 +73,16 @@ pub fn with_normals(
 
 /// Smallest-variance direction of a neighbourhood; +z when degenerate (fewer than 3 points).
 fn pca_normal<'a>(pts: impl Iterator<Item = &'a Point3>) -> Vector3 {
+    plane_fit(pts).1
+}
+
+/// The least-squares plane through points: their centroid and the unit normal (PCA; +z for
+/// fewer than three points, where no plane is defined).
+pub fn plane_fit<'a>(pts: impl IntoIterator<Item = &'a Point3>) -> (Point3, Vector3) {
     // one pass: shift by the first point for numerical stability, accumulate sums
-    let mut it = pts.peekable();
+    let mut it = pts.into_iter().peekable();
     let Some(&&origin) = it.peek() else {
-        return Vector3::z();
+        return (Point3::origin(), Vector3::z());
     };
     let (mut s, mut ss, mut n) = (Vector3::zeros(), Matrix3::zeros(), 0usize);
     for p in it {
@@ -85,12 +91,12 @@ fn pca_normal<'a>(pts: impl Iterator<Item = &'a Point3>) -> Vector3 {
         ss += d * d.transpose();
         n += 1;
     }
-    if n < 3 {
-        return Vector3::z();
-    }
     let m = s / n as f64;
+    if n < 3 {
+        return (origin + m, Vector3::z());
+    }
     let cov = ss / n as f64 - m * m.transpose();
-    smallest_eigenvector(&cov)
+    (origin + m, smallest_eigenvector(&cov))
 }
 
 /// Unit eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix: the eigenvalue in

@@ -1,10 +1,12 @@
 //! Patch-based multi-view stereo for RGB captures (Furukawa & Ponce, "Accurate, dense, and robust
 //! multiview stereopsis", PAMI 2010; DESIGN §5): seed patches from Harris/DoG features matched
 //! along epipolar lines, expand them into empty neighbouring image cells, filter those that break
-//! visibility consistency or stand alone, for a few rounds. Beyond PMVS, two filters against the
+//! visibility consistency or stand alone, for a few rounds. Beyond PMVS: two filters against the
 //! fringes stereo grows at silhouettes (free space: a view sees through the patch; shape: its
-//! normal disagrees with its neighbours' surface), and cells the filters vacated are not grown
-//! into again. Written here because no Rust crate does MVS; PMVS2 itself is GPL C++.
+//! normal disagrees with its neighbours' surface); cells the filters vacated are not grown into
+//! again; optionally, a last round lets two views with a wide baseline make the patches no
+//! third view sees; the finished patches get a sub-pixel depth polish and those off the surface their neighbours
+//! lie on are dropped. Written here because no Rust crate does MVS; PMVS2 itself is GPL C++.
 //!
 //! Every parallel step computes proposals from a frozen state and commits them in a fixed order,
 //! so the output depends on the inputs and parameters only, not on the thread count.
@@ -18,7 +20,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::cloud::normals::{estimate_normals, Orientation};
+use crate::cloud::normals::{estimate_normals, plane_fit, Orientation};
 use crate::cloud::PointCloud;
 use crate::geometry::{Point3, Vector3};
 use crate::{Error, Result};
@@ -33,6 +35,16 @@ const EXPANSION_CHUNK: usize = 1024;
 /// of their `SHAPE_NEIGHBOURS` nearest patches are dropped.
 const SHAPE_NEIGHBOURS: usize = 32;
 const SHAPE_ANGLE_DEG: f64 = 50.0;
+
+/// The final depth polish: the first step (reference pixels) and how often it is halved.
+const POLISH_STEP_PX: f64 = 0.5;
+const POLISH_ROUNDS: usize = 2;
+
+/// The surface test of the final patches (`on_surface`): neighbours of the plane, the smallest
+/// tolerance (pixels) and the tolerance in spreads of the cloud's residuals.
+const SURFACE_NEIGHBOURS: usize = 24;
+const SURFACE_TOLERANCE_PX: f64 = 0.5;
+const SURFACE_SPREADS: f64 = 3.0;
 
 /// Parameters, with PMVS2's names and defaults where it has them.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -49,13 +61,18 @@ pub struct MvsParams {
     pub min_images: usize,
     /// Expansion and filtering rounds.
     pub rounds: usize,
-    /// Largest angle between a patch's normal and a view (degrees).
+    /// Largest angle between a patch's normal and a view (degrees). 75 covers more of a smooth
+    /// head, and more accurately, but grows more of a backdrop (BENCHMARKS.md).
     pub max_angle_deg: f64,
     /// Feature cell (pixels) and features kept per cell and detector.
     pub feature_cell: usize,
     pub features_per_cell: usize,
     /// Epipolar distance accepted in matching (pixels).
     pub epipolar_px: f64,
+    /// A last round in which two views seeing a patch from at least this angle apart
+    /// (degrees) make it, where `min_images` found no third; 0 for none (the default: with
+    /// robot-pose noise such patches are 1–5 mm off four times as often; BENCHMARKS.md).
+    pub two_view_baseline_deg: f64,
 }
 
 impl Default for MvsParams {
@@ -71,6 +88,7 @@ impl Default for MvsParams {
             feature_cell: 32,
             features_per_cell: 4,
             epipolar_px: 2.0,
+            two_view_baseline_deg: 0.0,
         }
     }
 }
@@ -84,6 +102,8 @@ pub struct MvsStats {
     /// Patches after each round's expansion and after its filtering.
     pub expanded: Vec<usize>,
     pub filtered: Vec<usize>,
+    /// Patches dropped at the end as off the surface their neighbours lie on.
+    pub off_surface: usize,
     pub patches: usize,
     pub seconds_load: f64,
     pub seconds_features: f64,
@@ -246,6 +266,128 @@ fn seeds(views: &[View], feats: &[Vec<Feature>], p: &MvsParams) -> Vec<Patch> {
     found.into_iter().flatten().collect()
 }
 
+/// Whether the two views of a two-view patch see it from directions at least `min_deg` apart,
+/// enough for them to fix its depth.
+fn wide_baseline(views: &[View], a: &Patch, min_deg: f64) -> bool {
+    a.views.len() >= 2 && {
+        let d0 = (views[a.views[0]].centre - a.centre).normalize();
+        let d1 = (views[a.views[1]].centre - a.centre).normalize();
+        d0.dot(&d1) <= min_deg.to_radians().cos()
+    }
+}
+
+/// Where the ray through the centre of cell `k` of view `i` meets the plane of `src`: the
+/// centre of the patch an expansion into that cell starts from.
+fn cell_on_plane(views: &[View], cell: usize, src: &Patch, i: usize, k: usize) -> Option<Point3> {
+    let v = &views[i];
+    let gw = v.width.div_ceil(cell);
+    let ray = v.ray(((k % gw) * cell) as f64, ((k / gw) * cell) as f64);
+    let den = ray.dot(&src.normal);
+    if den.abs() < 1e-6 {
+        return None;
+    }
+    let t = (src.centre - v.centre).dot(&src.normal) / den;
+    (t > 0.0).then(|| v.centre + ray * t)
+}
+
+/// One pass of expansion targets: each with the centre it starts from, claiming the cells the
+/// patch it would make fills in every view of its source; targets in cells an earlier one of the
+/// pass claimed are deferred to the next pass (made again by the claimant they would only be
+/// dropped at commit), and those whose cell was filled or tried meanwhile are dropped.
+#[allow(clippy::type_complexity)]
+fn claim(
+    views: &[View],
+    cells: &Cells,
+    patches: &[Option<Patch>],
+    tried: &[Vec<bool>],
+    pending: Vec<(u32, usize, usize)>,
+) -> (Vec<(u32, usize, usize, Point3)>, Vec<(u32, usize, usize)>) {
+    let mut claimed = std::collections::HashSet::new();
+    let (mut targets, mut deferred) = (Vec::new(), Vec::new());
+    for (id, i, k) in pending {
+        if !cells.grid[i][k].is_empty() || tried[i][k] {
+            continue;
+        }
+        if claimed.contains(&(i, k)) {
+            deferred.push((id, i, k));
+            continue;
+        }
+        let Some(src) = patches[id as usize].as_ref() else {
+            continue;
+        };
+        let Some(c) = cell_on_plane(views, cells.cell, src, i, k) else {
+            continue;
+        };
+        claimed.insert((i, k));
+        for &j in &src.views {
+            if let Some(kj) = cells.index(views, j, &c) {
+                claimed.insert((j, kj));
+            }
+        }
+        targets.push((id, i, k, c));
+    }
+    (targets, deferred)
+}
+
+/// The patch an expansion target makes: from its source `id`, into cell `k` of view `i`,
+/// starting at `c` on the source's plane; `None` where the surface there is already covered or
+/// no patch holds.
+fn propose(
+    views: &[View],
+    patches: &[Option<Patch>],
+    cells: &Cells,
+    p: &MvsParams,
+    (id, i, nk, c): (u32, usize, usize, Point3),
+    scratch: &mut Vec<f32>,
+) -> Option<Patch> {
+    let pp = photo(p);
+    // filled by an earlier chunk of this wave
+    if !cells.grid[i][nk].is_empty() {
+        return None;
+    }
+    let src = patches[id as usize].as_ref()?;
+    // a surface point already covered in the reference view: nothing to add
+    let r = src.views[0];
+    if let Some(rk) = cells.index(views, r, &c) {
+        let probe = Patch {
+            centre: c,
+            ..src.clone()
+        };
+        if cells.grid[r][rk].iter().any(|&o| {
+            patches[o as usize]
+                .as_ref()
+                .is_some_and(|q| neighbours(views, cells.cell, &probe, q))
+        }) {
+            return None;
+        }
+    }
+    // it must be seen in the view whose cell it fills: a cheap first test
+    if i != r {
+        let w = patch::reference_window(views, r, &c, &pp, scratch)?;
+        let d = patch::discrepancies(views, r, &w, &c, &src.normal, &[i], &pp);
+        if d[0] > (pp.max_discrepancy * 1.5).min(1.0) {
+            return None;
+        }
+    }
+    make_patch(
+        views,
+        src.views[0],
+        c,
+        src.normal,
+        &src.views,
+        &pp,
+        p.min_images,
+        scratch,
+    )
+    // seen in the view it was made for, in the cell it was made for (two views
+    // only from far enough apart)
+    .filter(|np| {
+        np.views.contains(&i)
+            && cells.index(views, i, &np.centre) == Some(nk)
+            && (np.views.len() > 2 || wide_baseline(views, np, p.two_view_baseline_deg))
+    })
+}
+
 /// Expansion: from each patch of the wave, into the 4-neighbouring cells of its projections
 /// that hold no patch; proposals are committed in order while their cell is still empty.
 fn expand(
@@ -255,7 +397,6 @@ fn expand(
     blocked: &[Vec<bool>],
     p: &MvsParams,
 ) {
-    let pp = photo(p);
     let mut wave: Vec<u32> = (0..patches.len() as u32)
         .filter(|&i| patches[i as usize].is_some())
         .collect();
@@ -264,7 +405,7 @@ fn expand(
         // targets first (cheap, in order, each empty untried cell once), then the patches for
         // them in parallel
         let mut seen = std::collections::HashSet::new();
-        let mut targets: Vec<(u32, usize, usize)> = Vec::new();
+        let mut pending: Vec<(u32, usize, usize)> = Vec::new();
         for &id in &wave {
             let Some(src) = patches[id as usize].as_ref() else {
                 continue;
@@ -288,98 +429,42 @@ fn expand(
                     }
                     let nk = ny * gw + nx;
                     if cells.grid[i][nk].is_empty() && !tried[i][nk] && seen.insert((i, nk)) {
-                        targets.push((id, i, nk));
+                        pending.push((id, i, nk));
                     }
                 }
             }
         }
         let mut next = Vec::new();
         let (mut n_targets, mut made) = (0usize, 0usize);
-        // in fixed-size chunks, committed in order: later chunks see the cells earlier ones
-        // filled (fewer duplicates), and the result does not depend on the thread count
-        for chunk in targets.chunks(EXPANSION_CHUNK) {
-            let proposals: Vec<(usize, usize, Option<Patch>)> = chunk
-                .par_iter()
-                .map_init(Vec::new, |scratch, &(id, i, nk)| {
-                    // filled by an earlier chunk of this wave
-                    if !cells.grid[i][nk].is_empty() {
-                        return (i, nk, None);
-                    }
-                    let Some(src) = patches[id as usize].as_ref() else {
-                        return (i, nk, None);
+        while !pending.is_empty() {
+            let (targets, deferred) = claim(views, cells, patches, &tried, pending);
+            pending = deferred;
+            // in fixed-size chunks, committed in order: later chunks see the cells earlier ones
+            // filled (fewer duplicates), and the result does not depend on the thread count
+            for chunk in targets.chunks(EXPANSION_CHUNK) {
+                let proposals: Vec<(usize, usize, Option<Patch>)> = chunk
+                    .par_iter()
+                    .map_init(Vec::new, |scratch, &(id, i, nk, c)| {
+                        let made = propose(views, patches, cells, p, (id, i, nk, c), scratch);
+                        (i, nk, made)
+                    })
+                    .collect();
+                n_targets += proposals.len();
+                made += proposals.iter().filter(|p| p.2.is_some()).count();
+                for (i, nk, np) in proposals {
+                    // a cell is tried once per round, whether or not a patch came of it
+                    tried[i][nk] = true;
+                    let Some(np) = np else {
+                        continue;
                     };
-                    let gw = views[i].width.div_ceil(cells.cell);
-                    let (nx, ny) = (nk % gw, nk / gw);
-                    // the new centre: the ray through the cell centre meets the source's plane
-                    let v = &views[i];
-                    let ray = v.ray((nx * cells.cell) as f64, (ny * cells.cell) as f64);
-                    let den = ray.dot(&src.normal);
-                    if den.abs() < 1e-6 {
-                        return (i, nk, None);
+                    if !cells.grid[i][nk].is_empty() {
+                        continue;
                     }
-                    let t = (src.centre - v.centre).dot(&src.normal) / den;
-                    if t <= 0.0 {
-                        return (i, nk, None);
-                    }
-                    let c = v.centre + ray * t;
-                    // a surface point already covered in the reference view: nothing to add
-                    let r = src.views[0];
-                    if let Some(rk) = cells.index(views, r, &c) {
-                        let probe = Patch {
-                            centre: c,
-                            ..src.clone()
-                        };
-                        if cells.grid[r][rk].iter().any(|&o| {
-                            patches[o as usize]
-                                .as_ref()
-                                .is_some_and(|q| neighbours(views, cells.cell, &probe, q))
-                        }) {
-                            return (i, nk, None);
-                        }
-                    }
-                    // it must be seen in the view whose cell it fills: a cheap first test
-                    if i != r {
-                        let Some(w) = patch::reference_window(views, r, &c, &pp, scratch) else {
-                            return (i, nk, None);
-                        };
-                        let d =
-                            patch::discrepancies(views, r, &w, &c, &src.normal, &[i], &pp, scratch);
-                        if d[0] > (pp.max_discrepancy * 1.5).min(1.0) {
-                            return (i, nk, None);
-                        }
-                    }
-                    let made = make_patch(
-                        views,
-                        src.views[0],
-                        c,
-                        src.normal,
-                        &src.views,
-                        &pp,
-                        p.min_images,
-                        scratch,
-                    )
-                    // seen in the view it was made for, in the cell it was made for
-                    .filter(|np| {
-                        np.views.contains(&i) && cells.index(views, i, &np.centre) == Some(nk)
-                    });
-                    (i, nk, made)
-                })
-                .collect();
-            n_targets += proposals.len();
-            made += proposals.iter().filter(|p| p.2.is_some()).count();
-            for (i, nk, np) in proposals {
-                // a cell is tried once per round, whether or not a patch came of it
-                tried[i][nk] = true;
-                let Some(np) = np else {
-                    continue;
-                };
-                if !cells.grid[i][nk].is_empty() {
-                    continue;
+                    let id = patches.len() as u32;
+                    cells.add(views, id, &np);
+                    patches.push(Some(np));
+                    next.push(id);
                 }
-                let id = patches.len() as u32;
-                cells.add(views, id, &np);
-                patches.push(Some(np));
-                next.push(id);
             }
         }
         tracing::debug!(
@@ -543,6 +628,45 @@ fn filter(
     dropped
 }
 
+/// The patches near the plane through their `SURFACE_NEIGHBOURS` nearest patches: within
+/// `SURFACE_SPREADS` robust spreads of every patch's distance to its plane (in pixels of its
+/// reference view at its depth), and never closer than `SURFACE_TOLERANCE_PX`. What is left of
+/// the floaters after the filters sits 1–5 mm off the skin, a patch or a few on their own where
+/// the surface around them is well sampled.
+fn on_surface(views: &[View], kept: Vec<Patch>) -> Vec<Patch> {
+    if kept.len() <= SURFACE_NEIGHBOURS {
+        return kept;
+    }
+    let centres: Vec<Point3> = kept.iter().map(|a| a.centre).collect();
+    let Ok(tree) = crate::cloud::kdtree::KdTree::new(&centres) else {
+        return kept;
+    };
+    let resid: Vec<f64> = centres
+        .par_iter()
+        .enumerate()
+        .map(|(i, x)| {
+            let near = tree
+                .knn_indices(x, SURFACE_NEIGHBOURS + 1)
+                .filter(|&j| j != i)
+                .map(|j| &centres[j]);
+            let (mean, normal) = plane_fit(near);
+            let r = &views[kept[i].views[0]];
+            (x - mean).dot(&normal).abs() / (r.depth(x) / r.fx)
+        })
+        .collect();
+    // the spread of a clean cloud's residuals (robust: the median of |r| is 0.674 σ for a
+    // normal r); a cloud of fine detail (the temple's fluting) has a wider one than a head's skin
+    let mut sorted = resid.clone();
+    sorted.sort_by(f64::total_cmp);
+    let sigma = sorted[sorted.len() / 2] / 0.674;
+    let tau = SURFACE_TOLERANCE_PX.max(SURFACE_SPREADS * sigma);
+    tracing::debug!("mvs: surface residuals σ {sigma:.3} px, patches beyond {tau:.3} px dropped");
+    kept.into_iter()
+        .zip(resid)
+        .filter_map(|(a, r)| (r <= tau).then_some(a))
+        .collect()
+}
+
 /// Runs the whole stereo on loaded views. Deterministic for any thread count.
 pub fn reconstruct_views(views: &[View], p: &MvsParams) -> Result<(PointCloud, MvsStats)> {
     let (kept, st) = patches(views, p)?;
@@ -565,6 +689,20 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
         return Err(Error::invalid(
             "reconstruct",
             "window must be ≥ 3, cell ≥ 1 and threshold in [0, 1)",
+        ));
+    }
+    if !(p.max_angle_deg > 0.0 && p.max_angle_deg < 90.0) {
+        return Err(Error::param(
+            "max angle",
+            p.max_angle_deg,
+            "must lie between 0 and 90 degrees",
+        ));
+    }
+    if !(0.0..90.0).contains(&p.two_view_baseline_deg) {
+        return Err(Error::param(
+            "two-view baseline",
+            p.two_view_baseline_deg,
+            "must lie in [0, 90) degrees (0: no two-view round)",
         ));
     }
     let mut st = MvsStats {
@@ -609,7 +747,15 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
     // cells the filters vacated are not expanded into again: the next rounds would grow the
     // same outlier into them from the same neighbours, only to filter it again — or keep it
     let mut blocked: Vec<Vec<bool>> = cells.grid.iter().map(|g| vec![false; g.len()]).collect();
-    for _ in 0..p.rounds {
+    // a last round lets two views make a patch where they see it from far enough apart: the
+    // surface only two cameras see (near silhouettes, under the brow) stays empty otherwise
+    let two_view = MvsParams {
+        min_images: 2.min(p.min_images),
+        ..*p
+    };
+    let last = (p.two_view_baseline_deg > 0.0 && p.min_images > 2) as usize;
+    for round in 0..p.rounds + last {
+        let p = if round == p.rounds { &two_view } else { p };
         let t = Instant::now();
         expand(views, &mut patches, &mut cells, &blocked, p);
         st.expanded.push(patches.iter().flatten().count());
@@ -636,11 +782,21 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
             st.seconds_filtering
         );
     }
-    let kept: Vec<Patch> = patches.into_iter().flatten().collect();
+    // sub-pixel depth, then the patches off the surface their neighbours lie on
+    let pp = photo(p);
+    let kept: Vec<Patch> = patches
+        .into_par_iter()
+        .flatten()
+        .map_init(Vec::new, |scratch, a| {
+            patch::polish_depth(views, &a, &pp, POLISH_STEP_PX, POLISH_ROUNDS, scratch)
+        })
+        .collect();
+    let before = kept.len();
+    let kept = on_surface(views, kept);
+    st.off_surface = before - kept.len();
     st.patches = kept.len();
 
     // per-view consistency: seen photo-consistently / could be seen
-    let pp = photo(p);
     st.view_consistency = (0..views.len())
         .map(|i| {
             let (mut could, mut did) = (0usize, 0usize);

@@ -6,8 +6,10 @@
 use super::views::View;
 use crate::geometry::{Point3, Vector3};
 
-/// Nelder–Mead iterations per patch.
+/// Nelder–Mead iterations per patch, and the spread of the simplex's costs at which it stops:
+/// [`polish_depth`] takes the depth the last step further for far fewer samples.
 const MAX_ITERATIONS: usize = 25;
+const TOLERANCE: f64 = 3e-3;
 
 /// Views (besides the reference) the optimisation of a patch looks through.
 const OPTIMISE_VIEWS: usize = 5;
@@ -55,9 +57,46 @@ fn axes(reference: &View, centre: &Point3, normal: &Vector3) -> Option<(Vector3,
     Some((back * ax, back * ay))
 }
 
-/// The grid's grey values in `view`; `false` when the grid leaves it. The grid is projected
+/// Where the patch grid lands in `view`: the image of its centre and the pixel steps of one
+/// grid step along each axis, `None` when the grid leaves the image. The grid is projected
 /// through the local affine map of the patch plane (its centre and the two axis directions):
 /// across a patch a few pixels wide perspective is affine to far below a pixel.
+fn grid(view: &View, centre: &Point3, ax: &Vector3, ay: &Vector3, mu: usize) -> Option<[f32; 6]> {
+    let half = (mu as f64 - 1.0) / 2.0;
+    let c = view.project(centre)?;
+    let px = view.project(&(centre + ax * half))?;
+    let nx = view.project(&(centre - ax * half))?;
+    let py = view.project(&(centre + ay * half))?;
+    let ny = view.project(&(centre - ay * half))?;
+    let (dxu, dxv) = ((px.0 - nx.0) / (2.0 * half), (px.1 - nx.1) / (2.0 * half));
+    let (dyu, dyv) = ((py.0 - ny.0) / (2.0 * half), (py.1 - ny.1) / (2.0 * half));
+    let reach_u = half * (dxu.abs() + dyu.abs());
+    let reach_v = half * (dxv.abs() + dyv.abs());
+    (view.inside(c.0 - reach_u, c.1 - reach_v, 1.0)
+        && view.inside(c.0 + reach_u, c.1 + reach_v, 1.0))
+    .then_some([
+        c.0 as f32, c.1 as f32, dxu as f32, dxv as f32, dyu as f32, dyv as f32,
+    ])
+}
+
+/// Calls `f` with the grid's grey values in `view`, row by row (`grid` keeps every sample
+/// inside the image). Each sample's position is computed afresh, not stepped: independent
+/// multiplies pipeline better than a chain of additions.
+#[inline(always)]
+fn for_each_sample(view: &View, g: &[f32; 6], mu: usize, mut f: impl FnMut(usize, f32)) {
+    let [cu, cv, dxu, dxv, dyu, dyv] = *g;
+    let half = (mu as f32 - 1.0) / 2.0;
+    for j in 0..mu {
+        let b = j as f32 - half;
+        let (u0, v0) = (cu + b * dyu, cv + b * dyv);
+        for i in 0..mu {
+            let a = i as f32 - half;
+            f(j * mu + i, view.sample(u0 + a * dxu, v0 + a * dxv));
+        }
+    }
+}
+
+/// The grid's grey values in `view`; `false` when the grid leaves it.
 fn texture(
     view: &View,
     centre: &Point3,
@@ -66,38 +105,42 @@ fn texture(
     mu: usize,
     out: &mut Vec<f32>,
 ) -> bool {
-    let half = (mu as f64 - 1.0) / 2.0;
-    let (Some(c), Some(px), Some(nx), Some(py), Some(ny)) = (
-        view.project(centre),
-        view.project(&(centre + ax * half)),
-        view.project(&(centre - ax * half)),
-        view.project(&(centre + ay * half)),
-        view.project(&(centre - ay * half)),
-    ) else {
+    let Some(g) = grid(view, centre, ax, ay, mu) else {
         return false;
     };
-    let (dxu, dxv) = ((px.0 - nx.0) / (2.0 * half), (px.1 - nx.1) / (2.0 * half));
-    let (dyu, dyv) = ((py.0 - ny.0) / (2.0 * half), (py.1 - ny.1) / (2.0 * half));
-    let reach_u = half * (dxu.abs() + dyu.abs());
-    let reach_v = half * (dxv.abs() + dyv.abs());
-    if !(view.inside(c.0 - reach_u, c.1 - reach_v, 1.0)
-        && view.inside(c.0 + reach_u, c.1 + reach_v, 1.0))
-    {
-        return false;
-    }
-    let (dxu, dxv, dyu, dyv) = (dxu as f32, dxv as f32, dyu as f32, dyv as f32);
-    let half = half as f32;
     out.resize(mu * mu, 0.0);
-    for (j, row) in out.chunks_exact_mut(mu).enumerate() {
-        let b = j as f32 - half;
-        let (u0, v0) = (c.0 as f32 + b * dyu, c.1 as f32 + b * dyv);
-        for (i, o) in row.iter_mut().enumerate() {
-            let a = i as f32 - half;
-            // inside by the test above
-            *o = view.sample(u0 + a * dxu, v0 + a * dxv);
-        }
-    }
+    for_each_sample(view, &g, mu, |k, x| out[k] = x);
     true
+}
+
+/// NCC of a centred sample (`centred`) with the grid's values in `view`, in one pass without
+/// storing them: -1 for a flat sample, `None` when the grid leaves the view. Most of the
+/// stereo's time is here.
+fn ncc_in_view(
+    view: &View,
+    centre: &Point3,
+    ax: &Vector3,
+    ay: &Vector3,
+    mu: usize,
+    a: &Centred,
+) -> Option<f64> {
+    let g = grid(view, centre, ax, ay, mu)?;
+    let (mut sb, mut sbb, mut sab) = (0.0f32, 0.0f32, 0.0f32);
+    let n = mu * mu;
+    if a.values.len() != n {
+        return None;
+    }
+    for_each_sample(view, &g, mu, |k, y| {
+        sb += y;
+        sbb += y * y;
+        sab += a.values[k] * y;
+    });
+    let n = n as f32;
+    let var = sbb - sb * sb / n;
+    if var < n {
+        return Some(-1.0);
+    }
+    Some((sab / (a.norm * var.sqrt())) as f64)
 }
 
 /// A sample made zero-mean, with its norm, so one pass correlates it with each other sample.
@@ -134,7 +177,9 @@ pub fn reference_window(
     centred(scratch)
 }
 
-/// NCC of a centred sample (`centred`) with another; -1 for a flat one.
+/// NCC of a centred sample (`centred`) with another; -1 for a flat one (the two-pass form of
+/// `ncc_in_view`, which the tests hold it to).
+#[cfg(test)]
 fn ncc_centred(a: &Centred, b: &[f32]) -> f64 {
     let n = b.len() as f32;
     let (mut sb, mut sbb, mut sab) = (0.0f32, 0.0f32, 0.0f32);
@@ -156,10 +201,27 @@ fn ncc(a: &[f32], b: &[f32]) -> f64 {
     centred(a).map_or(-1.0, |c| ncc_centred(&c, b))
 }
 
+/// Discrepancy 1 − NCC in view `j` of the patch whose grid axes are `axes`
+/// (`f64::INFINITY` where the grid leaves the view or the view looks at its back).
+fn discrepancy(
+    views: &[View],
+    window: &Centred,
+    centre: &Point3,
+    normal: &Vector3,
+    axes: &(Vector3, Vector3),
+    j: usize,
+    p: &PhotoParams,
+) -> f64 {
+    let v = &views[j];
+    if (v.centre - centre).normalize().dot(normal) < p.max_angle.cos() {
+        return f64::INFINITY;
+    }
+    ncc_in_view(v, centre, &axes.0, &axes.1, p.window, window).map_or(f64::INFINITY, |c| 1.0 - c)
+}
+
 /// Discrepancy 1 − NCC of the patch between its reference window (`reference_window` at the
 /// centre's pixel) and each of `others` (`f64::INFINITY` where the grid leaves a view or the
 /// view looks at its back).
-#[allow(clippy::too_many_arguments)]
 pub fn discrepancies(
     views: &[View],
     reference: usize,
@@ -168,23 +230,13 @@ pub fn discrepancies(
     normal: &Vector3,
     others: &[usize],
     p: &PhotoParams,
-    scratch: &mut Vec<f32>,
 ) -> Vec<f64> {
-    let Some((ax, ay)) = axes(&views[reference], centre, normal) else {
+    let Some(ax) = axes(&views[reference], centre, normal) else {
         return vec![f64::INFINITY; others.len()];
     };
     others
         .iter()
-        .map(|&j| {
-            let v = &views[j];
-            let to = (v.centre - centre).normalize();
-            if to.dot(normal) < p.max_angle.cos()
-                || !texture(v, centre, &ax, &ay, p.window, scratch)
-            {
-                return f64::INFINITY;
-            }
-            1.0 - ncc_centred(window, scratch)
-        })
+        .map(|&j| discrepancy(views, window, centre, normal, &ax, j, p))
         .collect()
 }
 
@@ -222,12 +274,6 @@ fn from_angles(theta: f64, phi: f64) -> Vector3 {
     )
 }
 
-/// Mean of the discrepancies below `cut` — the score of a patch over the views that see it.
-fn mean_below(d: &[f64], cut: f64) -> Option<(f64, usize)> {
-    let ok: Vec<f64> = d.iter().copied().filter(|&x| x <= cut).collect();
-    (!ok.is_empty()).then(|| (ok.iter().sum::<f64>() / ok.len() as f64, ok.len()))
-}
-
 /// Refines a patch over `others` (views that may see it): centre along the reference ray and the
 /// normal's two angles, minimising the mean discrepancy over the views below the relaxed cut.
 #[allow(clippy::too_many_arguments)]
@@ -239,7 +285,6 @@ pub fn optimise(
     normal: Vector3,
     others: &[usize],
     p: &PhotoParams,
-    scratch: &mut Vec<f32>,
 ) -> (Point3, Vector3) {
     let r = &views[reference];
     let ray = (centre - r.centre).normalize();
@@ -247,16 +292,28 @@ pub fn optimise(
     let pixel = t0 / r.fx;
     let (th0, ph0) = to_angles(&normal);
     let cut = (p.max_discrepancy * 1.5).min(1.0);
-    let cost = |x: &[f64; 3], scratch: &mut Vec<f32>| -> f64 {
+    let cost = |x: &[f64; 3]| -> f64 {
         let c = r.centre + ray * (t0 + x[0] * pixel);
         let n = from_angles(th0 + x[1], ph0 + x[2]);
         if ray.dot(&n) > -0.1 {
             return 2.0; // facing away from the reference
         }
-        let d = discrepancies(views, reference, window, &c, &n, others, p, scratch);
-        match mean_below(&d, cut) {
-            Some((m, k)) => m - 0.01 * k as f64,
-            None => 2.0,
+        let Some(ax) = axes(r, &c, &n) else {
+            return 2.0;
+        };
+        // the mean over the views below the cut, a little better for each view
+        let (mut sum, mut k) = (0.0, 0usize);
+        for &j in others {
+            let d = discrepancy(views, window, &c, &n, &ax, j, p);
+            if d <= cut {
+                sum += d;
+                k += 1;
+            }
+        }
+        if k == 0 {
+            2.0
+        } else {
+            sum / k as f64 - 0.01 * k as f64
         }
     };
     // Nelder–Mead in (depth in reference pixels, θ, φ)
@@ -268,13 +325,13 @@ pub fn optimise(
     ]
     .into_iter()
     .map(|x| {
-        let f = cost(&x, scratch);
+        let f = cost(&x);
         (x, f)
     })
     .collect();
     for _ in 0..MAX_ITERATIONS {
         simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
-        if (simplex[3].1 - simplex[0].1).abs() < 1e-3 {
+        if (simplex[3].1 - simplex[0].1).abs() < TOLERANCE {
             break;
         }
         let c: [f64; 3] =
@@ -282,23 +339,23 @@ pub fn optimise(
         let at =
             |a: f64| -> [f64; 3] { std::array::from_fn(|k| c[k] + a * (simplex[3].0[k] - c[k])) };
         let xr = at(-1.0);
-        let fr = cost(&xr, scratch);
+        let fr = cost(&xr);
         if fr < simplex[0].1 {
             let xe = at(-2.0);
-            let fe = cost(&xe, scratch);
+            let fe = cost(&xe);
             simplex[3] = if fe < fr { (xe, fe) } else { (xr, fr) };
         } else if fr < simplex[2].1 {
             simplex[3] = (xr, fr);
         } else {
             let xc = at(0.5);
-            let fc = cost(&xc, scratch);
+            let fc = cost(&xc);
             if fc < simplex[3].1 {
                 simplex[3] = (xc, fc);
             } else {
                 let best = simplex[0].0;
                 for s in simplex.iter_mut().skip(1) {
                     s.0 = std::array::from_fn(|k| best[k] + 0.5 * (s.0[k] - best[k]));
-                    s.1 = cost(&s.0, scratch);
+                    s.1 = cost(&s.0);
                 }
             }
         }
@@ -309,6 +366,57 @@ pub fn optimise(
         r.centre + ray * (t0 + x[0] * pixel),
         from_angles(th0 + x[1], ph0 + x[2]),
     )
+}
+
+/// Moves a finished patch along its reference ray to the vertex of the parabola through its
+/// mean discrepancy over the views that see it at `±step` reference pixels of depth (normal
+/// kept), halving the step `rounds` times: sub-pixel depth for what the simplex stopped short of.
+pub fn polish_depth(
+    views: &[View],
+    patch: &Patch,
+    p: &PhotoParams,
+    step: f64,
+    rounds: usize,
+    scratch: &mut Vec<f32>,
+) -> Patch {
+    let r = &views[patch.views[0]];
+    let Some(window) = reference_window(views, patch.views[0], &patch.centre, p, scratch) else {
+        return patch.clone();
+    };
+    let ray = (patch.centre - r.centre).normalize();
+    let t0 = (patch.centre - r.centre).norm();
+    let pixel = t0 / r.fx;
+    let cost = |x: f64| -> f64 {
+        let c = r.centre + ray * (t0 + x * pixel);
+        let Some(ax) = axes(r, &c, &patch.normal) else {
+            return f64::INFINITY;
+        };
+        let mut sum = 0.0;
+        for &j in &patch.views[1..] {
+            sum += discrepancy(views, &window, &c, &patch.normal, &ax, j, p);
+        }
+        sum / (patch.views.len() - 1) as f64
+    };
+    let (mut x, mut h) = (0.0, step);
+    let mut f0 = cost(x);
+    for _ in 0..rounds {
+        let (fm, fp) = (cost(x - h), cost(x + h));
+        let curv = fm + fp - 2.0 * f0;
+        if f0.is_finite() && fm.is_finite() && fp.is_finite() && curv > 1e-9 {
+            let dx = (h * (fm - fp) / (2.0 * curv)).clamp(-h, h);
+            let fx = cost(x + dx);
+            if fx <= f0 {
+                x += dx;
+                f0 = fx;
+            }
+        }
+        h /= 2.0;
+    }
+    Patch {
+        centre: r.centre + ray * (t0 + x * pixel),
+        score: patch.score,
+        ..patch.clone()
+    }
 }
 
 /// Builds a patch from a starting centre and normal: optimise, then keep the views within the
@@ -333,9 +441,7 @@ pub fn make_patch(
     }
     others.sort_unstable();
     // a cheap first look with the relaxed cut before optimising
-    let d0 = discrepancies(
-        views, reference, &window, &centre, &normal, &others, p, scratch,
-    );
+    let d0 = discrepancies(views, reference, &window, &centre, &normal, &others, p);
     let mut keep0: Vec<(f64, usize)> = others
         .iter()
         .zip(&d0)
@@ -350,16 +456,14 @@ pub fn make_patch(
     keep0.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     keep0.truncate(OPTIMISE_VIEWS);
     let keep0: Vec<usize> = keep0.into_iter().map(|(_, j)| j).collect();
-    let (c, n) = optimise(
-        views, reference, &window, centre, normal, &keep0, p, scratch,
-    );
+    let (c, n) = optimise(views, reference, &window, centre, normal, &keep0, p);
     // the reference must face the patch as every other view must (grazing patches sit on
     // silhouettes, half on the background)
     if (views[reference].centre - c).normalize().dot(&n) < p.max_angle.cos() {
         return None;
     }
     let others = candidate_views(views, reference, &c, &n, p);
-    let d = discrepancies(views, reference, &window, &c, &n, &others, p, scratch);
+    let d = discrepancies(views, reference, &window, &c, &n, &others, p);
     let seen: Vec<(usize, f64)> = others
         .iter()
         .zip(&d)
@@ -395,5 +499,39 @@ mod tests {
         let n = Vector3::new(0.3, -0.2, 0.9).normalize();
         let (t, p) = to_angles(&n);
         assert!((from_angles(t, p) - n).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_one_pass_ncc_is_the_two_pass_one_and_refuses_grids_off_the_image() {
+        use crate::camera::Intrinsics;
+        use crate::geometry::Iso3;
+        let k = Intrinsics {
+            width: 64,
+            height: 48,
+            fx: 60.0,
+            fy: 60.0,
+            cx: 31.5,
+            cy: 23.5,
+            distortion: [0.0; 5],
+        };
+        let rgb = (0..64 * 48)
+            .map(|i| [((i * 7919) % 251) as u8; 3])
+            .collect();
+        let v = View::new(64, 48, rgb, &k, Iso3::identity());
+        let centre = Point3::new(1.0, -2.0, 100.0);
+        let normal = Vector3::new(0.2, 0.1, -1.0).normalize();
+        let (ax, ay) = axes(&v, &centre, &normal).unwrap();
+        let mut a = Vec::new();
+        assert!(texture(&v, &centre, &ax, &ay, 7, &mut a));
+        let shifted = Point3::new(1.5, -1.8, 100.0);
+        let mut b = Vec::new();
+        assert!(texture(&v, &shifted, &ax, &ay, 7, &mut b));
+        let w = centred(&a).unwrap();
+        let one = ncc_in_view(&v, &shifted, &ax, &ay, 7, &w).unwrap();
+        assert!((one - ncc_centred(&w, &b)).abs() < 1e-5, "{one}");
+        assert!((ncc_in_view(&v, &centre, &ax, &ay, 7, &w).unwrap() - 1.0).abs() < 1e-5);
+        // a grid reaching past the border is no sample
+        let edge = Point3::new(52.0, 0.0, 100.0);
+        assert!(ncc_in_view(&v, &edge, &ax, &ay, 7, &w).is_none());
     }
 }

@@ -95,7 +95,7 @@ impl View {
     /// Bilinear grey value; the caller keeps `(u, v)` inside (`inside(u, v, 1.0)`), so the
     /// truncation is a floor and the 2×2 neighbourhood exists. In f32 with one bounds check:
     /// the patch sampling that calls it is most of the stereo's time.
-    #[inline]
+    #[inline(always)]
     pub fn sample(&self, u: f32, v: f32) -> f32 {
         let (x0, y0) = (u as usize, v as usize);
         let (fx, fy) = (u - x0 as f32, v - y0 as f32);
