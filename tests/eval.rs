@@ -387,7 +387,11 @@ fn stereo_completeness_grows_with_the_views_against_the_reference_and_the_truth(
 
     // subsets the capture cannot give are clear errors, before any work
     let out = dir.path().join("bad");
-    for (views, says) in [("2", "views a patch needs"), ("20", "the 12 captured")] {
+    for (views, baseline, says) in [
+        ("2", "0", "views a patch needs"),
+        ("20", "0", "the 12 captured"),
+        ("8", "95", "two-view baseline"),
+    ] {
         let args = [
             "eval",
             "completeness",
@@ -395,6 +399,8 @@ fn stereo_completeness_grows_with_the_views_against_the_reference_and_the_truth(
             "12",
             "--views",
             views,
+            "--two-view-baseline",
+            baseline,
             "--out",
             s(&out),
             "-q",

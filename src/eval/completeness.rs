@@ -186,6 +186,7 @@ pub fn completeness_experiment(
         crate::limits::MAX_FRAMES,
     )?;
     crate::limits::check_count("repeats", p.repeats, 1, 1000)?;
+    p.mvs.check()?;
     crate::limits::check_count("view counts", p.counts.len(), 1, 1000)?;
     for &n in &p.counts {
         if n < p.mvs.min_images || n > total {

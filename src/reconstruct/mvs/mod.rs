@@ -93,6 +93,33 @@ impl Default for MvsParams {
     }
 }
 
+impl MvsParams {
+    /// The parameters' own limits, checked before any work.
+    pub fn check(&self) -> Result<()> {
+        if self.window < 3 || self.cell == 0 || !(0.0..1.0).contains(&self.threshold) {
+            return Err(Error::invalid(
+                "reconstruct",
+                "window must be ≥ 3, cell ≥ 1 and threshold in [0, 1)",
+            ));
+        }
+        if !(self.max_angle_deg > 0.0 && self.max_angle_deg < 90.0) {
+            return Err(Error::param(
+                "max angle",
+                self.max_angle_deg,
+                "must lie between 0 and 90 degrees",
+            ));
+        }
+        if !(0.0..90.0).contains(&self.two_view_baseline_deg) {
+            return Err(Error::param(
+                "two-view baseline",
+                self.two_view_baseline_deg,
+                "must lie in [0, 90) degrees (0: no two-view round)",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// What each stage did and how long it took.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct MvsStats {
@@ -685,26 +712,7 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
             ),
         ));
     }
-    if p.window < 3 || p.cell == 0 || !(0.0..1.0).contains(&p.threshold) {
-        return Err(Error::invalid(
-            "reconstruct",
-            "window must be ≥ 3, cell ≥ 1 and threshold in [0, 1)",
-        ));
-    }
-    if !(p.max_angle_deg > 0.0 && p.max_angle_deg < 90.0) {
-        return Err(Error::param(
-            "max angle",
-            p.max_angle_deg,
-            "must lie between 0 and 90 degrees",
-        ));
-    }
-    if !(0.0..90.0).contains(&p.two_view_baseline_deg) {
-        return Err(Error::param(
-            "two-view baseline",
-            p.two_view_baseline_deg,
-            "must lie in [0, 90) degrees (0: no two-view round)",
-        ));
-    }
+    p.check()?;
     let mut st = MvsStats {
         views: views.len(),
         ..Default::default()
