@@ -188,24 +188,11 @@ fn a_patient_who_moved_during_an_rgb_capture_is_named() {
             ][..],
         ),
     ] {
-        let d = dir.path().join(name);
         let mut args = vec![
-            "simulate",
-            "--out",
-            s(&d),
-            "--seed",
-            "4",
-            "--views",
-            "16",
-            "--width",
-            "480",
-            "--height",
-            "360",
-            "-q",
+            "--seed", "4", "--views", "16", "--width", "480", "--height", "360",
         ];
         args.extend(extra);
-        let o = camreg(&args);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let d = common::simulate(&dir.path().join(name), &args);
         let (code, r) = register(&d, &d.join("ct_skin.ply"), name);
         let m = &r["anatomy"]["moved"];
         assert_eq!(m["groups"], serde_json::json!([8, 8]), "{name}: {m}");

@@ -35,23 +35,12 @@ fn realsense_recordings_become_the_capture_they_recorded() {
     };
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let sim = d.join("sim");
-    let o = camreg(&[
-        "simulate",
-        "--rgbd",
-        "--views",
-        "5",
-        "--width",
-        "320",
-        "--height",
-        "240",
-        "--seed",
-        "5",
-        "--out",
-        s(&sim),
-        "-q",
-    ]);
-    assert!(o.status.success(), "{}", common::stderr(&o));
+    let sim = common::simulate(
+        &d.join("sim"),
+        &[
+            "--rgbd", "--views", "5", "--width", "320", "--height", "240", "--seed", "5",
+        ],
+    );
     let want = common::read_json(&sim.join("manifest.json"));
     let writer = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/write_realsense_bag.py");
     let write = |args: &[&str]| {

@@ -444,21 +444,12 @@ fn demo_scores_against_the_truth() {
 #[test]
 fn simulate_then_reconstruct_rgbd() {
     let dir = tempfile::tempdir().unwrap();
-    let cap = dir.path().join("cap");
-    let o = camreg(&[
-        "simulate",
-        "--rgbd",
-        "--views",
-        "4",
-        "--width",
-        "160",
-        "--height",
-        "120",
-        "--out",
-        s(&cap),
-        "-q",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let cap = common::simulate(
+        &dir.path().join("cap"),
+        &[
+            "--rgbd", "--views", "4", "--width", "160", "--height", "120",
+        ],
+    );
     let truth = read_json(&cap.join("truth.json"));
     for key in ["T_base_ct", "T_flange_cam", "targets_base"] {
         assert!(truth.get(key).is_some(), "truth lacks {key}");

@@ -222,24 +222,10 @@ fn a_listen_that_times_out_says_why() {
 
 /// A small RGB-D capture (3 views, 64×48) for the IMAGE tests.
 fn small_capture(dir: &std::path::Path) -> std::path::PathBuf {
-    let cap = dir.join("cap");
-    let o = camreg(&[
-        "capture",
-        "--backend",
-        "sim",
-        "--out",
-        s(&cap),
-        "--rgbd",
-        "--views",
-        "3",
-        "--width",
-        "64",
-        "--height",
-        "48",
-        "-q",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", common::stderr(&o));
-    cap
+    common::simulate(
+        &dir.join("cap"),
+        &["--rgbd", "--views", "3", "--width", "64", "--height", "48"],
+    )
 }
 
 /// POLYDATA and IMAGE from pyigtl reach camreg with their points, triangles and pixels

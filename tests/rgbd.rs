@@ -228,17 +228,7 @@ fn a_d4xx_depth_camera_registers_as_the_gaussian_model_does() {
     let dir = tempfile::tempdir().unwrap();
     let mut tre = Vec::new();
     for model in ["gaussian", "d4xx"] {
-        let cap = dir.path().join(model);
-        let o = common::camreg(&[
-            "simulate",
-            "--rgbd",
-            "--depth-model",
-            model,
-            "--out",
-            common::s(&cap),
-            "-q",
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{}", common::stderr(&o));
+        let cap = common::simulate(&dir.path().join(model), &["--rgbd", "--depth-model", model]);
         let out = dir.path().join(format!("{model}.json"));
         let o = common::camreg(&[
             "register",

@@ -187,21 +187,12 @@ fn open3d_rgbd_folder_imports_and_fuses_to_open3ds_points() {
 fn a_tum_sequence_imports_and_registers() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let sim = d.join("sim");
-    let o = camreg(&[
-        "simulate",
-        "--rgbd",
-        "--width",
-        "320",
-        "--height",
-        "240",
-        "--views",
-        "10",
-        "--out",
-        s(&sim),
-        "-q",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let sim = common::simulate(
+        &d.join("sim"),
+        &[
+            "--rgbd", "--width", "320", "--height", "240", "--views", "10",
+        ],
+    );
     let c = camreg::capture::Capture::open(&sim).unwrap();
     let tum = d.join("tum");
     for sub in ["rgb", "depth"] {

@@ -197,8 +197,7 @@ fn every_value_option_of_every_file_command_ends_cleanly() {
             &["--rgbd", "--width", "64", "--height", "48", "--views", "3"][..],
         ),
     ] {
-        let o = common::camreg(&[&["simulate", "--out", s(dir), "-q"][..], extra].concat());
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        common::simulate(dir, extra);
     }
     // a head capture that registers, for register's options
     let head = d.join("head");

@@ -112,6 +112,14 @@ pub fn camreg(args: &[&str]) -> std::process::Output {
         .expect("run camreg")
 }
 
+/// `camreg simulate --out OUT -q` with `extra` options, which must succeed: the simulated
+/// capture (its truth, CT and manifest) in `out`.
+pub fn simulate(out: &Path, extra: &[&str]) -> PathBuf {
+    let o = camreg(&[&["simulate", "--out", s(out), "-q"][..], extra].concat());
+    assert_eq!(o.status.code(), Some(0), "{extra:?}: {}", stderr(&o));
+    out.to_path_buf()
+}
+
 pub fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
