@@ -97,11 +97,7 @@ c.send_message(pyigtl.StringMessage({text:?}, device_name="TextPy"), wait=True)
     );
     let status = listener.wait().unwrap();
     assert_eq!(status.code(), Some(0));
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&out)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = common::read_json_lines(&out);
     assert_eq!(lines.len(), 2);
     assert_eq!(lines[0]["type"], "TRANSFORM");
     assert_eq!(lines[0]["device"], "FromPy");
@@ -255,11 +251,7 @@ c.send_message(pyigtl.ImageMessage(img[:, :, :, :], ijk_to_world_matrix=m, devic
         String::from_utf8_lossy(&o.stderr)
     );
     assert_eq!(listener.wait().unwrap().code(), Some(0));
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&out)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = common::read_json_lines(&out);
     assert_eq!(lines[0]["type"], "POLYDATA");
     let pts: Vec<[f32; 3]> = serde_json::from_value(lines[0]["points"].clone()).unwrap();
     assert_eq!(

@@ -132,6 +132,15 @@ pub fn read_json(p: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
+/// The records of a JSON-lines file (`camreg igtl listen --out`), one value a line.
+pub fn read_json_lines(p: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(p)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 /// Runs camreg expecting exit code 2, a message containing `must_contain`, no panic, and no
 /// `out` written.
 pub fn expect_error(args: &[&str], out: &std::path::Path, must_contain: &str) {
