@@ -30,6 +30,11 @@ def peer(name):
     return pytest.importorskip(name)
 
 
+def o3d_cloud(o3d, points):
+    """An Open3D point cloud of an (N, 3) array, for the peer comparisons."""
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+
+
 def cli(*args, ok=(0,)):
     if not BIN.exists():
         if CI:
@@ -120,8 +125,8 @@ def test_align_point_to_plane_agrees_with_open3d(bunny):
     o3d = peer("open3d")
     _, src, tgt, _, init = bunny
     reg = o3d.pipelines.registration
-    s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
-    t = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt))
+    s = o3d_cloud(o3d, src)
+    t = o3d_cloud(o3d, tgt)
     t.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(20))
     theirs = reg.registration_icp(
         s, t, 10.0, init, reg.TransformationEstimationPointToPlane(),
@@ -219,11 +224,11 @@ def test_downsample_matches_the_cli_and_open3d(bunny, tmp_path):
     assert ours.shape == want.shape
     assert np.abs(ours - want).max() < 1e-4  # the CLI's PLY stores float32
     theirs = np.asarray(
-        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)).voxel_down_sample(3.0).points
+        o3d_cloud(o3d, src).voxel_down_sample(3.0).points
     )
     # grids placed differently: counts close, every centroid within a leaf of one of theirs
     assert abs(len(ours) - len(theirs)) < 0.05 * len(theirs)
-    tree = o3d.geometry.KDTreeFlann(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(theirs)))
+    tree = o3d.geometry.KDTreeFlann(o3d_cloud(o3d, theirs))
     far = [tree.search_knn_vector_3d(p, 1)[2][0] for p in ours]
     assert np.sqrt(max(far)) < 3.0 * np.sqrt(3)
 
@@ -236,7 +241,7 @@ def test_estimate_normals_matches_the_cli_and_open3d(bunny, tmp_path):
     want = camreg.read_cloud(out)["normals"]
     ours = camreg.estimate_normals(src, k=20)
     assert np.abs(ours - want).max() < 1e-6
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
+    pc = o3d_cloud(o3d, src)
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(20))
     dots = np.abs(np.sum(ours * np.asarray(pc.normals), axis=1))
     assert np.quantile(dots, 0.01) > 0.999
@@ -256,7 +261,7 @@ def test_segment_plane_agrees_with_open3d():
     pts = np.vstack([table, head])
     true_n, true_d = r[:, 2], -r[:, 2] @ [10, 20, 500]
     normal, d, inliers = camreg.segment_plane(pts, threshold_mm=1.0, seed=1)
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    pc = o3d_cloud(o3d, pts)
     (a, b, c, e), theirs = pc.segment_plane(1.0, 3, 1000)
     for n, dd in ((normal, d), (np.array([a, b, c]), e)):
         s = np.sign(n @ true_n)
