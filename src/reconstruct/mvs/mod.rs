@@ -5,8 +5,9 @@
 //! fringes stereo grows at silhouettes (free space: a view sees through the patch; shape: its
 //! normal disagrees with its neighbours' surface); cells the filters vacated are not grown into
 //! again; optionally, a last round lets two views with a wide baseline make the patches no
-//! third view sees; the finished patches get a sub-pixel depth polish and those off the surface their neighbours
-//! lie on are dropped. Written here because no Rust crate does MVS; PMVS2 itself is GPL C++.
+//! third view sees; the finished patches get a sub-pixel depth polish, and those off the surface
+//! their neighbours lie on are dropped. Written here because no Rust crate does MVS; PMVS2
+//! itself is GPL C++.
 //!
 //! Every parallel step computes proposals from a frozen state and commits them in a fixed order,
 //! so the output depends on the inputs and parameters only, not on the thread count.
@@ -71,7 +72,7 @@ pub struct MvsParams {
     pub epipolar_px: f64,
     /// A last round in which two views seeing a patch from at least this angle apart
     /// (degrees) make it, where `min_images` found no third; 0 for none (the default: with
-    /// robot-pose noise such patches are 1–5 mm off four times as often; BENCHMARKS.md).
+    /// robot-pose noise such patches are 1–5 mm off two to four times as often; BENCHMARKS.md).
     pub two_view_baseline_deg: f64,
 }
 

@@ -124,12 +124,12 @@ fn ncc_in_view(
     mu: usize,
     a: &Centred,
 ) -> Option<f64> {
-    let g = grid(view, centre, ax, ay, mu)?;
-    let (mut sb, mut sbb, mut sab) = (0.0f32, 0.0f32, 0.0f32);
     let n = mu * mu;
     if a.values.len() != n {
         return None;
     }
+    let g = grid(view, centre, ax, ay, mu)?;
+    let (mut sb, mut sbb, mut sab) = (0.0f32, 0.0f32, 0.0f32);
     for_each_sample(view, &g, mu, |k, y| {
         sb += y;
         sbb += y * y;
@@ -414,7 +414,6 @@ pub fn polish_depth(
     }
     Patch {
         centre: r.centre + ray * (t0 + x * pixel),
-        score: patch.score,
         ..patch.clone()
     }
 }
