@@ -509,6 +509,22 @@ fn simulate_then_reconstruct_rgbd() {
         stderr(&o)
     );
     assert!(!out2.exists());
+    // the stereo's parameters are checked before the capture is read
+    for (flag, value, says) in [
+        ("--mls-neighbours", "5", "MLS neighbours"),
+        ("--two-view-baseline", "95", "two-view baseline"),
+        (
+            "--two-view-baseline",
+            "wide",
+            "expected auto, off or a baseline",
+        ),
+    ] {
+        expect_error(
+            &["reconstruct", s(&rgb), "--out", s(&out2), flag, value],
+            &out2,
+            says,
+        );
+    }
 }
 
 #[test]

@@ -334,8 +334,11 @@ fn stereo_completeness_grows_with_the_views_against_the_reference_and_the_truth(
             );
         }
     }
-    // the reference is complete by definition, and all the views again give it exactly
+    // the reference is complete by definition, and all the views again give it exactly; with
+    // exact poses the two-view round runs, at the baseline the all-view run chose
     assert_eq!(c.all.of_reference, 1.0);
+    let baseline = c.two_view_baseline_deg.unwrap_or(0.0);
+    assert!((10.0..25.0).contains(&baseline), "{baseline}");
     let full = &c.rows[2];
     assert_eq!(full.runs.len(), 1);
     assert_eq!(full.runs[0].of_reference, 1.0);

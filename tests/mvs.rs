@@ -201,9 +201,19 @@ fn simulated_head_is_reconstructed_close_to_the_truth() {
         s.covered_reachable
     );
 
+    // under this capture's pose noise (robot 0.1 mm / 0.02°, hand-eye 0.3 mm) pairs of views
+    // disagree by more than the two-view round allows, so the default leaves it out
+    // (measured 0.5–0.6 px at nine pairs in ten; exact poses 0.26)
+    let agreement = stats.pose_agreement_px.unwrap();
+    assert!(
+        agreement > 0.42 && stats.two_view_baseline_deg.is_none(),
+        "pose agreement {agreement} px, two-view baseline {:?}",
+        stats.two_view_baseline_deg
+    );
+
     // the two-view round covers more of the head, at a cost in accuracy under pose noise
     let wide = MvsParams {
-        two_view_baseline_deg: 10.0,
+        two_view: camreg::reconstruct::mvs::TwoView::Baseline(10.0),
         ..params
     };
     let (two, _) = in_pool(2, || reconstruct(&cap, &wide)).unwrap();
@@ -233,6 +243,45 @@ fn simulated_head_is_reconstructed_close_to_the_truth() {
     let (_, bad) = in_pool(2, || reconstruct(&cap, &params)).unwrap();
     eprintln!("consistency {:?}", bad.view_consistency);
     assert_eq!(bad.suspect_views, [5], "{:?}", bad.view_consistency);
+}
+
+#[test]
+fn exact_poses_beat_pmvs2_on_accuracy_and_completeness() {
+    // issue 20's setting: 20 views of 482×362 (seed 002's quarter resolution) with exact poses,
+    // and 640×480; PMVS2 at level 0 on such renders: mean 0.097 mm / 81.4 % and 0.089 / 81.2 %
+    // of the visible head (two heads). Measured: 0.091 / 86.6 %, 0.092 / 85.8 %, and at 640×480
+    // 0.066 / 83.7 %; floaters 0.2–0.4 %.
+    for (seed, width, height) in [(1, 482, 362), (2, 482, 362), (1, 640, 480)] {
+        let p = RgbdParams {
+            views: 20,
+            width,
+            height,
+            seed,
+            robot_noise_mm: 0.0,
+            robot_noise_deg: 0.0,
+            hand_eye_error_mm: 0.0,
+            hand_eye_error_deg: 0.0,
+            ..Default::default()
+        };
+        let (_dir, _, truth, cap) = simulated(&p);
+        let params = MvsParams {
+            level: 0,
+            ..Default::default()
+        };
+        let (cloud, stats) = in_pool(2, || reconstruct(&cap, &params)).unwrap();
+        let s = score(&cloud, &cap, &truth, &p, &params);
+        let case = format!("seed {seed} at {width}×{height}");
+        // the poses agree: the two-view round runs, at ≈ 15°
+        let baseline = stats.two_view_baseline_deg.unwrap_or(0.0);
+        assert!(
+            (10.0..20.0).contains(&baseline),
+            "{case}: two-view baseline {baseline}, agreement {:?}",
+            stats.pose_agreement_px
+        );
+        assert!(s.head_mean <= 0.1, "{case}: head mean {}", s.head_mean);
+        assert!(s.covered >= 0.814, "{case}: completeness {}", s.covered);
+        assert!(s.floaters < 0.01, "{case}: floaters {}", s.floaters);
+    }
 }
 
 #[test]
@@ -315,9 +364,11 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
         "{c}"
     );
 
-    // through the command line, with the statistics and the report; with the two-view round,
-    // as for any capture whose poses are exact calibrations (without it 12 411 points inside:
-    // the expansion no longer makes two patches of one spot, and the surface test drops ~1000)
+    // through the command line, with the statistics and the report; with the two-view round at
+    // 10°: left to itself (`auto`) camreg measures that pairs of these views disagree by up to
+    // 0.79 px (nine in ten; real images at half size, against 0.26 px for exact simulated
+    // poses) and leaves the round out, for 12 436 points inside — the expansion no longer makes
+    // two patches of one spot, and the surface test drops ~1000
     let (out, stats_json, report) = (
         dir.path().join("temple.ply"),
         dir.path().join("stats.json"),
@@ -345,6 +396,12 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
     let stats = &stats["stats"];
     eprintln!("{stats}");
     assert_eq!(stats["patches"].as_u64(), Some(cloud.len() as u64));
+    assert_eq!(stats["two_view_baseline_deg"].as_f64(), Some(10.0));
+    let agreement = stats["pose_agreement_px"].as_f64().unwrap();
+    assert!(
+        (0.5..1.2).contains(&agreement),
+        "pose agreement {agreement}"
+    );
     // the tight bounding box of the README (m → mm)
     let lo = [-73.568, 21.728, -12.445];
     let hi = [28.855, 181.892, 62.736];
@@ -360,7 +417,7 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
     );
     // PMVS2 at level 1: 16 397 points, 80 % inside → 13 118 inside
     assert!(inside >= 13_118, "{inside} inside");
-    // measured 0.851, 14 209 inside (PMVS2 0.80; issue 6 asks 0.85): the rest is the textured
+    // measured 0.851, 14 216 inside (PMVS2 0.80; issue 6 asks 0.85): the rest is the textured
     // cloth behind
     assert!(share >= 0.85, "{share}");
     assert_eq!(

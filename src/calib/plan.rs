@@ -145,15 +145,7 @@ pub fn plan(
     let centre = base_from_target * board_centre_mm;
     let normal = base_from_target.rotation * Vector3::z();
     // Unit vectors from the board towards the camera: −normal tilted within the cone.
-    let (e1, e2) = {
-        let a = if normal.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let e1 = normal.cross(&a).normalize();
-        (e1, normal.cross(&e1))
-    };
+    let (e1, e2) = crate::geometry::tangent_basis(&normal);
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     let cone = opts.cone_deg.to_radians();
     let mut presets = Vec::new();

@@ -70,9 +70,9 @@ pub struct CompletenessArgs {
     height: u32,
     #[arg(long, default_value_t = 0)]
     level: u32,
-    /// The stereo's two-view round (`reconstruct --two-view-baseline`; degrees, 0 for none).
-    #[arg(long, default_value_t = 0.0)]
-    two_view_baseline: f64,
+    /// The stereo's two-view round (`reconstruct --two-view-baseline`: auto, off or degrees).
+    #[arg(long, default_value = "auto")]
+    two_view_baseline: camreg::reconstruct::mvs::TwoView,
     #[arg(long, value_enum, default_value = "supine")]
     position: PatientPosition,
 }
@@ -481,7 +481,7 @@ fn completeness(a: CompletenessArgs, g: &super::Global) -> Result<i32> {
         },
         mvs: camreg::reconstruct::mvs::MvsParams {
             level: a.level,
-            two_view_baseline_deg: a.two_view_baseline,
+            two_view: a.two_view_baseline,
             ..Default::default()
         },
         counts: a.views.clone(),

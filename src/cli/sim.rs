@@ -290,9 +290,11 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
         window: a.wsize,
         min_images: a.min_images,
         max_angle_deg: a.max_angle,
-        two_view_baseline_deg: a.two_view_baseline,
+        two_view: a.two_view_baseline,
+        mls_neighbours: a.mls_neighbours,
         ..Default::default()
     };
+    p.check()?;
     camreg::limits::check_count("threads", a.threads, 0, camreg::limits::MAX_THREADS)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(a.threads)
@@ -348,7 +350,7 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
             );
         }
         println!(
-        "stereo of {} views at level {}: {} features, {} seeds, patches per round {:?} → {:?}, \
+        "stereo of {} views at level {}: {} features, {} seeds, patches per round {:?} → {:?}{}, \
          {} points in {secs:.2} s: {}{}",
         stats.views,
         p.level,
@@ -356,6 +358,7 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
         stats.seeds,
         stats.expanded,
         stats.filtered,
+        two_view_summary(&stats, p.two_view),
         cloud.len(),
         a.out.display(),
         if stats.suspect_views.is_empty() {
@@ -366,6 +369,24 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
     );
         Ok(0)
     })
+}
+
+/// The two-view round as the summary line tells it: its baseline, or why it was left out.
+fn two_view_summary(
+    stats: &camreg::reconstruct::mvs::MvsStats,
+    asked: camreg::reconstruct::mvs::TwoView,
+) -> String {
+    let agreement = stats.pose_agreement_px.map_or(
+        "too few pairs to tell how well the views agree".into(),
+        |e| format!("nine pairs of views in ten agree within {e:.2} px"),
+    );
+    match (stats.two_view_baseline_deg, asked) {
+        (Some(b), _) => format!(" (two-view round at {b:.0}°; {agreement})"),
+        (None, camreg::reconstruct::mvs::TwoView::Auto) => {
+            format!(" (no two-view round: {agreement})")
+        }
+        (None, _) => String::new(),
+    }
 }
 
 /// TSDF fusion of an RGB-D capture (`--fusion tsdf`).
@@ -498,10 +519,15 @@ pub struct ReconstructArgs {
     /// Largest angle between a patch's normal and a view that sees it (degrees).
     #[arg(long, default_value_t = 60.0)]
     max_angle: f64,
-    /// A last round in which two views at least this far apart (degrees) make a patch no
-    /// third view sees (more of the head, less accurate under pose noise; e.g. 10); 0 for none.
-    #[arg(long, default_value_t = 0.0)]
-    two_view_baseline: f64,
+    /// A last round in which two views at least this far apart (degrees) make the patches no
+    /// third view sees: `auto` measures how well the capture's pairs of views agree and picks
+    /// the baseline (or leaves the round out under pose noise), `off`, or a baseline in degrees.
+    #[arg(long, default_value = "auto")]
+    two_view_baseline: camreg::reconstruct::mvs::TwoView,
+    /// Patches each finished patch's quadric is fitted to (moving least squares: the patches'
+    /// depth noise averaged out); 0 for the raw patches.
+    #[arg(long, default_value_t = 24)]
+    mls_neighbours: usize,
     /// Write the stereo's statistics (patches per round, seconds per stage, per-view
     /// consistency) as JSON.
     #[arg(long)]

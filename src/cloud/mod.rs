@@ -1,11 +1,13 @@
 //! The point cloud and the cleaning stage (DESIGN §6): nearest neighbours, leaf-centroid
-//! downsampling, outlier removal, normals, RANSAC plane/sphere, clusters, crops, statistics.
+//! downsampling, outlier removal, normals, moving-least-squares smoothing, RANSAC plane/sphere,
+//! clusters, crops, statistics.
 
 pub mod cluster;
 pub mod crop;
 pub mod downsample;
 pub mod info;
 pub mod kdtree;
+pub mod mls;
 pub mod normals;
 pub mod outliers;
 pub mod ransac;

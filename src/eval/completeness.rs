@@ -4,7 +4,8 @@
 //! reconstruction is the share of the all-view reconstruction's head points with one of its
 //! points within 2 mm (the paper's definition), and, because the truth is known here, also the
 //! share of the head surface any camera sees that it covers, and its accuracy against the true
-//! head.
+//! head. Every subset runs the stereo's two-view round as the all-view run chose it
+//! ([`TwoView::Auto`] decides once, from all the views), so the runs differ by their views only.
 
 use std::path::Path;
 use std::time::Instant;
@@ -21,7 +22,7 @@ use crate::cloud::{KdTree, PointCloud};
 use crate::geometry::Point3;
 use crate::mesh::Bvh;
 use crate::reconstruct::mvs::views::{load_views, View};
-use crate::reconstruct::mvs::{reconstruct_views, MvsParams};
+use crate::reconstruct::mvs::{reconstruct_views, MvsParams, TwoView};
 use crate::sim::rgbd::{arc_groups, simulate_rgbd, RgbdParams};
 use crate::{Error, Result};
 
@@ -71,6 +72,8 @@ pub struct CompletenessRow {
 #[derive(Debug, Clone, Serialize)]
 pub struct Completeness {
     pub all: CompletenessRun,
+    /// The two-view round's baseline every run used (degrees; none: no round).
+    pub two_view_baseline_deg: Option<f64>,
     pub rows: Vec<CompletenessRow>,
 }
 
@@ -122,17 +125,18 @@ struct Truth {
 }
 
 /// Reconstructs `chosen` of `views`: its head points and their score (against `reference`'s
-/// head points; none for the all-view run itself, which scores 1).
+/// head points; none for the all-view run itself, which scores 1), and the two-view round's
+/// baseline.
 fn run(
     views: &[View],
     chosen: Vec<usize>,
     p: &MvsParams,
     t: &Truth,
     reference: Option<&[Point3]>,
-) -> Result<(CompletenessRun, Vec<Point3>)> {
+) -> Result<(CompletenessRun, Vec<Point3>, Option<f64>)> {
     let subset: Vec<View> = chosen.iter().map(|&i| views[i].clone()).collect();
     let start = Instant::now();
-    let (cloud, _) = reconstruct_views(&subset, p)?;
+    let (cloud, stats) = reconstruct_views(&subset, p)?;
     let seconds = start.elapsed().as_secs_f64();
     let head = head_points(&cloud.points, 1, &t.head, &t.scene);
     let accuracy_mm = if head.is_empty() {
@@ -167,6 +171,7 @@ fn run(
             seconds,
         },
         head,
+        stats.two_view_baseline_deg,
     ))
 }
 
@@ -214,7 +219,11 @@ pub fn completeness_experiment(
         visible: VisibleHead::new(&truth)?,
     };
     let cameras = truth.cameras();
-    let (all, reference) = run(&views, (0..total).collect(), &p.mvs, &t, None)?;
+    let (all, reference, baseline) = run(&views, (0..total).collect(), &p.mvs, &t, None)?;
+    let mvs = MvsParams {
+        two_view: baseline.map_or(TwoView::Off, TwoView::Baseline),
+        ..p.mvs
+    };
     crate::cloud::check_points(&reference, "all-view reconstruction's head", 100)?;
     progress();
     let (mut rows, mut worst) = (Vec::new(), None);
@@ -228,7 +237,7 @@ pub fn completeness_experiment(
                     .wrapping_add((n * 1000 + rep) as u64),
             );
             let chosen = draw_views(total, n, &mut rng)?;
-            let (r, head) = run(&views, chosen, &p.mvs, &t, Some(&reference))?;
+            let (r, head, _) = run(&views, chosen, &mvs, &t, Some(&reference))?;
             keep_worst(&mut worst, 1.0 - r.of_reference, || Exemplar {
                 caption: format!(
                     "The subset of the lowest completeness: {n} views (draw {}), {:.1} % of the \
@@ -258,7 +267,14 @@ pub fn completeness_experiment(
             runs,
         });
     }
-    Ok((Completeness { all, rows }, worst.map(|(_, e)| e)))
+    Ok((
+        Completeness {
+            all,
+            two_view_baseline_deg: baseline,
+            rows,
+        },
+        worst.map(|(_, e)| e),
+    ))
 }
 
 #[cfg(test)]

@@ -749,7 +749,7 @@ pub fn completeness_page(
          with 20 of 80 images), and, with the truth known, the share of the head surface any of \
          the {} cameras sees that the subset covers. Accuracy is the mean distance of the \
          subset's head points to the true head. The all-view reconstruction: {} head points, \
-         {:.1} % of the visible head, accuracy {:.3} mm, {:.1} s.",
+         {:.1} % of the visible head, accuracy {:.3} mm, {:.1} s; {}.",
         p.capture.views,
         p.capture.width,
         p.capture.height,
@@ -760,7 +760,11 @@ pub fn completeness_page(
         c.all.points_head,
         100.0 * c.all.of_visible,
         c.all.accuracy_mm,
-        c.all.seconds
+        c.all.seconds,
+        c.two_view_baseline_deg.map_or(
+            "no two-view round (in any run)".to_string(),
+            |b| format!("every run with the two-view round at {b:.1}°")
+        )
     ));
     let mean = |runs: &[CompletenessRun], f: fn(&CompletenessRun) -> f64| {
         runs.iter().map(f).sum::<f64>() / runs.len().max(1) as f64

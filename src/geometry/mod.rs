@@ -15,3 +15,15 @@ pub type Point3 = nalgebra::Point3<f64>;
 pub type Vector3 = nalgebra::Vector3<f64>;
 /// A rigid transform `T_a_b` with unnamed frames (rotation + translation in mm).
 pub type Iso3 = nalgebra::Isometry3<f64>;
+
+/// Two unit vectors that make a right-handed orthonormal frame `(u, v, n)` with the unit
+/// vector `n` (the tangent plane of a normal, the cross-section of a tube).
+pub fn tangent_basis(n: &Vector3) -> (Vector3, Vector3) {
+    let helper = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let u = n.cross(&helper).normalize();
+    (u, n.cross(&u))
+}

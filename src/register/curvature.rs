@@ -96,13 +96,7 @@ fn curvature_at<'a>(
     neighbours: impl Iterator<Item = (&'a Point3, &'a Vector3)>,
 ) -> Option<Curvature> {
     let n = n.try_normalize(1e-12)?;
-    let helper = if n.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let x = n.cross(&helper).normalize();
-    let y = n.cross(&x);
+    let (x, y) = crate::geometry::tangent_basis(&n);
     // normal equations of kₙ = a c² + b (2 s c) + d s²
     let mut ata = nalgebra::Matrix3::<f64>::zeros();
     let mut atb = Vector3::zeros();

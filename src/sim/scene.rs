@@ -401,13 +401,7 @@ fn tube(line: &[Point3], radius: f64, sides: usize) -> TriangleMesh {
             p - line[i - 1]
         }
         .normalize();
-        let helper = if t.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let u = t.cross(&helper).normalize();
-        let v = t.cross(&u);
+        let (u, v) = crate::geometry::tangent_basis(&t);
         for k in 0..sides {
             let a = 2.0 * std::f64::consts::PI * k as f64 / sides as f64;
             vertices.push(p + (u * a.cos() + v * a.sin()) * radius);

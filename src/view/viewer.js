@@ -267,8 +267,10 @@
       if (o.kind === 'markers') gl.disable(gl.DEPTH_TEST);
       if (o.kind === 'mesh') {
         gl.useProgram(self.shade);
+        // meshes a little behind: points on a surface (a stereo cloud on its true head, within
+        // a tenth of a millimetre) are drawn over it, not half hidden in it
         gl.enable(gl.POLYGON_OFFSET_FILL);
-        gl.polygonOffset(1, 1);
+        gl.polygonOffset(2, 4);
         self.attr(self.shade, 'p', o.pbuf);
         self.attr(self.shade, 'n', o.nbuf);
         gl.uniformMatrix4fv(gl.getUniformLocation(self.shade, 'm'), false, mx.m);

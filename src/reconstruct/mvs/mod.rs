@@ -4,10 +4,11 @@
 //! visibility consistency or stand alone, for a few rounds. Beyond PMVS: two filters against the
 //! fringes stereo grows at silhouettes (free space: a view sees through the patch; shape: its
 //! normal disagrees with its neighbours' surface); cells the filters vacated are not grown into
-//! again; optionally, a last round lets two views with a wide baseline make the patches no
-//! third view sees; the finished patches get a sub-pixel depth polish, and those off the surface
-//! their neighbours lie on are dropped. Written here because no Rust crate does MVS; PMVS2
-//! itself is GPL C++.
+//! again; a last round lets two views with a wide baseline make the patches no third view sees,
+//! where the capture's own pairs of views agree well enough for it ([`TwoView::Auto`]); the
+//! finished patches get a sub-pixel depth polish, those off the surface their neighbours lie on
+//! are dropped, and the rest are projected onto the quadric of their neighbours (moving least
+//! squares). Written here because no Rust crate does MVS; PMVS2 itself is GPL C++.
 //!
 //! Every parallel step computes proposals from a frozen state and commits them in a fixed order,
 //! so the output depends on the inputs and parameters only, not on the thread count.
@@ -47,6 +48,60 @@ const SURFACE_NEIGHBOURS: usize = 24;
 const SURFACE_TOLERANCE_PX: f64 = 0.5;
 const SURFACE_SPREADS: f64 = 3.0;
 
+/// The pose-agreement estimate (`pose_agreement`): patches sampled, the search (pixels of
+/// epipolar shift either way) and the fewest pairs that tell.
+const AGREEMENT_SAMPLE: usize = 1500;
+const AGREEMENT_SEARCH_PX: f64 = 2.0;
+const AGREEMENT_MIN_PAIRS: usize = 200;
+
+/// [`TwoView::Auto`]: the depth error (footprint pixels) a two-view patch may expect, the
+/// smallest baseline (degrees) and the largest, beyond which the round is left out.
+const TWO_VIEW_DEPTH_PX: f64 = 1.0;
+const TWO_VIEW_MIN_DEG: f64 = 10.0;
+const TWO_VIEW_MAX_DEG: f64 = 25.0;
+
+/// The last expansion round, in which two views make the patches no third view sees (the
+/// surface near silhouettes and under the brow that only two cameras reach).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum TwoView {
+    /// No two-view round.
+    Off,
+    /// Two views at least this far apart (degrees) make a patch.
+    Baseline(f64),
+    /// The baseline from the capture itself: two views of the multi-view patches alone find a
+    /// depth off by their pair's epipolar disagreement over the sine of their baseline, so the
+    /// round runs at the baseline where that stays within a footprint pixel for nine pairs in
+    /// ten (at least 10°), and not at all past 25°. Exact poses (a simulation, a calibrated
+    /// rig) get it at ≈ 15°; a robot's pose noise of 0.1 mm / 0.02° does not (BENCHMARKS.md).
+    Auto,
+}
+
+impl std::str::FromStr for TwoView {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "auto" => Ok(TwoView::Auto),
+            "off" | "none" => Ok(TwoView::Off),
+            _ => match s.parse::<f64>() {
+                Ok(0.0) => Ok(TwoView::Off),
+                Ok(b) => Ok(TwoView::Baseline(b)),
+                Err(_) => Err(format!(
+                    "{s:?}: expected auto, off or a baseline in degrees"
+                )),
+            },
+        }
+    }
+}
+
+/// The baseline [`TwoView::Auto`] picks for a pose agreement of `shift` pixels, `None` past
+/// the largest.
+fn auto_baseline(shift: f64) -> Option<f64> {
+    let sin = shift / TWO_VIEW_DEPTH_PX;
+    (sin < TWO_VIEW_MAX_DEG.to_radians().sin())
+        .then(|| sin.asin().to_degrees().max(TWO_VIEW_MIN_DEG))
+}
+
 /// Parameters, with PMVS2's names and defaults where it has them.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct MvsParams {
@@ -70,10 +125,13 @@ pub struct MvsParams {
     pub features_per_cell: usize,
     /// Epipolar distance accepted in matching (pixels).
     pub epipolar_px: f64,
-    /// A last round in which two views seeing a patch from at least this angle apart
-    /// (degrees) make it, where `min_images` found no third; 0 for none (the default: with
-    /// robot-pose noise such patches are 1–5 mm off two to four times as often; BENCHMARKS.md).
-    pub two_view_baseline_deg: f64,
+    /// A last round in which two views seeing a patch from far enough apart make it, where
+    /// `min_images` found no third (with robot-pose noise such patches are 1–5 mm off two to
+    /// four times as often: [`TwoView::Auto`] measures whether the capture's poses allow it).
+    pub two_view: TwoView,
+    /// Patches each finished patch's quadric is fitted to (moving least squares, the patch
+    /// included); 0 keeps the raw patches.
+    pub mls_neighbours: usize,
 }
 
 impl Default for MvsParams {
@@ -89,7 +147,8 @@ impl Default for MvsParams {
             feature_cell: 32,
             features_per_cell: 4,
             epipolar_px: 2.0,
-            two_view_baseline_deg: 0.0,
+            two_view: TwoView::Auto,
+            mls_neighbours: 24,
         }
     }
 }
@@ -110,11 +169,25 @@ impl MvsParams {
                 "must lie between 0 and 90 degrees",
             ));
         }
-        if !(0.0..90.0).contains(&self.two_view_baseline_deg) {
+        if let TwoView::Baseline(b) = self.two_view {
+            if !(b > 0.0 && b < 90.0) {
+                return Err(Error::param(
+                    "two-view baseline",
+                    b,
+                    "must lie in (0, 90) degrees (or off, auto)",
+                ));
+            }
+        }
+        let mls = crate::cloud::mls::MIN_SUPPORT..=1000;
+        if self.mls_neighbours != 0 && !mls.contains(&self.mls_neighbours) {
             return Err(Error::param(
-                "two-view baseline",
-                self.two_view_baseline_deg,
-                "must lie in [0, 90) degrees (0: no two-view round)",
+                "MLS neighbours",
+                self.mls_neighbours,
+                format!(
+                    "must be 0 (raw patches) or lie in [{}, {}]",
+                    mls.start(),
+                    mls.end()
+                ),
             ));
         }
         Ok(())
@@ -132,6 +205,11 @@ pub struct MvsStats {
     pub filtered: Vec<usize>,
     /// Patches dropped at the end as off the surface their neighbours lie on.
     pub off_surface: usize,
+    /// How far pairs of views disagree on the multi-view patches (pixels of epipolar shift, nine
+    /// pairs in ten; what [`TwoView::Auto`] measures) and the two-view round's baseline
+    /// (degrees; none when the round was left out).
+    pub pose_agreement_px: Option<f64>,
+    pub two_view_baseline_deg: Option<f64>,
     pub patches: usize,
     pub seconds_load: f64,
     pub seconds_features: f64,
@@ -294,14 +372,48 @@ fn seeds(views: &[View], feats: &[Vec<Feature>], p: &MvsParams) -> Vec<Patch> {
     found.into_iter().flatten().collect()
 }
 
-/// Whether the two views of a two-view patch see it from directions at least `min_deg` apart,
-/// enough for them to fix its depth.
-fn wide_baseline(views: &[View], a: &Patch, min_deg: f64) -> bool {
+/// Whether the two views of a two-view patch see it from directions at least the round's
+/// baseline apart, enough for them to fix its depth.
+fn wide_baseline(views: &[View], a: &Patch, two_view: TwoView) -> bool {
+    let min_deg = match two_view {
+        TwoView::Baseline(b) => b,
+        _ => 0.0,
+    };
     a.views.len() >= 2 && {
         let d0 = (views[a.views[0]].centre - a.centre).normalize();
         let d1 = (views[a.views[1]].centre - a.centre).normalize();
         d0.dot(&d1) <= min_deg.to_radians().cos()
     }
+}
+
+/// How well the capture's poses agree, as the images see it: over the pairs (reference, other
+/// view) of a sample of the patches three or more views made, the 90th percentile of
+/// [`patch::pair_shift`] (pixels). `None` with too few pairs to tell.
+fn pose_agreement(views: &[View], patches: &[Option<Patch>], p: &MvsParams) -> Option<f64> {
+    let multi: Vec<&Patch> = patches
+        .iter()
+        .flatten()
+        .filter(|a| a.views.len() >= 3)
+        .collect();
+    let stride = multi.len().div_ceil(AGREEMENT_SAMPLE).max(1);
+    let pp = photo(p);
+    let mut shifts: Vec<f64> = multi
+        .par_iter()
+        .step_by(stride)
+        .map_init(Vec::new, |scratch, a| {
+            a.views[1..]
+                .iter()
+                .filter_map(|&j| patch::pair_shift(views, a, j, &pp, AGREEMENT_SEARCH_PX, scratch))
+                .map(f64::abs)
+                .collect::<Vec<f64>>()
+        })
+        .flatten()
+        .collect();
+    if shifts.len() < AGREEMENT_MIN_PAIRS {
+        return None;
+    }
+    shifts.sort_by(f64::total_cmp);
+    Some(shifts[shifts.len() * 9 / 10])
 }
 
 /// Where the ray through the centre of cell `k` of view `i` meets the plane of `src`: the
@@ -412,7 +524,7 @@ fn propose(
     .filter(|np| {
         np.views.contains(&i)
             && cells.index(views, i, &np.centre) == Some(nk)
-            && (np.views.len() > 2 || wide_baseline(views, np, p.two_view_baseline_deg))
+            && (np.views.len() > 2 || wide_baseline(views, np, p.two_view))
     })
 }
 
@@ -695,6 +807,31 @@ fn on_surface(views: &[View], kept: Vec<Patch>) -> Vec<Patch> {
         .collect()
 }
 
+/// The patches' centres and normals projected onto the quadrics of their `neighbours` nearest
+/// patches ([`crate::cloud::mls`]): the depth noise of single patches averaged out (head mean
+/// error 0.11 → 0.09 mm at 482×362; BENCHMARKS.md); 0 leaves the patches as they are.
+fn smooth(kept: Vec<Patch>, neighbours: usize) -> Result<Vec<Patch>> {
+    if neighbours == 0 {
+        return Ok(kept);
+    }
+    let centres: Vec<Point3> = kept.iter().map(|a| a.centre).collect();
+    let normals: Vec<Vector3> = kept.iter().map(|a| a.normal).collect();
+    let params = crate::cloud::mls::MlsParams {
+        neighbours,
+        ..Default::default()
+    };
+    let fitted = crate::cloud::mls::project(&centres, &normals, &params)?;
+    Ok(kept
+        .into_iter()
+        .zip(fitted)
+        .map(|(a, (centre, normal))| Patch {
+            centre,
+            normal,
+            ..a
+        })
+        .collect())
+}
+
 /// Runs the whole stereo on loaded views. Deterministic for any thread count.
 pub fn reconstruct_views(views: &[View], p: &MvsParams) -> Result<(PointCloud, MvsStats)> {
     let (kept, st) = patches(views, p)?;
@@ -758,13 +895,31 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
     let mut blocked: Vec<Vec<bool>> = cells.grid.iter().map(|g| vec![false; g.len()]).collect();
     // a last round lets two views make a patch where they see it from far enough apart: the
     // surface only two cameras see (near silhouettes, under the brow) stays empty otherwise
-    let two_view = MvsParams {
-        min_images: 2.min(p.min_images),
-        ..*p
-    };
-    let last = (p.two_view_baseline_deg > 0.0 && p.min_images > 2) as usize;
+    let mut two_view = None;
+    let last = (p.two_view != TwoView::Off && p.min_images > 2) as usize;
     for round in 0..p.rounds + last {
-        let p = if round == p.rounds { &two_view } else { p };
+        if round == p.rounds {
+            st.pose_agreement_px = pose_agreement(views, &patches, p);
+            let baseline = match p.two_view {
+                TwoView::Baseline(b) => Some(b),
+                _ => st.pose_agreement_px.and_then(auto_baseline),
+            };
+            tracing::info!(
+                "mvs: pose agreement {:?} px, two-view round at {:?}°",
+                st.pose_agreement_px,
+                baseline
+            );
+            st.two_view_baseline_deg = baseline;
+            let Some(b) = baseline else {
+                break;
+            };
+            two_view = Some(MvsParams {
+                min_images: 2,
+                two_view: TwoView::Baseline(b),
+                ..*p
+            });
+        }
+        let p = two_view.as_ref().unwrap_or(p);
         let t = Instant::now();
         expand(views, &mut patches, &mut cells, &blocked, p);
         st.expanded.push(patches.iter().flatten().count());
@@ -803,6 +958,7 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
     let before = kept.len();
     let kept = on_surface(views, kept);
     st.off_surface = before - kept.len();
+    let kept = smooth(kept, p.mls_neighbours)?;
     st.patches = kept.len();
 
     // per-view consistency: seen photo-consistently / could be seen
@@ -896,4 +1052,28 @@ pub fn reconstruct(
     let (cloud, mut st) = reconstruct_views(&views, p)?;
     st.seconds_load = load;
     Ok((cloud, st))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_two_view_round_is_parsed_and_its_auto_baseline_follows_the_agreement() {
+        assert_eq!("auto".parse::<TwoView>(), Ok(TwoView::Auto));
+        assert_eq!("off".parse::<TwoView>(), Ok(TwoView::Off));
+        assert_eq!("0".parse::<TwoView>(), Ok(TwoView::Off));
+        assert_eq!("12.5".parse::<TwoView>(), Ok(TwoView::Baseline(12.5)));
+        assert!("wide".parse::<TwoView>().is_err());
+        // a pixel of depth at most: sin θ = shift / 1 px, never under 10°, none past 25°
+        let b = auto_baseline(0.26).unwrap();
+        assert!((b - 0.26f64.asin().to_degrees()).abs() < 1e-9 && (15.0..15.1).contains(&b));
+        assert_eq!(auto_baseline(0.05), Some(10.0));
+        assert_eq!(auto_baseline(0.5), None);
+        let bad = MvsParams {
+            two_view: TwoView::Baseline(95.0),
+            ..Default::default()
+        };
+        assert!(bad.check().is_err());
+    }
 }

@@ -368,9 +368,10 @@ pub fn optimise(
     )
 }
 
-/// Moves a finished patch along its reference ray to the vertex of the parabola through its
-/// mean discrepancy over the views that see it at `±step` reference pixels of depth (normal
-/// kept), halving the step `rounds` times: sub-pixel depth for what the simplex stopped short of.
+/// Moves a finished patch along the ray of the view that faces it most squarely (its template
+/// here; the reference may graze it) to the vertex of the parabola through its mean discrepancy
+/// over the other views that see it at `±step` pixels of depth (normal kept), halving the step
+/// `rounds` times: sub-pixel depth for what the simplex stopped short of.
 pub fn polish_depth(
     views: &[View],
     patch: &Patch,
@@ -379,10 +380,28 @@ pub fn polish_depth(
     rounds: usize,
     scratch: &mut Vec<f32>,
 ) -> Patch {
-    let r = &views[patch.views[0]];
-    let Some(window) = reference_window(views, patch.views[0], &patch.centre, p, scratch) else {
+    // the template is the view that sees the patch most squarely (the reference may graze it)
+    let facing = |i: usize| {
+        (views[i].centre - patch.centre)
+            .normalize()
+            .dot(&patch.normal)
+    };
+    let front = patch
+        .views
+        .iter()
+        .copied()
+        .max_by(|&a, &b| facing(a).total_cmp(&facing(b)).then(b.cmp(&a)))
+        .unwrap_or(patch.views[0]);
+    let r = &views[front];
+    let Some(window) = reference_window(views, front, &patch.centre, p, scratch) else {
         return patch.clone();
     };
+    let others: Vec<usize> = patch
+        .views
+        .iter()
+        .copied()
+        .filter(|&j| j != front)
+        .collect();
     let ray = (patch.centre - r.centre).normalize();
     let t0 = (patch.centre - r.centre).norm();
     let pixel = t0 / r.fx;
@@ -392,10 +411,10 @@ pub fn polish_depth(
             return f64::INFINITY;
         };
         let mut sum = 0.0;
-        for &j in &patch.views[1..] {
+        for &j in &others {
             sum += discrepancy(views, &window, &c, &patch.normal, &ax, j, p);
         }
-        sum / (patch.views.len() - 1) as f64
+        sum / others.len().max(1) as f64
     };
     let (mut x, mut h) = (0.0, step);
     let mut f0 = cost(x);
@@ -416,6 +435,55 @@ pub fn polish_depth(
         centre: r.centre + ray * (t0 + x * pixel),
         ..patch.clone()
     }
+}
+
+/// The epipolar shift (reference pixels) at which view `j` alone agrees best with the patch's
+/// reference window, searched along the reference ray within `±search` pixels of shift: the
+/// depth two views alone would give the patch, against the one all its views agree on, times
+/// the sine of their baseline — what the two views' relative pose is off by, as the image sees
+/// it. `None` where the best agreement lies at the end of the search, the two views see the
+/// patch from almost one direction, or the grid leaves a view.
+pub fn pair_shift(
+    views: &[View],
+    patch: &Patch,
+    j: usize,
+    p: &PhotoParams,
+    search: f64,
+    scratch: &mut Vec<f32>,
+) -> Option<f64> {
+    const STEPS: i32 = 8;
+    let r = &views[patch.views[0]];
+    let window = reference_window(views, patch.views[0], &patch.centre, p, scratch)?;
+    let ray = (patch.centre - r.centre).normalize();
+    let sin = ray
+        .cross(&(views[j].centre - patch.centre).normalize())
+        .norm();
+    if sin < 0.1 {
+        return None;
+    }
+    let t0 = (patch.centre - r.centre).norm();
+    // shift s moves the centre s / sin footprint pixels along the reference ray
+    let unit = t0 / r.fx / sin;
+    let cost = |s: f64| -> f64 {
+        let c = r.centre + ray * (t0 + s * unit);
+        axes(r, &c, &patch.normal).map_or(f64::INFINITY, |ax| {
+            discrepancy(views, &window, &c, &patch.normal, &ax, j, p)
+        })
+    };
+    let h = search / STEPS as f64;
+    let f: Vec<f64> = (-STEPS..=STEPS).map(|k| cost(k as f64 * h)).collect();
+    let (k, &fk) = f.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+    if k == 0 || k == f.len() - 1 || !fk.is_finite() {
+        return None;
+    }
+    let (fm, fp) = (f[k - 1], f[k + 1]);
+    let curv = fm + fp - 2.0 * fk;
+    let dx = if curv > 1e-12 {
+        (0.5 * (fm - fp) / curv).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
+    Some((k as f64 - STEPS as f64 + dx) * h)
 }
 
 /// Builds a patch from a starting centre and normal: optimise, then keep the views within the
@@ -532,5 +600,79 @@ mod tests {
         // a grid reaching past the border is no sample
         let edge = Point3::new(52.0, 0.0, 100.0);
         assert!(ncc_in_view(&v, &edge, &ax, &ay, 7, &w).is_none());
+    }
+
+    /// A view of the textured plane z = 0 from `centre`, looking at the origin.
+    fn plane_view(centre: Point3) -> View {
+        use crate::camera::Intrinsics;
+        use crate::geometry::Iso3;
+        let k = Intrinsics {
+            width: 160,
+            height: 120,
+            fx: 200.0,
+            fy: 200.0,
+            cx: 79.5,
+            cy: 59.5,
+            distortion: [0.0; 5],
+        };
+        let base_from_cam = Iso3::face_towards(&centre, &Point3::origin(), &Vector3::y());
+        let v0 = View::new(
+            160,
+            120,
+            vec![[0; 3]; 160 * 120],
+            &k,
+            base_from_cam.inverse(),
+        );
+        let rgb = (0..160 * 120)
+            .map(|i| {
+                let d = v0.ray((i % 160) as f64, (i / 160) as f64);
+                let x = centre + d * (-centre.z / d.z);
+                let t = 128.0
+                    + 60.0 * (0.9 * x.x).sin() * (0.7 * x.y).cos()
+                    + 40.0 * (0.37 * x.x + 0.53 * x.y).sin();
+                [t.clamp(0.0, 255.0) as u8; 3]
+            })
+            .collect();
+        View::new(160, 120, rgb, &k, base_from_cam.inverse())
+    }
+
+    #[test]
+    fn a_pair_finds_the_shift_of_a_patch_off_its_depth() {
+        // two views 20° apart, 100 mm from a textured plane
+        let (a, b) = (20f64.to_radians().sin(), 20f64.to_radians().cos());
+        let views = vec![
+            plane_view(Point3::new(0.0, 0.0, 100.0)),
+            plane_view(Point3::new(100.0 * a, 0.0, 100.0 * b)),
+        ];
+        let p = PhotoParams {
+            window: 7,
+            max_discrepancy: 0.3,
+            max_angle: 60f64.to_radians(),
+        };
+        let on = Patch {
+            centre: Point3::new(1.0, 2.0, 0.0),
+            normal: Vector3::z(),
+            views: vec![0, 1],
+            score: 0.0,
+        };
+        let mut scratch = Vec::new();
+        let s0 = pair_shift(&views, &on, 1, &p, 2.0, &mut scratch).unwrap();
+        assert!(s0.abs() < 0.05, "on the plane: {s0} px");
+        // one footprint pixel (0.5 mm at 100 mm) deeper along the reference ray: the pair puts
+        // it back, a shift of sin 20° pixels
+        let ray = (on.centre - views[0].centre).normalize();
+        let off = Patch {
+            centre: on.centre + ray * 0.5,
+            ..on.clone()
+        };
+        let s1 = pair_shift(&views, &off, 1, &p, 2.0, &mut scratch).unwrap();
+        assert!(
+            (s1 + a).abs() < 0.05,
+            "one pixel deep: {s1} px, expected {}",
+            -a
+        );
+        // views that see it from one direction cannot tell
+        let same = vec![views[0].clone(), plane_view(Point3::new(1.0, 0.0, 100.0))];
+        assert!(pair_shift(&same, &on, 1, &p, 2.0, &mut scratch).is_none());
     }
 }
