@@ -281,6 +281,14 @@ fn exact_poses_beat_pmvs2_on_accuracy_and_completeness() {
         assert!(s.head_mean <= 0.1, "{case}: head mean {}", s.head_mean);
         assert!(s.covered >= 0.814, "{case}: completeness {}", s.covered);
         assert!(s.floaters < 0.01, "{case}: floaters {}", s.floaters);
+        // the agreement, the two-view round and the quadric fit on 1 thread as on 2
+        if seed == 1 && width == 482 {
+            let (one, _) = in_pool(1, || reconstruct(&cap, &params)).unwrap();
+            assert!(
+                one.points == cloud.points && one.normals == cloud.normals,
+                "thread count changed the output"
+            );
+        }
     }
 }
 
