@@ -18,6 +18,8 @@ use crate::{Error, Result};
 /// Fewest agreeing neighbours (the point included) a quadric of six coefficients is fitted to;
 /// a point with fewer stays where it is.
 pub const MIN_SUPPORT: usize = 10;
+/// Most neighbours a fit takes (beyond, the "local" quadric spans the object).
+pub const MAX_NEIGHBOURS: usize = 1000;
 
 /// Which neighbours each point's quadric is fitted to.
 #[derive(Debug, Clone, Copy)]
@@ -26,6 +28,29 @@ pub struct MlsParams {
     pub neighbours: usize,
     /// Largest angle between a neighbour's normal and the point's for it to take part (rad).
     pub max_normal_angle: f64,
+}
+
+impl MlsParams {
+    /// The parameters' limits: enough neighbours for a quadric, an angle in (0, 180°].
+    pub fn check(&self) -> Result<()> {
+        if !(MIN_SUPPORT..=MAX_NEIGHBOURS).contains(&self.neighbours) {
+            return Err(Error::param(
+                "MLS neighbours",
+                self.neighbours,
+                format!(
+                    "must lie in [{MIN_SUPPORT}, {MAX_NEIGHBOURS}] (a quadric has six coefficients)"
+                ),
+            ));
+        }
+        if !(self.max_normal_angle > 0.0 && self.max_normal_angle <= std::f64::consts::PI) {
+            return Err(Error::param(
+                "MLS normal angle",
+                self.max_normal_angle.to_degrees(),
+                "must lie in (0, 180] degrees",
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for MlsParams {
@@ -50,20 +75,7 @@ pub fn project(
             format!("{} points but {} normals", points.len(), normals.len()),
         ));
     }
-    if !(MIN_SUPPORT..=1000).contains(&p.neighbours) {
-        return Err(Error::param(
-            "MLS neighbours",
-            p.neighbours as f64,
-            format!("must lie in [{MIN_SUPPORT}, 1000] (a quadric has six coefficients)"),
-        ));
-    }
-    if !(p.max_normal_angle > 0.0 && p.max_normal_angle <= std::f64::consts::PI) {
-        return Err(Error::param(
-            "MLS normal angle",
-            p.max_normal_angle.to_degrees(),
-            "must lie in (0, 180] degrees",
-        ));
-    }
+    p.check()?;
     if points.len() < MIN_SUPPORT {
         return Ok(points
             .iter()

@@ -178,17 +178,12 @@ impl MvsParams {
                 ));
             }
         }
-        let mls = crate::cloud::mls::MIN_SUPPORT..=1000;
-        if self.mls_neighbours != 0 && !mls.contains(&self.mls_neighbours) {
-            return Err(Error::param(
-                "MLS neighbours",
-                self.mls_neighbours,
-                format!(
-                    "must be 0 (raw patches) or lie in [{}, {}]",
-                    mls.start(),
-                    mls.end()
-                ),
-            ));
+        if self.mls_neighbours != 0 {
+            crate::cloud::mls::MlsParams {
+                neighbours: self.mls_neighbours,
+                ..Default::default()
+            }
+            .check()?;
         }
         Ok(())
     }
