@@ -249,8 +249,9 @@ fn simulated_head_is_reconstructed_close_to_the_truth() {
 fn exact_poses_beat_pmvs2_on_accuracy_and_completeness() {
     // issue 20's setting: 20 views of 482×362 (seed 002's quarter resolution) with exact poses,
     // and 640×480; PMVS2 at level 0 on such renders: mean 0.097 mm / 81.4 % and 0.089 / 81.2 %
-    // of the visible head (two heads). Measured: 0.091 / 86.6 %, 0.092 / 85.8 %, and at 640×480
-    // 0.066 / 83.7 %; floaters 0.2–0.4 %.
+    // of the visible head (two heads). Measured: 0.086 / 86.4 %, 0.085 / 85.3 %, and at 640×480
+    // 0.062 / 83.5 %; floaters 0.07–0.2 % (2.2–2.5 % at issue 20's filing, 0.35–0.5 % before the
+    // surface test ran again after the quadric fit).
     for (seed, width, height) in [(1, 482, 362), (2, 482, 362), (1, 640, 480)] {
         let p = RgbdParams {
             views: 20,
@@ -280,7 +281,7 @@ fn exact_poses_beat_pmvs2_on_accuracy_and_completeness() {
         );
         assert!(s.head_mean <= 0.1, "{case}: head mean {}", s.head_mean);
         assert!(s.covered >= 0.814, "{case}: completeness {}", s.covered);
-        assert!(s.floaters < 0.01, "{case}: floaters {}", s.floaters);
+        assert!(s.floaters < 0.004, "{case}: floaters {}", s.floaters);
         // the agreement, the two-view round and the quadric fit on 1 thread as on 2
         if seed == 1 && width == 482 {
             let (one, _) = in_pool(1, || reconstruct(&cap, &params)).unwrap();
@@ -336,7 +337,7 @@ fn twenty_views_meet_accuracy_completeness_and_the_tre_of_the_rgbd_path() {
         "TRE RMS {:.3} mm (max {:.3}) on the stereo cloud, {:.3} (max {:.3}) on the RGB-D fusion",
         on_stereo.rms_mm, on_stereo.stats.max_mm, on_fused.rms_mm, on_fused.stats.max_mm
     );
-    // measured 0.19 mm on the stereo cloud against 0.40 on the fusion (seed 2 at 482×362:
+    // measured 0.22 mm on the stereo cloud against 0.40 on the fusion (seed 2 at 482×362:
     // 0.42 against 0.35): the same within the 0.2 mm the two paths differ by either way
     assert!(
         on_stereo.rms_mm <= on_fused.rms_mm + 0.2,
@@ -372,11 +373,10 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
         "{c}"
     );
 
-    // through the command line, with the statistics and the report; with the two-view round at
-    // 10°: left to itself (`auto`) camreg measures that pairs of these views disagree by up to
-    // 0.79 px (nine in ten; real images at half size, against 0.26 px for exact simulated
-    // poses) and leaves the round out, for 12 436 points inside — the expansion no longer makes
-    // two patches of one spot, and the surface test drops ~1000
+    // through the command line, with the statistics and the report, at the defaults: camreg
+    // measures that pairs of these views disagree by up to 0.74 px (nine in ten; real images at
+    // half size, against 0.26 px for exact simulated poses) and leaves the two-view round out;
+    // the later rounds' lower NCC threshold (PMVS2's) makes up the count (12 436 inside without)
     let (out, stats_json, report) = (
         dir.path().join("temple.ply"),
         dir.path().join("stats.json"),
@@ -388,8 +388,6 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
         common::s(&cap_dir),
         "--threads",
         "2",
-        "--two-view-baseline",
-        "10",
         "--out",
         common::s(&out),
         "--stats",
@@ -404,7 +402,11 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
     let stats = &stats["stats"];
     eprintln!("{stats}");
     assert_eq!(stats["patches"].as_u64(), Some(cloud.len() as u64));
-    assert_eq!(stats["two_view_baseline_deg"].as_f64(), Some(10.0));
+    assert!(
+        stats["two_view_baseline_deg"].is_null(),
+        "{}",
+        stats["two_view_baseline_deg"]
+    );
     let agreement = stats["pose_agreement_px"].as_f64().unwrap();
     assert!(
         (0.5..1.2).contains(&agreement),
@@ -425,7 +427,7 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
     );
     // PMVS2 at level 1: 16 397 points, 80 % inside → 13 118 inside
     assert!(inside >= 13_118, "{inside} inside");
-    // measured 0.851, 14 216 inside (PMVS2 0.80; issue 6 asks 0.85): the rest is the textured
+    // measured 0.865, 13 265 inside (PMVS2 0.80; issue 6 asks 0.85): the rest is the textured
     // cloth behind
     assert!(share >= 0.85, "{share}");
     assert_eq!(

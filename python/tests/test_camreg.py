@@ -262,13 +262,20 @@ def test_segment_plane_agrees_with_open3d():
     true_n, true_d = r[:, 2], -r[:, 2] @ [10, 20, 500]
     normal, d, inliers = camreg.segment_plane(pts, threshold_mm=1.0, seed=1)
     pc = o3d_cloud(o3d, pts)
+    if hasattr(o3d.utility, "random"):
+        o3d.utility.random.seed(1)
     (a, b, c, e), theirs = pc.segment_plane(1.0, 3, 1000)
     for n, dd in ((normal, d), (np.array([a, b, c]), e)):
         s = np.sign(n @ true_n)
         # 4000 points with 0.3 mm noise over 600 mm: the least-squares plane is that close
         assert np.degrees(np.arccos(min(1.0, s * n @ true_n))) < 0.01
         assert abs(s * dd - true_d) < 0.05
-    assert abs(len(inliers) - len(theirs)) < 0.01 * len(theirs)
+    # the inliers against the true plane's (3998): camreg refines its plane on them and finds
+    # them all; Open3D keeps the points of its best three-point plane, which its random draw
+    # tilts by a little (3952 to 4000 over draws and thread schedules)
+    truth = np.count_nonzero(np.abs(pts @ true_n + true_d) <= 1.0)
+    assert abs(len(inliers) - truth) <= 0.002 * truth, (len(inliers), truth)
+    assert abs(len(theirs) - truth) < 0.03 * truth, (len(theirs), truth)
     assert np.array_equal(camreg.segment_plane(pts, 1.0, seed=1)[2], inliers)
 
 

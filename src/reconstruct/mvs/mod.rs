@@ -1,14 +1,15 @@
 //! Patch-based multi-view stereo for RGB captures (Furukawa & Ponce, "Accurate, dense, and robust
 //! multiview stereopsis", PAMI 2010; DESIGN §5): seed patches from Harris/DoG features matched
 //! along epipolar lines, expand them into empty neighbouring image cells, filter those that break
-//! visibility consistency or stand alone, for a few rounds. Beyond PMVS: two filters against the
-//! fringes stereo grows at silhouettes (free space: a view sees through the patch; shape: its
-//! normal disagrees with its neighbours' surface); cells the filters vacated are not grown into
-//! again; a last round lets two views with a wide baseline make the patches no third view sees,
+//! visibility consistency or stand alone, for a few rounds, each later one accepting views at a
+//! lower NCC as PMVS2 does. Beyond PMVS: two filters against the fringes stereo grows at
+//! silhouettes (free space: a view sees through the patch; shape: its normal disagrees with its
+//! neighbours' surface); cells the filters vacated are not grown into again; a last round lets two views with a wide baseline make the patches no third view sees,
 //! where the capture's own pairs of views agree well enough for it ([`TwoView::Auto`]); the
 //! finished patches get a sub-pixel depth polish, those off the surface their neighbours lie on
 //! are dropped, and the rest are projected onto the quadric of their neighbours (moving least
-//! squares). Written here because no Rust crate does MVS; PMVS2 itself is GPL C++.
+//! squares), after which the same surface test runs again. Written here because no Rust crate
+//! does MVS; PMVS2 itself is GPL C++.
 //!
 //! Every parallel step computes proposals from a frozen state and commits them in a fixed order,
 //! so the output depends on the inputs and parameters only, not on the thread count.
@@ -32,6 +33,10 @@ use views::View;
 
 /// Expansion targets handled between two commits.
 const EXPANSION_CHUNK: usize = 1024;
+
+/// How much lower each multi-view round's NCC threshold is than the round before it (PMVS2's
+/// 0.05): templeSparseRing 12 436 → 13 402 points in the box (BENCHMARKS.md).
+const THRESHOLD_STEP: f64 = 0.05;
 
 /// The shape filter: patches whose normal is further than `SHAPE_ANGLE_DEG` from the PCA normal
 /// of their `SHAPE_NEIGHBOURS` nearest patches are dropped.
@@ -198,7 +203,8 @@ pub struct MvsStats {
     /// Patches after each round's expansion and after its filtering.
     pub expanded: Vec<usize>,
     pub filtered: Vec<usize>,
-    /// Patches dropped at the end as off the surface their neighbours lie on.
+    /// Patches dropped at the end as off the surface their neighbours lie on (before the
+    /// quadric fit and after it).
     pub off_surface: usize,
     /// How far pairs of views disagree on the multi-view patches (pixels of epipolar shift, nine
     /// pairs in ten; what [`TwoView::Auto`] measures) and the two-view round's baseline
@@ -767,14 +773,15 @@ fn filter(
 /// `SURFACE_SPREADS` robust spreads of every patch's distance to its plane (in pixels of its
 /// reference view at its depth), and never closer than `SURFACE_TOLERANCE_PX`. What is left of
 /// the floaters after the filters sits 1–5 mm off the skin, a patch or a few on their own where
-/// the surface around them is well sampled.
-fn on_surface(views: &[View], kept: Vec<Patch>) -> Vec<Patch> {
+/// the surface around them is well sampled. `tolerance` (pixels) replaces the one measured
+/// from the residuals; returns the patches kept and the tolerance used.
+fn on_surface(views: &[View], kept: Vec<Patch>, tolerance: Option<f64>) -> (Vec<Patch>, f64) {
     if kept.len() <= SURFACE_NEIGHBOURS {
-        return kept;
+        return (kept, f64::INFINITY);
     }
     let centres: Vec<Point3> = kept.iter().map(|a| a.centre).collect();
     let Ok(tree) = crate::cloud::kdtree::KdTree::new(&centres) else {
-        return kept;
+        return (kept, f64::INFINITY);
     };
     let resid: Vec<f64> = centres
         .par_iter()
@@ -794,12 +801,15 @@ fn on_surface(views: &[View], kept: Vec<Patch>) -> Vec<Patch> {
     let mut sorted = resid.clone();
     sorted.sort_by(f64::total_cmp);
     let sigma = sorted[sorted.len() / 2] / 0.674;
-    let tau = SURFACE_TOLERANCE_PX.max(SURFACE_SPREADS * sigma);
+    let tau = tolerance.unwrap_or(SURFACE_TOLERANCE_PX.max(SURFACE_SPREADS * sigma));
     tracing::debug!("mvs: surface residuals σ {sigma:.3} px, patches beyond {tau:.3} px dropped");
-    kept.into_iter()
-        .zip(resid)
-        .filter_map(|(a, r)| (r <= tau).then_some(a))
-        .collect()
+    (
+        kept.into_iter()
+            .zip(resid)
+            .filter_map(|(a, r)| (r <= tau).then_some(a))
+            .collect(),
+        tau,
+    )
 }
 
 /// The patches' centres and normals projected onto the quadrics of their `neighbours` nearest
@@ -825,6 +835,20 @@ fn smooth(kept: Vec<Patch>, neighbours: usize) -> Result<Vec<Patch>> {
             ..a
         })
         .collect())
+}
+
+/// The parameters of expansion round `round` (from 0): PMVS2's (`updateThreshold`), each
+/// multi-view round after the first takes views with an NCC `THRESHOLD_STEP` lower than the one
+/// before it, where the surface grown so far vouches for the patch's neighbourhood; the
+/// two-view round, with one view less to confirm a patch, keeps the first round's threshold.
+fn round_params(p: &MvsParams, two_view: Option<&MvsParams>, round: usize) -> MvsParams {
+    match two_view {
+        Some(t) => *t,
+        None => MvsParams {
+            threshold: (p.threshold - THRESHOLD_STEP * round as f64).max(0.0),
+            ..*p
+        },
+    }
 }
 
 /// Runs the whole stereo on loaded views. Deterministic for any thread count.
@@ -914,7 +938,7 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
                 ..*p
             });
         }
-        let p = two_view.as_ref().unwrap_or(p);
+        let p = &round_params(p, two_view.as_ref(), round);
         let t = Instant::now();
         expand(views, &mut patches, &mut cells, &blocked, p);
         st.expanded.push(patches.iter().flatten().count());
@@ -951,9 +975,17 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
         })
         .collect();
     let before = kept.len();
-    let kept = on_surface(views, kept);
-    st.off_surface = before - kept.len();
+    let (kept, tau) = on_surface(views, kept, None);
     let kept = smooth(kept, p.mls_neighbours)?;
+    // the quadric fit brings the skin's patches nearer their neighbours' plane, not a floater
+    // whose neighbours are the skin: the same test with the same tolerance again finds most of
+    // what the first left (head floaters 0.35 → 0.13 %; BENCHMARKS.md)
+    let kept = if p.mls_neighbours > 0 {
+        on_surface(views, kept, Some(tau)).0
+    } else {
+        kept
+    };
+    st.off_surface = before - kept.len();
     st.patches = kept.len();
 
     // per-view consistency: seen photo-consistently / could be seen
