@@ -4,12 +4,13 @@
 //! visibility consistency or stand alone, for a few rounds, each later one accepting views at a
 //! lower NCC as PMVS2 does. Beyond PMVS: two filters against the fringes stereo grows at
 //! silhouettes (free space: a view sees through the patch; shape: its normal disagrees with its
-//! neighbours' surface); cells the filters vacated are not grown into again; a last round lets two views with a wide baseline make the patches no third view sees,
-//! where the capture's own pairs of views agree well enough for it ([`TwoView::Auto`]); the
-//! finished patches get a sub-pixel depth polish, those off the surface their neighbours lie on
-//! are dropped, and the rest are projected onto the quadric of their neighbours (moving least
-//! squares), after which the same surface test runs again. Written here because no Rust crate
-//! does MVS; PMVS2 itself is GPL C++.
+//! neighbours' surface); cells the filters vacated are not grown into again; a last round lets
+//! two views with a wide baseline make the patches no third view sees, where the capture's own
+//! pairs of views agree well enough for it ([`TwoView::Auto`]); the finished patches get a
+//! sub-pixel depth polish, those off the surface their neighbours lie on are dropped, and the
+//! rest are projected onto the quadric of their neighbours (moving least squares), after which
+//! the same surface test runs again. Written here because no Rust crate does MVS; PMVS2 itself
+//! is GPL C++.
 //!
 //! Every parallel step computes proposals from a frozen state and commits them in a fixed order,
 //! so the output depends on the inputs and parameters only, not on the thread count.
