@@ -249,9 +249,9 @@ fn simulated_head_is_reconstructed_close_to_the_truth() {
 fn exact_poses_beat_pmvs2_on_accuracy_and_completeness() {
     // issue 20's setting: 20 views of 482×362 (seed 002's quarter resolution) with exact poses,
     // and 640×480; PMVS2 at level 0 on such renders: mean 0.097 mm / 81.4 % and 0.089 / 81.2 %
-    // of the visible head (two heads). Measured: 0.086 / 86.4 %, 0.085 / 85.3 %, and at 640×480
-    // 0.062 / 83.5 %; floaters 0.07–0.2 % (2.2–2.5 % at issue 20's filing, 0.35–0.5 % before the
-    // surface test ran again after the quadric fit).
+    // of the visible head (two heads). Measured: 0.083 / 86.0 %, 0.083 / 85.0 %, and at 640×480
+    // 0.060 / 82.9 %; floaters 0.03–0.07 % (2.2–2.5 % at issue 20's filing, 0.07–0.2 % before
+    // the small pieces at the rim were dropped).
     for (seed, width, height) in [(1, 482, 362), (2, 482, 362), (1, 640, 480)] {
         let p = RgbdParams {
             views: 20,
@@ -281,7 +281,7 @@ fn exact_poses_beat_pmvs2_on_accuracy_and_completeness() {
         );
         assert!(s.head_mean <= 0.1, "{case}: head mean {}", s.head_mean);
         assert!(s.covered >= 0.814, "{case}: completeness {}", s.covered);
-        assert!(s.floaters < 0.004, "{case}: floaters {}", s.floaters);
+        assert!(s.floaters < 0.0012, "{case}: floaters {}", s.floaters);
         // the agreement, the two-view round and the quadric fit on 1 thread as on 2
         if seed == 1 && width == 482 {
             let (one, _) = in_pool(1, || reconstruct(&cap, &params)).unwrap();
@@ -427,7 +427,7 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
     );
     // PMVS2 at level 1: 16 397 points, 80 % inside → 13 118 inside
     assert!(inside >= 13_118, "{inside} inside");
-    // measured 0.865, 13 265 inside (PMVS2 0.80; issue 6 asks 0.85): the rest is the textured
+    // measured 0.876, 13 209 inside (PMVS2 0.80; issue 6 asks 0.85): the rest is the textured
     // cloth behind
     assert!(share >= 0.85, "{share}");
     assert_eq!(

@@ -9,14 +9,15 @@
 //! pairs of views agree well enough for it ([`TwoView::Auto`]); the finished patches get a
 //! sub-pixel depth polish, those off the surface their neighbours lie on are dropped, and the
 //! rest are projected onto the quadric of their neighbours (moving least squares), after which
-//! the same surface test runs again. Written here because no Rust crate does MVS; PMVS2 itself
-//! is GPL C++.
+//! the same surface test runs again, and small pieces of surface at the rim of what the views
+//! see go ([`pieces`]). Written here because no Rust crate does MVS; PMVS2 itself is GPL C++.
 //!
 //! Every parallel step computes proposals from a frozen state and commits them in a fixed order,
 //! so the output depends on the inputs and parameters only, not on the thread count.
 
 pub mod features;
 pub mod patch;
+mod pieces;
 pub mod views;
 
 use std::time::Instant;
@@ -207,6 +208,8 @@ pub struct MvsStats {
     /// Patches dropped at the end as off the surface their neighbours lie on (before the
     /// quadric fit and after it).
     pub off_surface: usize,
+    /// Patches dropped last as small pieces of surface at the rim of what their views see.
+    pub rim_pieces: usize,
     /// How far pairs of views disagree on the multi-view patches (pixels of epipolar shift, nine
     /// pairs in ten; what [`TwoView::Auto`] measures) and the two-view round's baseline
     /// (degrees; none when the round was left out).
@@ -987,6 +990,9 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
         kept
     };
     st.off_surface = before - kept.len();
+    let before = kept.len();
+    let kept = pieces::drop_rim_pieces(views, kept, p.cell, tau);
+    st.rim_pieces = before - kept.len();
     st.patches = kept.len();
 
     // per-view consistency: seen photo-consistently / could be seen
