@@ -268,6 +268,26 @@ impl Cells {
             .then(|| cy as usize * gw + cx as usize)
     }
 
+    /// The patch lists of the cells within `half` cells of cell `k` of view `i`, clipped to
+    /// the grid.
+    fn around<'a>(
+        &'a self,
+        views: &[View],
+        i: usize,
+        k: usize,
+        half: usize,
+    ) -> impl Iterator<Item = &'a Vec<u32>> + 'a {
+        let gw = views[i].width.div_ceil(self.cell);
+        let gh = self.grid[i].len() / gw;
+        let (cx, cy) = (k % gw, k / gw);
+        let (xs, ys) = (
+            cx.saturating_sub(half)..=(cx + half).min(gw - 1),
+            cy.saturating_sub(half)..=(cy + half).min(gh - 1),
+        );
+        let grid = &self.grid[i];
+        ys.flat_map(move |y| xs.clone().map(move |x| &grid[y * gw + x]))
+    }
+
     fn add(&mut self, views: &[View], id: u32, p: &Patch) {
         for &i in &p.views {
             if let Some(k) = self.index(views, i, &p.centre) {
@@ -717,25 +737,14 @@ fn filter(
             let Some(k) = cells.index(views, r, &a.centre) else {
                 return true;
             };
-            let gw = views[r].width.div_ceil(cell);
-            let gh = cells.grid[r].len() / gw;
-            let (cx, cy) = ((k % gw) as i64, (k / gw) as i64);
             let (mut near, mut all) = (0usize, 0usize);
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let (x, y) = (cx + dx, cy + dy);
-                    if x < 0 || y < 0 || x >= gw as i64 || y >= gh as i64 {
-                        continue;
-                    }
-                    for &o in &cells.grid[r][(y as usize) * gw + x as usize] {
-                        if o as usize == id {
-                            continue;
-                        }
-                        if let Some(b) = patches[o as usize].as_ref() {
-                            all += 1;
-                            near += neighbours(views, cell, a, b) as usize;
-                        }
-                    }
+            for &o in cells.around(views, r, k, 1).flatten() {
+                if o as usize == id {
+                    continue;
+                }
+                if let Some(b) = patches[o as usize].as_ref() {
+                    all += 1;
+                    near += neighbours(views, cell, a, b) as usize;
                 }
             }
             all == 0 || (near as f64) < 0.25 * all as f64

@@ -5,7 +5,8 @@
 //! joined into pieces where they lie on one smooth surface; a small piece whose patches mostly
 //! sit alone in most of their views' images is dropped; one that other surface surrounds in
 //! the images is kept (most of templeSparseRing's 313 small pieces: BENCHMARKS.md). The
-//! union-find is written here: a few lines, not worth a graph crate.
+//! union-find is written here: a few lines, not worth a graph crate (`cloud::cluster` joins by
+//! distance alone, breadth-first; pieces need a per-pair test of normals and planes).
 
 use rayon::prelude::*;
 
@@ -26,7 +27,7 @@ const PIECE_MIN: usize = 50;
 
 /// A patch is at the rim in a view when at least `RIM_EMPTY` of the cells within `RIM_CELLS`
 /// of its own (a 5×5 block) hold no patch that view sees.
-const RIM_CELLS: i64 = 2;
+const RIM_CELLS: usize = 2;
 const RIM_EMPTY: f64 = 0.8;
 
 /// The patches left once the small pieces at the rim are dropped. `cell` is the stereo's cell
@@ -131,15 +132,10 @@ fn at_rim(views: &[View], cells: &Cells, a: &Patch) -> bool {
             let Some(k) = cells.index(views, v, &a.centre) else {
                 return false;
             };
-            let gw = views[v].width.div_ceil(cells.cell) as i64;
-            let gh = cells.grid[v].len() as i64 / gw;
-            let (cx, cy) = (k as i64 % gw, k as i64 / gw);
             let (mut empty, mut all) = (0usize, 0usize);
-            for y in (cy - RIM_CELLS).max(0)..=(cy + RIM_CELLS).min(gh - 1) {
-                for x in (cx - RIM_CELLS).max(0)..=(cx + RIM_CELLS).min(gw - 1) {
-                    all += 1;
-                    empty += cells.grid[v][(y * gw + x) as usize].is_empty() as usize;
-                }
+            for c in cells.around(views, v, k, RIM_CELLS) {
+                all += 1;
+                empty += c.is_empty() as usize;
             }
             empty as f64 >= RIM_EMPTY * all as f64
         })
