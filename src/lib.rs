@@ -25,6 +25,7 @@
 pub mod calib;
 pub mod camera;
 pub mod capture;
+pub mod choice;
 pub mod cloud;
 pub mod ct;
 pub mod error;

@@ -158,14 +158,11 @@ fn unit(s: &str) -> PyResult<Unit> {
     }
 }
 
-/// A clap value name (`point-to-plane`, `supine`, …) as the enum it names.
-fn choice<T: clap::ValueEnum>(s: &str, what: &str) -> PyResult<T> {
-    T::from_str(s, true).map_err(|_| {
-        let names: Vec<String> = T::value_variants()
-            .iter()
-            .filter_map(|v| v.to_possible_value().map(|p| p.get_name().to_string()))
-            .collect();
-        value_err(what, format!("{s:?}: expected one of {}", names.join(", ")))
+/// A choice's name (`point-to-plane`, `supine`, …, ASCII case ignored) as the value it names.
+fn choice<T: camreg::choice::Choice>(s: &str, what: &str) -> PyResult<T> {
+    camreg::choice::parse(s, what).map_err(|e| match e {
+        camreg::Error::InvalidInput { message, .. } => value_err(what, message),
+        e => value_err(what, e),
     })
 }
 

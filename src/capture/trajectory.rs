@@ -21,7 +21,7 @@ use crate::io::Unit;
 use crate::{Error, Result};
 
 /// How a pose file is laid out.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PoseFormat {
     /// camreg's: 16 numbers per line, row-major `T_base_flange` (mm unless told).
     Camreg,
@@ -29,6 +29,26 @@ pub enum PoseFormat {
     Open3d,
     /// TUM's `groundtruth.txt`: timed camera poses in metres with quaternions.
     Tum,
+}
+
+impl crate::choice::Choice for PoseFormat {
+    const CHOICES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            PoseFormat::Camreg,
+            "camreg",
+            "camreg's: 16 numbers per line, row-major T_base_flange (mm unless told)",
+        ),
+        (
+            PoseFormat::Open3d,
+            "open3d",
+            "Open3D's trajectory.log: camera poses T_world_cam in metres",
+        ),
+        (
+            PoseFormat::Tum,
+            "tum",
+            "TUM's groundtruth.txt: timed camera poses in metres with quaternions",
+        ),
+    ];
 }
 
 impl PoseFormat {

@@ -32,11 +32,11 @@ pub struct AlignArgs {
     #[arg(long)]
     target: PathBuf,
     /// Unit of both inputs' coordinates (overridden by --source-unit / --target-unit).
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     unit: Unit,
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>())]
     source_unit: Option<Unit>,
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>())]
     target_unit: Option<Unit>,
     /// Initial T_target_source: a JSON file with a 4x4 row-major "T_target_source" (or
     /// "matrix"), in mm. Identity when absent.
@@ -45,7 +45,7 @@ pub struct AlignArgs {
     /// Key of the --init matrix when it is not "T_target_source" (e.g. "T_init" in a bench case).
     #[arg(long, default_value = "T_target_source", requires = "init")]
     init_key: String,
-    #[arg(long, value_enum, default_value = "point-to-plane")]
+    #[arg(long, value_parser = crate::cli::choice::<Method>(), default_value = "point-to-plane")]
     method: Method,
     /// Pairs farther apart than this are never formed (mm).
     #[arg(long, default_value_t = 10.0)]
@@ -54,7 +54,7 @@ pub struct AlignArgs {
     #[arg(long, default_value_t = 2.5)]
     rejection_factor: f64,
     /// Robust kernel on residuals.
-    #[arg(long, value_enum, default_value = "none")]
+    #[arg(long, value_parser = crate::cli::choice::<KernelName>(), default_value = "none")]
     kernel: KernelName,
     /// Kernel scale (mm): Huber's k or Tukey's c.
     #[arg(long, default_value_t = 1.0)]

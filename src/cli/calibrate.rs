@@ -47,7 +47,7 @@ pub struct PivotArgs {
     /// Pose file: one row-major 4x4 T_base_tool (or T_base_flange) per line.
     #[arg(long)]
     poses: PathBuf,
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     pose_unit: Unit,
     #[arg(long, short)]
     out: PathBuf,
@@ -60,7 +60,7 @@ pub struct BracketArgs {
     /// Depth cloud of the bracket in the camera frame (.ply, .pcd).
     #[arg(long)]
     cloud: PathBuf,
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     unit: Unit,
     /// Arm lengths x,y,z of the bracket (mm); they must differ.
     #[arg(long)]
@@ -87,7 +87,7 @@ pub struct HandEyeArgs {
     #[arg(long, conflicts_with = "capture")]
     robot_poses: Option<PathBuf>,
     /// Unit of the robot pose translations.
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     pose_unit: Unit,
     /// A capture folder of board images (its manifest gives the poses and the camera).
     #[arg(long)]
@@ -124,7 +124,7 @@ pub struct PlanArgs {
     /// Diagnose this robot pose file instead of planning.
     #[arg(long)]
     diagnose: Option<PathBuf>,
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     pose_unit: Unit,
     /// Board pose in the base frame: a JSON file with "T_base_target" (mm).
     #[arg(long, required_unless_present = "diagnose")]

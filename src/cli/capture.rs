@@ -76,7 +76,7 @@ pub struct CaptureArgs {
     mask_dir: Option<PathBuf>,
     /// Layout of --poses (files) [default: told from the file: `.log` Open3D, 8 numbers a line
     /// TUM, 16 camreg].
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = crate::cli::choice::<camreg::capture::trajectory::PoseFormat>())]
     pose_format: Option<camreg::capture::trajectory::PoseFormat>,
     /// Pose file (files): one row-major 4x4 T_base_flange per line; Open3D's trajectory.log or
     /// TUM's groundtruth.txt (camera poses T_world_cam; flange poses through --hand-eye, else the
@@ -86,7 +86,7 @@ pub struct CaptureArgs {
     #[arg(long, required_if_eq("backend", "files"))]
     poses: Option<PathBuf>,
     /// Unit of the pose translations [default: mm; m for --pose-topic, Open3D and TUM files].
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>())]
     pose_unit: Option<Unit>,
     /// The Middlebury camera file, `NAME_par.txt` beside its images (middlebury).
     #[arg(long, required_if_eq("backend", "middlebury"))]

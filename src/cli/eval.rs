@@ -73,7 +73,7 @@ pub struct CompletenessArgs {
     /// The stereo's two-view round (`reconstruct --two-view-baseline`: auto, off or degrees).
     #[arg(long, default_value = "auto")]
     two_view_baseline: camreg::reconstruct::mvs::TwoView,
-    #[arg(long, value_enum, default_value = "supine")]
+    #[arg(long, value_parser = crate::cli::choice::<PatientPosition>(), default_value = "supine")]
     position: PatientPosition,
 }
 
@@ -120,7 +120,7 @@ pub struct PositionsArgs {
     #[command(flatten)]
     out: ExperimentOut,
     /// Coarse methods to compare.
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [CoarseMethod::Mark, CoarseMethod::Global])]
+    #[arg(long, value_parser = crate::cli::choice::<CoarseMethod>(), value_delimiter = ',', default_values = ["mark", "global"])]
     methods: Vec<CoarseMethod>,
     /// Only the four positions, not their turned variants (002 Table 1 has eight).
     #[arg(long)]
@@ -134,7 +134,7 @@ pub struct StabilityArgs {
     /// Mark variations per position.
     #[arg(long, default_value_t = 100)]
     runs: usize,
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = PatientPosition::ALL)]
+    #[arg(long, value_parser = crate::cli::choice::<PatientPosition>(), value_delimiter = ',', default_values = ["supine", "prone", "left-lateral", "right-lateral"])]
     positions: Vec<PatientPosition>,
 }
 
@@ -152,7 +152,7 @@ pub struct ImagesArgs {
     width: u32,
     #[arg(long, default_value_t = 480)]
     height: u32,
-    #[arg(long, value_enum, default_value = "supine")]
+    #[arg(long, value_parser = crate::cli::choice::<PatientPosition>(), default_value = "supine")]
     position: PatientPosition,
 }
 
@@ -167,7 +167,7 @@ pub struct PlacementArgs {
     /// Measured tool poses: one row-major 4x4 T_base_tool per line.
     #[arg(long)]
     measured: PathBuf,
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     pose_unit: Unit,
     #[arg(long, short)]
     out: PathBuf,

@@ -49,7 +49,7 @@ pub struct SendArgs {
     #[arg(long)]
     polydata: Option<PathBuf>,
     /// Unit of the --polydata file.
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     unit: Unit,
     /// Device name of the POLYDATA (default: --device; Slicer keeps one node per name).
     #[arg(long, requires = "polydata")]

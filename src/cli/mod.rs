@@ -105,7 +105,7 @@ pub struct Input {
     /// Input cloud or mesh (.ply, .pcd, .stl, .obj).
     pub input: PathBuf,
     /// Unit of the input's coordinates; camreg converts to mm.
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     pub unit: Unit,
 }
 
@@ -226,4 +226,17 @@ pub fn parse_numbers<const N: usize>(s: &str, what: &str) -> Result<[f64; N]> {
     }
     v.try_into()
         .map_err(|_| anyhow::anyhow!("{what}: expected {N} numbers, got `{s}`"))
+}
+
+/// The value parser of a library [`camreg::choice::Choice`]: its names as clap's possible values,
+/// with their help lines.
+pub(crate) fn choice<T: camreg::choice::Choice>() -> impl clap::builder::TypedValueParser<Value = T>
+{
+    use clap::builder::TypedValueParser as _;
+    clap::builder::PossibleValuesParser::new(
+        T::CHOICES
+            .iter()
+            .map(|&(_, name, help)| clap::builder::PossibleValue::new(name).help(help)),
+    )
+    .map(|s| camreg::choice::parse::<T>(&s, "value").unwrap_or(T::CHOICES[0].0))
 }

@@ -44,7 +44,7 @@ pub struct RegisterArgs {
     #[arg(long)]
     capture: Option<PathBuf>,
     /// Unit of --cloud.
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     unit: Unit,
     /// CT: a volume (.nii, .nii.gz, .mha, .mhd, .nrrd, a DICOM series folder or file) whose skin
     /// is extracted, or a skin mesh in LPS mm (.ply, .stl, .obj).
@@ -58,10 +58,10 @@ pub struct RegisterArgs {
     #[arg(long)]
     targets: Option<PathBuf>,
     /// How the coarse pose is found.
-    #[arg(long, value_enum, default_value = "auto")]
+    #[arg(long, value_parser = crate::cli::choice::<CoarseMethod>(), default_value = "auto")]
     coarse: CoarseMethod,
     /// Patient position (picks the template the mark is matched to).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = crate::cli::choice::<PatientPosition>())]
     position: Option<PatientPosition>,
     /// Template number 1–4 (overrides the position's).
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=4))]

@@ -56,7 +56,7 @@ pub struct SimSceneArgs {
     #[arg(long, default_value_t = 480)]
     height: u32,
     /// How the patient lies (left-lateral: on the left side, right ear up).
-    #[arg(long, value_enum, default_value = "supine")]
+    #[arg(long, value_parser = crate::cli::choice::<PatientPosition>(), default_value = "supine")]
     position: PatientPosition,
     /// Head turned about its own S–I axis (degrees).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]

@@ -34,7 +34,7 @@ pub struct ViewArgs {
     #[arg(long)]
     serve: Option<String>,
     /// Unit of cloud and mesh files.
-    #[arg(long, value_enum, default_value = "mm")]
+    #[arg(long, value_parser = crate::cli::choice::<Unit>(), default_value = "mm")]
     unit: Unit,
     /// Skin iso-level of CT volumes (HU).
     #[arg(long, default_value_t = -500.0, allow_negative_numbers = true)]

@@ -23,9 +23,7 @@ use crate::mesh::TriangleMesh;
 use crate::{Error, Result};
 
 /// Length unit of a file's coordinates.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Unit {
     /// Metres (Open3D, PCL, Stanford scans, robot controllers).
@@ -45,11 +43,19 @@ impl Unit {
 
     /// Name as written on the command line.
     pub fn name(self) -> &'static str {
-        match self {
-            Unit::M => "m",
-            Unit::Mm => "mm",
-        }
+        crate::choice::name_of(self)
     }
+}
+
+impl crate::choice::Choice for Unit {
+    const CHOICES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            Unit::M,
+            "m",
+            "Metres (Open3D, PCL, Stanford scans, robot controllers)",
+        ),
+        (Unit::Mm, "mm", "Millimetres (CT, camreg's own files)"),
+    ];
 }
 
 /// File formats camreg reads or writes, from the extension.

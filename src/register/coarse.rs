@@ -10,7 +10,7 @@ use crate::geometry::{point_pair_registration, Iso3, Point3, Vector3};
 use crate::Result;
 
 /// How the coarse pose is found.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum CoarseMethod {
     /// The drawn mark when one is found, the mark-free global search otherwise.
@@ -27,16 +27,40 @@ pub enum CoarseMethod {
     Global,
 }
 
+impl crate::choice::Choice for CoarseMethod {
+    const CHOICES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            CoarseMethod::Auto,
+            "auto",
+            "The drawn mark when one is found, the mark-free global search otherwise",
+        ),
+        (
+            CoarseMethod::Mark,
+            "mark",
+            "Mark strip to template region (002)",
+        ),
+        (
+            CoarseMethod::Pca,
+            "pca",
+            "Principal axes of the whole clouds (000)",
+        ),
+        (CoarseMethod::Bbox, "bbox", "Bounding-box landmarks (001)"),
+        (
+            CoarseMethod::Curvature,
+            "curvature",
+            "Gauss and mean curvature matching with a shrinking radius (000), no mark",
+        ),
+        (
+            CoarseMethod::Global,
+            "global",
+            "FPFH features + RANSAC, no mark",
+        ),
+    ];
+}
+
 impl CoarseMethod {
     pub fn name(self) -> &'static str {
-        match self {
-            CoarseMethod::Auto => "auto",
-            CoarseMethod::Mark => "mark",
-            CoarseMethod::Pca => "pca",
-            CoarseMethod::Bbox => "bbox",
-            CoarseMethod::Curvature => "curvature",
-            CoarseMethod::Global => "global",
-        }
+        crate::choice::name_of(self)
     }
 }
 

@@ -23,7 +23,7 @@ use crate::geometry::{Iso3, Point3, Vector3};
 use crate::{Error, Result};
 
 /// The error ICP minimises.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// Squared distance between paired points.
@@ -31,6 +31,21 @@ pub enum Method {
     /// Squared distance along the target normal (needs target normals); converges in far
     /// fewer iterations on smooth surfaces.
     PointToPlane,
+}
+
+impl crate::choice::Choice for Method {
+    const CHOICES: &'static [(Self, &'static str, &'static str)] = &[
+        (
+            Method::PointToPoint,
+            "point-to-point",
+            "Squared distance between paired points",
+        ),
+        (
+            Method::PointToPlane,
+            "point-to-plane",
+            "Squared distance along the target normal (needs target normals)",
+        ),
+    ];
 }
 
 /// Correspondence rejection applied at every iteration.
@@ -183,6 +198,16 @@ pub fn icp_with_partners(
         Method::PointToPoint => 3,
         Method::PointToPlane => 6,
     };
+    if source.len() < min_pairs {
+        return Err(Error::invalid(
+            "source cloud",
+            format!(
+                "{} points; {} ICP needs at least {min_pairs}",
+                source.len(),
+                crate::choice::name_of(params.method)
+            ),
+        ));
+    }
     let scale = source_radius(source).max(1.0);
     // work in a spatially coherent order: neighbouring queries touch the same tree nodes
     let order = crate::cloud::spatial_order(source);
@@ -216,11 +241,13 @@ pub fn icp_with_partners(
         })
         .collect();
         let mut pairs = Vec::with_capacity(found.len());
+        let mut partnered = 0;
         for (h, f) in hints.iter_mut().zip(found) {
             match f {
                 Some((pair, idx)) => {
                     *h = idx;
                     pairs.push(pair);
+                    partnered += 1;
                 }
                 None => *h = NO_HINT,
             }
@@ -233,11 +260,14 @@ pub fn icp_with_partners(
             return Err(Error::Numerical {
                 what: "ICP",
                 message: format!(
-                    "only {} of {} source points have a target point within {} mm at iteration {it}: \
-                     source and target do not overlap under the initial transform",
+                    "{} pairs at iteration {it}, {} ICP needs {min_pairs} ({partnered} of {} \
+                     source points have a target point within {} mm, {} kept by the rejection): \
+                     source and target do not overlap under the current estimate",
                     pairs.len(),
+                    crate::choice::name_of(params.method),
                     source.len(),
-                    params.max_correspondence_mm
+                    params.max_correspondence_mm,
+                    pairs.len()
                 ),
             });
         }
@@ -513,6 +543,19 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("do not overlap"), "{e}");
+        // fewer source points than the method's pairs: said before any search
+        let e = icp(
+            &plane[..4],
+            &target,
+            &Iso3::identity(),
+            &IcpParams::default(),
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("4 points; point-to-plane ICP needs at least 6"),
+            "{e}"
+        );
         let bad = IcpParams {
             max_correspondence_mm: f64::NAN,
             ..Default::default()

@@ -17,11 +17,23 @@ pub enum RobustKernel {
 
 /// A kernel by the name the CLI and the Python module take (`none`, `huber`, `tukey`); its
 /// scale comes apart, in mm.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KernelName {
     None,
     Huber,
     Tukey,
+}
+
+impl crate::choice::Choice for KernelName {
+    const CHOICES: &'static [(Self, &'static str, &'static str)] = &[
+        (KernelName::None, "none", "Plain least squares"),
+        (KernelName::Huber, "huber", "Huber: linear beyond the scale"),
+        (
+            KernelName::Tukey,
+            "tukey",
+            "Tukey's biweight: no weight beyond the scale",
+        ),
+    ];
 }
 
 impl KernelName {

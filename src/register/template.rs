@@ -17,7 +17,7 @@ use crate::{Error, Result};
 /// `002`'s Table 1 pairs its "left lateral" with the left-half template 3, naming the position
 /// by the side exposed; camreg names it by the side the patient lies on and picks the template
 /// that faces up, which is the one a camera above can see.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PatientPosition {
     /// On the back, face up.
@@ -59,13 +59,29 @@ impl PatientPosition {
     }
 
     pub fn name(self) -> &'static str {
-        match self {
-            PatientPosition::Supine => "supine",
-            PatientPosition::Prone => "prone",
-            PatientPosition::LeftLateral => "left-lateral",
-            PatientPosition::RightLateral => "right-lateral",
-        }
+        crate::choice::name_of(self)
     }
+}
+
+impl crate::choice::Choice for PatientPosition {
+    const CHOICES: &'static [(Self, &'static str, &'static str)] = &[
+        (PatientPosition::Supine, "supine", "On the back, face up"),
+        (
+            PatientPosition::Prone,
+            "prone",
+            "On the front, back of the head up",
+        ),
+        (
+            PatientPosition::LeftLateral,
+            "left-lateral",
+            "On the left side, right ear up",
+        ),
+        (
+            PatientPosition::RightLateral,
+            "right-lateral",
+            "On the right side, left ear up",
+        ),
+    ];
 }
 
 /// One of the four templates: keep the half of the top slab on the `keep` side, then the
