@@ -148,14 +148,7 @@ fn vector_array<'py>(py: Python<'py>, vs: &[Vector3]) -> Bound<'py, PyArray2<f64
 }
 
 fn unit(s: &str) -> PyResult<Unit> {
-    match s {
-        "mm" => Ok(Unit::Mm),
-        "m" => Ok(Unit::M),
-        other => Err(value_err(
-            "unit",
-            format!("{other:?}: expected \"mm\" or \"m\""),
-        )),
-    }
+    choice(s, "unit")
 }
 
 /// A choice's name (`point-to-plane`, `supine`, …, ASCII case ignored) as the value it names.

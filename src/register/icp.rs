@@ -241,17 +241,16 @@ pub fn icp_with_partners(
         })
         .collect();
         let mut pairs = Vec::with_capacity(found.len());
-        let mut partnered = 0;
         for (h, f) in hints.iter_mut().zip(found) {
             match f {
                 Some((pair, idx)) => {
                     *h = idx;
                     pairs.push(pair);
-                    partnered += 1;
                 }
                 None => *h = NO_HINT,
             }
         }
+        let partnered = pairs.len();
         if let Rejection::MeanMultiple { factor } = params.rejection {
             let mean = pairs.iter().map(|x| x.d).sum::<f64>() / pairs.len().max(1) as f64;
             pairs.retain(|x| x.d <= factor * mean);
@@ -261,13 +260,12 @@ pub fn icp_with_partners(
                 what: "ICP",
                 message: format!(
                     "{} pairs at iteration {it}, {} ICP needs {min_pairs} ({partnered} of {} \
-                     source points have a target point within {} mm, {} kept by the rejection): \
+                     source points have a target point within {} mm before the rejection): \
                      source and target do not overlap under the current estimate",
                     pairs.len(),
                     crate::choice::name_of(params.method),
                     source.len(),
                     params.max_correspondence_mm,
-                    pairs.len()
                 ),
             });
         }
