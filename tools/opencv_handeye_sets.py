@@ -2,7 +2,7 @@
 """OpenCV's calibrateHandEye on camreg's own synthetic hand-eye sets, so the accuracy test
 compares both on the very same data (tests/data/opencv_handeye_synthetic.json).
 
-  CAMREG_WRITE_SETS=target/handeye_sets.json cargo test --release --test calibration -- --ignored write_synthetic
+  CAMREG_WRITE_SETS=target/handeye_sets.json cargo test --release --test it -- --ignored calibration::write_synthetic
   python3 tools/opencv_handeye_sets.py target/handeye_sets.json tests/data/opencv_handeye_synthetic.json
 """
 import json

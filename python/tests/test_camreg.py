@@ -1,7 +1,8 @@
 """camreg from Python against the CLI on the same data (identical numbers) and against Open3D
 and SimpleITK where both do the same job.
 
-Needs the wheel installed, the release CLI (``CAMREG_BIN``, default ``target/release/camreg``)
+Needs the wheel installed, the CLI (``CAMREG_BIN``, default ``target/release/camreg``; CI gives
+the test stage's ``target/debug/camreg``)
 and the shared data (``CAMREG_SHARED_DATA``, default ``../shared/data`` beside the clone).
 Under ``CI`` a missing peer fails instead of skipping.
 """

@@ -1,6 +1,7 @@
 //! `002`'s experiments on simulated heads. Failures are data here: a registration that errs is
 //! a row with its message, so a table shows every run that was attempted.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
@@ -31,11 +32,39 @@ use crate::{Error, Result};
 pub struct HeadCase {
     pub scene: Scene,
     pub cloud: PointCloud,
-    pub skin: TriangleMesh,
+    /// Shared between the cases of one head (see [`HeadCase::with_ct_of`]).
+    pub skin: Arc<TriangleMesh>,
 }
 
 impl HeadCase {
     pub fn new(placement: Placement, seed: u64) -> Result<HeadCase> {
+        let (scene, cloud) = Self::scene(placement, seed)?;
+        let skin = Arc::new(ct_skin(&scene.head_ct)?);
+        Ok(HeadCase { scene, cloud, skin })
+    }
+
+    /// A case with `like`'s CT skin when both are of the same head: the CT is the head's, not
+    /// its placement's, and synthesising it and extracting its skin take longer than the scene.
+    /// Otherwise the case gets its own, as [`HeadCase::new`].
+    pub fn with_ct_of(placement: Placement, seed: u64, like: &HeadCase) -> Result<HeadCase> {
+        let (scene, cloud) = Self::scene(placement, seed)?;
+        let skin = if scene.head_ct == like.scene.head_ct {
+            like.skin.clone()
+        } else {
+            Arc::new(ct_skin(&scene.head_ct)?)
+        };
+        Ok(HeadCase { scene, cloud, skin })
+    }
+
+    /// The case after `last` (of the same head, its skin shared) or the first.
+    fn next(placement: Placement, seed: u64, last: Option<&HeadCase>) -> Result<HeadCase> {
+        match last {
+            Some(l) => Self::with_ct_of(placement, seed, l),
+            None => Self::new(placement, seed),
+        }
+    }
+
+    fn scene(placement: Placement, seed: u64) -> Result<(Scene, PointCloud)> {
         let scene = Scene::build(&SceneParams {
             placement,
             ..Default::default()
@@ -47,9 +76,7 @@ impl HeadCase {
                 ..Default::default()
             },
         )?;
-        let ct = synthesize_ct(&scene.head_ct, [1.0, 1.0, 1.0])?;
-        let skin = skin_surface(&ct, &SkinParams::default())?;
-        Ok(HeadCase { scene, cloud, skin })
+        Ok((scene, cloud))
     }
 
     /// TRE at the scene's targets of a registration (`ct_from_base`).
@@ -62,6 +89,31 @@ impl HeadCase {
             .collect();
         tre(&self.scene.targets_ct, &truth, &ct_from_base.inverse())
     }
+}
+
+/// The skin of a CT synthesised from `head` (CT frame) at 1 mm voxels.
+fn ct_skin(head: &TriangleMesh) -> Result<TriangleMesh> {
+    skin_surface(
+        &synthesize_ct(head, [1.0, 1.0, 1.0])?,
+        &SkinParams::default(),
+    )
+}
+
+/// `slot`'s prepared CT when it was prepared from `skin`, else `skin` prepared with `p` (and
+/// kept in `slot`): the cases of one head share their skin, and so its preparation.
+fn prepared_for(
+    slot: &mut Option<(Arc<TriangleMesh>, Arc<PreparedCt>)>,
+    skin: &Arc<TriangleMesh>,
+    p: &PipelineParams,
+) -> Result<Arc<PreparedCt>> {
+    if let Some((s, ct)) = slot {
+        if Arc::ptr_eq(s, skin) {
+            return Ok(ct.clone());
+        }
+    }
+    let ct = Arc::new(PreparedCt::new(skin, p)?);
+    *slot = Some((skin.clone(), ct.clone()));
+    Ok(ct)
 }
 
 /// The run of an experiment its page draws in 3D: the worst one (largest error), so the view
@@ -101,7 +153,7 @@ impl HeadCase {
         Exemplar {
             caption,
             cloud: self.cloud.clone(),
-            skin: self.skin.clone(),
+            skin: self.skin.as_ref().clone(),
             registration: Some(r.clone()),
             targets_ct: self.scene.targets_ct.clone(),
             base_from_ct: *self.scene.base_from_ct.iso(),
@@ -165,9 +217,10 @@ pub fn positions(
         ..Default::default()
     };
     let (mut rows, mut worst) = (Vec::new(), None);
+    let (mut last, mut prepared) = (None, None);
     for (k, &pl) in placements.iter().enumerate() {
-        let case = HeadCase::new(pl, seed.wrapping_add(1 + k as u64))?;
-        let ct = PreparedCt::new(&case.skin, &p0)?;
+        let case = HeadCase::next(pl, seed.wrapping_add(1 + k as u64), last.as_ref())?;
+        let ct = prepared_for(&mut prepared, &case.skin, &p0)?;
         for &method in methods {
             let t = Instant::now();
             let p = PipelineParams {
@@ -211,6 +264,7 @@ pub fn positions(
             progress(&row);
             rows.push(row);
         }
+        last = Some(case);
     }
     Ok((rows, worst.map(|(_, e)| e)))
 }
@@ -263,9 +317,14 @@ pub fn stability(
         ..Default::default()
     };
     let (mut rows, mut worst) = (Vec::new(), None);
+    let (mut last, mut prepared) = (None, None);
     for (k, &pos) in positions.iter().enumerate() {
-        let case = HeadCase::new(Placement::new(pos), seed.wrapping_add(20 + k as u64))?;
-        let ct = PreparedCt::new(&case.skin, &p0)?;
+        let case = HeadCase::next(
+            Placement::new(pos),
+            seed.wrapping_add(20 + k as u64),
+            last.as_ref(),
+        )?;
+        let ct = prepared_for(&mut prepared, &case.skin, &p0)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(31).wrapping_add(k as u64));
         let mut row = StabilityRow {
             position: pos,
@@ -324,6 +383,7 @@ pub fn stability(
         row.coarse_tre_mm = Quartiles::of(&c);
         row.fine_tre_mm = Quartiles::of(&f);
         rows.push(row);
+        last = Some(case);
     }
     Ok((rows, worst.map(|(_, e)| e)))
 }

@@ -109,6 +109,11 @@ impl TriangleMesh {
 
     /// `n` points uniformly on the surface (area-weighted), each with its face normal.
     pub fn sample_surface(&self, n: usize, seed: u64) -> Result<PointCloud> {
+        self.sample_surface_faces(n, seed).map(|(c, _)| c)
+    }
+
+    /// [`Self::sample_surface`] with the face each point lies on.
+    pub fn sample_surface_faces(&self, n: usize, seed: u64) -> Result<(PointCloud, Vec<usize>)> {
         self.validate("mesh")?;
         let mut cdf = Vec::with_capacity(self.faces.len());
         let mut total = 0.0;
@@ -122,6 +127,7 @@ impl TriangleMesh {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut points = Vec::with_capacity(n);
         let mut normals = Vec::with_capacity(n);
+        let mut faces = Vec::with_capacity(n);
         for _ in 0..n {
             let u = rng.random_range(0.0..total);
             let f = cdf.partition_point(|&c| c < u).min(self.faces.len() - 1);
@@ -133,12 +139,14 @@ impl TriangleMesh {
             }
             points.push(a + (b - a) * r1 + (c - a) * r2);
             normals.push(self.face_normal(f));
+            faces.push(f);
         }
-        Ok(PointCloud {
+        let cloud = PointCloud {
             points,
             normals: Some(normals),
             ..Default::default()
-        })
+        };
+        Ok((cloud, faces))
     }
 
     /// The vertices as a cloud, with vertex normals.

@@ -113,8 +113,46 @@ impl Default for MarkDrawing {
 /// A drawn mark: its two lines as polylines on the skin (CT frame).
 #[derive(Debug, Clone)]
 pub struct DrawnMark {
-    pub lines: Vec<Vec<Point3>>,
+    /// Set once by [`DrawnMark::draw`]: `runs` index them.
+    lines: Vec<Vec<Point3>>,
     pub drawing: MarkDrawing,
+    /// Runs of [`INK_RUN`] segments of the lines, each with its box grown by half the line
+    /// width: [`DrawnMark::is_ink`] looks only at the runs whose box holds the point (the
+    /// simulator asks it for every pixel of skin).
+    runs: Vec<InkRun>,
+}
+
+/// Segments per [`InkRun`].
+const INK_RUN: usize = 8;
+
+#[derive(Debug, Clone)]
+struct InkRun {
+    line: usize,
+    /// The run's first point in its line.
+    start: usize,
+    lo: Point3,
+    hi: Point3,
+}
+
+/// The runs of `lines` with their boxes grown by `r`.
+fn ink_runs(lines: &[Vec<Point3>], r: f64) -> Vec<InkRun> {
+    let grow = Vector3::repeat(r);
+    let mut runs = Vec::new();
+    for (line, pts) in lines.iter().enumerate() {
+        for start in (0..pts.len().saturating_sub(1)).step_by(INK_RUN) {
+            let run = &pts[start..(start + INK_RUN + 1).min(pts.len())];
+            let (lo, hi) = run
+                .iter()
+                .fold((run[0], run[0]), |(lo, hi), q| (lo.inf(q), hi.sup(q)));
+            runs.push(InkRun {
+                line,
+                start,
+                lo: lo - grow,
+                hi: hi + grow,
+            });
+        }
+    }
+    runs
 }
 
 impl DrawnMark {
@@ -139,18 +177,28 @@ impl DrawnMark {
         let b = surface_curve(&bvh, &c, &out, &-across, half)?;
         a.reverse();
         a.extend(b.into_iter().skip(1));
+        let lines = vec![long, a];
         Ok(DrawnMark {
-            lines: vec![long, a],
+            runs: ink_runs(&lines, 0.5 * drawing.width_mm),
+            lines,
             drawing: *drawing,
         })
+    }
+
+    /// The two lines, polylines on the skin (CT frame).
+    pub fn lines(&self) -> &[Vec<Point3>] {
+        &self.lines
     }
 
     /// Whether a point of the skin (CT frame) is ink.
     pub fn is_ink(&self, p: &Point3) -> bool {
         let r = 0.5 * self.drawing.width_mm;
-        self.lines.iter().any(|l| {
-            l.windows(2)
-                .any(|w| distance_to_segment(p, &w[0], &w[1]) <= r)
+        self.runs.iter().any(|run| {
+            (0..3).all(|k| (run.lo[k]..=run.hi[k]).contains(&p[k]))
+                && self.lines[run.line][run.start..]
+                    .windows(2)
+                    .take(INK_RUN)
+                    .any(|w| distance_to_segment(p, &w[0], &w[1]) <= r)
         })
     }
 }
@@ -469,22 +517,16 @@ pub fn capture_points(scene: &Scene, p: &PointCaptureParams) -> Result<PointClou
     // only the table near the head is in view
     let near = |q: &Point3| (q - scene.head_centre).xy().norm() < 200.0;
     let n = (scene.mesh.area() * p.density_per_mm2) as usize;
-    let samples = scene.mesh.sample_surface(n.max(1), p.seed)?;
+    let (samples, face_of) = scene.mesh.sample_surface_faces(n.max(1), p.seed)?;
     let normals = samples
         .normals
         .as_ref()
         .ok_or_else(|| Error::invalid("surface sample", "has no normals"))?;
-    let face_of: Vec<usize> = samples
-        .points
-        .par_iter()
-        .map(|q| bvh.closest(q, 1.0).map(|h| h.face).unwrap_or(usize::MAX))
-        .collect();
     let seen: Vec<bool> = (0..samples.len())
         .into_par_iter()
         .map(|i| {
             let (q, nq) = (samples.points[i], normals[i]);
-            face_of[i] != usize::MAX
-                && near(&q)
+            near(&q)
                 && eyes.iter().any(|e| {
                     let d = e - q;
                     let dist = d.norm();

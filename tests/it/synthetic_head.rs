@@ -1,7 +1,7 @@
 //! Head-like synthetic cases with known truth (bundled fsaverage scalp): partial overlap,
 //! 0.3 mm noise, a table under the head, 2 % outliers. ICP must reach the truth from 5° / 5 mm.
 
-mod common;
+use crate::common;
 
 use camreg::cloud::ransac::{ransac, Plane, RansacParams};
 use camreg::mesh::Bvh;

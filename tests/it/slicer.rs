@@ -2,7 +2,7 @@
 //! models, a markups list and the scene that ties them; SimpleITK and VTK (PyPI, installed by
 //! `.ci/run`) read them back as the registration says, Python's XML parser the scene.
 
-mod common;
+use crate::common;
 use common::{camreg, read_json, s, stderr};
 
 use camreg::geometry::Point3;

@@ -1,7 +1,7 @@
 //! Registration on real public data (`../shared/data`, see its SOURCES.md) against the ground
 //! truth shipped with it.
 
-mod common;
+use crate::common;
 
 use camreg::cloud::normals::{with_normals, Orientation};
 use camreg::geometry::{rotation, Iso3, Vector3};

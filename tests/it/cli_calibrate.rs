@@ -1,6 +1,6 @@
 //! `camreg calibrate` end to end on rendered board images (truth known), and its bad input.
 
-mod common;
+use crate::common;
 
 use common::{camreg, expect_error, read_json, s, stderr};
 use std::path::Path;

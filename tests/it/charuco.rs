@@ -1,7 +1,7 @@
 //! ChArUco on real photos (issue 17): `camreg calibrate detect` on the OpenCV tutorial pictures
 //! against OpenCV 5.1's `CharucoDetector` (tests/data/opencv_charuco_detections.json).
 
-mod common;
+use crate::common;
 use common::{camreg, read_json, s, shared_data, stderr};
 
 use std::collections::HashMap;

@@ -4,7 +4,7 @@
 //! realsense-ros's. The capture read back must be the simulator's: one frame per station, the same
 //! pixels, the same flange poses and intrinsics.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

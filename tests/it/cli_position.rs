@@ -1,6 +1,6 @@
 //! `camreg position`: the flange goal from a registration, a tool calibration and a plan.
 
-mod common;
+use crate::common;
 
 use common::{camreg, expect_error, read_json, s, stderr};
 

@@ -1,6 +1,6 @@
 //! `camreg eval`: the experiments of seed `002` run small, their files and their numbers.
 
-mod common;
+use crate::common;
 
 use camreg::eval::{images, ImagesParams};
 use camreg::sim::rgbd::RgbdParams;

@@ -1,7 +1,7 @@
 //! The `camreg` binary: the result file's keys, exit codes, and bad input (each gives an error
 //! naming the file or value at fault, no panic, and no output file).
 
-mod common;
+use crate::common;
 
 use common::{camreg, expect_error, read_json, s, stderr};
 use std::path::Path;

@@ -2,7 +2,7 @@
 //! colours and the grey skin, change under a programmatic orbit, read back a picked point's
 //! distance, and stay small for a 600 k point cloud.
 
-mod common;
+use crate::common;
 
 use camreg::geometry::Point3;
 use camreg::mesh::{uv_sphere, Bvh};

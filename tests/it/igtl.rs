@@ -2,7 +2,7 @@
 //! POLYDATA and IMAGE each way, compared bit-exact. `.ci/run` installs pyigtl in a venv and points
 //! CAMREG_PYTHON at it; elsewhere the tests skip when no Python with pyigtl is found.
 
-mod common;
+use crate::common;
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};

@@ -1,6 +1,6 @@
 //! Simulated RGB-D capture → fusion, scored against the true head surface.
 
-mod common;
+use crate::common;
 
 use camreg::capture::Capture;
 use camreg::geometry::Point3;

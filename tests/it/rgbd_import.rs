@@ -3,7 +3,7 @@
 //! lists with a ROS camera YAML and a timed ground truth (built from a simulated capture with
 //! known truth), and the bad inputs an import must refuse before it writes anything.
 
-mod common;
+use crate::common;
 use common::{camreg, read_json, s, shared_data, stderr};
 
 use std::path::Path;

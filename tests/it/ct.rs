@@ -1,6 +1,6 @@
 //! Volume readers on the real data in `../shared/data` (SOURCES.md §1a, §1b).
 
-mod common;
+use crate::common;
 
 use camreg::ct::read_volume;
 use nalgebra::Vector3;

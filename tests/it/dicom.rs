@@ -2,7 +2,7 @@
 //! installed by `.ci/run`; see `tools/write_dicom_series.py`): geometry, values, slice order
 //! from positions, and the refusals.
 
-mod common;
+use crate::common;
 
 use camreg::ct::{dicom::read_series, read_volume};
 use nalgebra::Vector3;

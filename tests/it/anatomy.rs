@@ -2,7 +2,7 @@
 //! deformed head and a patient who moved during the capture get named non-ok verdicts, while
 //! the right pairing still registers `ok` within 1 mm.
 
-mod common;
+use crate::common;
 use common::{camreg, read_json, s, stderr};
 
 use camreg::geometry::Point3;

@@ -2,7 +2,7 @@
 //! refuse what their headers contradict and never read past what they declare, and a command
 //! that fails writes nothing. Each case named in the issue is reproduced here.
 
-mod common;
+use crate::common;
 use common::{camreg, s, stderr};
 
 use std::path::Path;

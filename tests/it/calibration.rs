@@ -1,6 +1,6 @@
 //! Camera and hand-eye calibration on real and synthetic data, against OpenCV and ground truth.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 

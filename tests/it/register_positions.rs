@@ -2,7 +2,7 @@
 //! each patient position (and turned), a violet cross on its template, a table, a head frame,
 //! 0.3 mm noise and 1 % outliers; the CT synthesised from the same head.
 
-mod common;
+use crate::common;
 
 use camreg::eval::HeadCase;
 use camreg::register::coarse::CoarseMethod;
@@ -234,9 +234,20 @@ fn camreg_register_writes_the_result_and_the_targets() {
 /// (each end 25–70 mm from the centre along the long axis, each side 5–30 mm across, turned
 /// ±10° about the normal); every registration must converge with a fine TRE under 2 mm.
 #[test]
+#[ignore = "full size (400 registrations, ≈ 7 min on 2 cores): tools/long_tests.sh"]
 fn registration_is_stable_under_100_mark_variations_per_position() {
+    stable_under_mark_variations(100);
+}
+
+/// The first 10 of the stability experiment's 100 variations per position (the same strips).
+#[test]
+fn registration_is_stable_under_10_mark_variations_per_position() {
+    stable_under_mark_variations(10);
+}
+
+fn stable_under_mark_variations(runs: usize) {
     use camreg::register::template::PatientPosition;
-    let (rows, worst) = camreg::eval::stability(&PatientPosition::ALL, 100, 0, || {}).unwrap();
+    let (rows, worst) = camreg::eval::stability(&PatientPosition::ALL, runs, 0, || {}).unwrap();
     let worst_tre = rows
         .iter()
         .flat_map(|r| &r.samples)
@@ -257,27 +268,53 @@ fn registration_is_stable_under_100_mark_variations_per_position() {
         // every variation converges to an ok verdict, and none is more than 2 mm off
         assert_eq!(
             (r.failed, r.converged, r.ok),
-            (0, 100, 100),
+            (0, runs, runs),
             "{:?}: {:?}",
             r.position,
             r.first_error
         );
-        assert_eq!(qf.n, 100);
+        assert_eq!(qf.n, runs);
         assert!(qf.max < 2.0, "{:?}: fine TRE max {}", r.position, qf.max);
         // the strips really vary as 002's experiment asks
         let along: Vec<f64> = r.samples.iter().map(|s| s.strip.along_mm[0]).collect();
         let spread = along.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
             - along.iter().cloned().fold(f64::INFINITY, f64::min);
-        assert!(spread > 30.0, "strips barely vary: {spread}");
+        // each end's draw spans 45 mm: 100 draws cover 30 of it, 10 draws 20 (expected
+        // ranges 44 and 37 mm)
+        let least = if runs >= 100 { 30.0 } else { 20.0 };
+        assert!(spread > least, "strips barely vary: {spread}");
     }
 }
 
 /// `000`'s curvature matching (eq. 21–30) is mark-free like the global search; on these scenes it
 /// must find every pose as well.
 #[test]
+#[ignore = "full size (all eight placements, ≈ 2 min on 2 cores): tools/long_tests.sh"]
+fn curvature_matching_registers_every_position_and_turn() {
+    curvature_registers(&Placement::table1());
+}
+
+/// The curvature matching on the four positions, untilted (the first of each pair in
+/// `Placement::table1`, with the same seeds).
+#[test]
 fn curvature_matching_registers_every_position() {
-    for (k, pl) in Placement::table1().into_iter().enumerate() {
-        let c = case(pl, k as u64 + 1);
+    let untilted: Vec<Placement> = Placement::table1()
+        .into_iter()
+        .filter(|p| p.roll_deg == 0.0 && p.yaw_deg == 0.0)
+        .collect();
+    assert_eq!(untilted.len(), 4);
+    curvature_registers(&untilted);
+}
+
+fn curvature_registers(placements: &[Placement]) {
+    let mut last: Option<HeadCase> = None;
+    for pl in placements.iter().copied() {
+        // the seed of the placement's place in table 1, as the full run has it
+        let k = Placement::table1().iter().position(|p| *p == pl).unwrap();
+        let c = match &last {
+            Some(l) => HeadCase::with_ct_of(pl, k as u64 + 1, l).unwrap(),
+            None => case(pl, k as u64 + 1),
+        };
         let t = std::time::Instant::now();
         let r = register_head(
             &c.cloud,
@@ -299,5 +336,6 @@ fn curvature_matching_registers_every_position() {
         assert_eq!(r.method, CoarseMethod::Curvature);
         assert_eq!(r.verdict, "ok", "{pl:?}: {:?}", r.warnings);
         assert!(coarse < 4.0 && fine < 1.0, "{pl:?}: {coarse} / {fine}");
+        last = Some(c);
     }
 }

@@ -3,7 +3,7 @@
 //! same output on 1 and 2 threads, a view with a 5 mm pose error reported), and the real
 //! Middlebury templeSparseRing set against PMVS2's figures (`../shared/anchors/README.md`).
 
-mod common;
+use crate::common;
 
 use camreg::capture::Capture;
 use camreg::geometry::Point3;
@@ -266,14 +266,28 @@ fn exact_poses(seed: u64, width: u32, height: u32) -> RgbdParams {
     }
 }
 
+/// Issue 20's three exact-pose heads.
+const EXACT_HEADS: [(u64, u32, u32); 3] = [(1, 482, 362), (2, 482, 362), (1, 640, 480)];
+
+#[test]
+#[ignore = "full size (three heads, ≈ 1 min on 2 cores): tools/long_tests.sh"]
+fn exact_poses_beat_pmvs2_on_accuracy_and_completeness_on_three_heads() {
+    exact_poses_beat_pmvs2(&EXACT_HEADS);
+}
+
+/// The first of the three heads (where the thread count is checked too).
 #[test]
 fn exact_poses_beat_pmvs2_on_accuracy_and_completeness() {
+    exact_poses_beat_pmvs2(&EXACT_HEADS[..1]);
+}
+
+fn exact_poses_beat_pmvs2(heads: &[(u64, u32, u32)]) {
     // issue 20's setting: 20 views of 482×362 (seed 002's quarter resolution) with exact poses,
     // and 640×480; PMVS2 at level 0 on such renders: mean 0.097 mm / 81.4 % and 0.089 / 81.2 %
     // of the visible head (two heads). Measured: 0.083 / 86.0 %, 0.083 / 85.0 %, and at 640×480
     // 0.060 / 82.9 %; floaters 0.03–0.07 % (2.2–2.5 % at issue 20's filing, 0.07–0.2 % before
     // the small pieces at the rim were dropped).
-    for (seed, width, height) in [(1, 482, 362), (2, 482, 362), (1, 640, 480)] {
+    for &(seed, width, height) in heads {
         let p = exact_poses(seed, width, height);
         let (_dir, _, truth, cap) = simulated(&p);
         let params = MvsParams {
@@ -304,15 +318,29 @@ fn exact_poses_beat_pmvs2_on_accuracy_and_completeness() {
     }
 }
 
+/// The masked heads: issue 20's, with seed 3 for seed 2.
+const MASKED_HEADS: [(u64, u32, u32); 3] = [(1, 482, 362), (3, 482, 362), (1, 640, 480)];
+
+#[test]
+#[ignore = "full size (three heads, ≈ 1 min on 2 cores): tools/long_tests.sh"]
+fn masks_leave_no_fringe_on_three_heads_and_an_all_object_mask_changes_nothing() {
+    masks_leave_no_fringe(&MASKED_HEADS);
+}
+
+/// The first of the three heads (where the all-object mask is checked too).
 #[test]
 fn masks_leave_no_fringe_and_an_all_object_mask_changes_nothing() {
+    masks_leave_no_fringe(&MASKED_HEADS[..1]);
+}
+
+fn masks_leave_no_fringe(heads: &[(u64, u32, u32)]) {
     // issue 20's heads with the simulator's masks of the head (PMVS2's optional masks): the
     // fringe grown 1–3 px outside the silhouettes (17 / 40 / 15 points 1–5 mm off without
     // masks) goes with the table and the frame, and so does a patch 25 mm off in front of the
     // head that the silhouettes of most views leave out; what stays over 1 mm off is the tail
     // of the accuracy (measured: at most 1.5 mm off, 5 / 6 / 6 points over 1 mm; 0.083 / 0.082
     // / 0.061 mm mean; completeness 85.6 / 85.2 / 82.5 %)
-    for (seed, width, height) in [(1, 482, 362), (3, 482, 362), (1, 640, 480)] {
+    for &(seed, width, height) in heads {
         let p = RgbdParams {
             masks: true,
             ..exact_poses(seed, width, height)

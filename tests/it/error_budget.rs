@@ -1,7 +1,7 @@
 //! The error budget (issue 15): the predicted target error includes hand-eye, robot, intrinsics
 //! and depth scale, and is checked against the simulator's truth.
 
-mod common;
+use crate::common;
 use common::{camreg, read_json, s, stderr};
 
 use camreg::geometry::Point3;

@@ -1,7 +1,7 @@
 //! The ROS bag v2.0 reader against `rosbags` (PyPI, an independent reader) on a real bag:
 //! connections, counts, time span, sampled messages byte for byte, and decoded odometry.
 
-mod common;
+use crate::common;
 
 use camreg::io::rosbag::{read_bag, Ros1};
 

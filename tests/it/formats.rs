@@ -1,6 +1,6 @@
 //! Reading and writing PLY, PCD, STL and OBJ: round trips, units, and bad files.
 
-mod common;
+use crate::common;
 
 use std::io::Write;
 use std::path::Path;

@@ -3,8 +3,12 @@
 //! invocation. Each run must end with exit 0, 1 or 2 — never a panic, an abort or a signal —
 //! within the hang bound, and a run that fails (2) must leave its output unwritten. The options
 //! are read from each command's own `--help`, so a new option is swept without a new test.
+//!
+//! The default suite gives every option one of the five values, in turn (so each value meets a
+//! fifth of the options and every option meets one); the full sweep, every value on every
+//! option, is `#[ignore]`d for its length and run by `tools/long_tests.sh`.
 
-mod common;
+use crate::common;
 use common::{s, stderr};
 
 use std::path::{Path, PathBuf};
@@ -125,8 +129,29 @@ fn json(p: &Path, v: serde_json::Value) -> PathBuf {
     p.to_path_buf()
 }
 
+/// Every option, one hostile value each, taken in turn.
 #[test]
 fn every_value_option_of_every_file_command_ends_cleanly() {
+    sweep(Values::OneEach);
+}
+
+/// Every option with every hostile value.
+#[test]
+#[ignore = "full size (every value on every option, ≈ 5 min on 2 cores): tools/long_tests.sh"]
+fn every_value_option_with_every_hostile_value_ends_cleanly() {
+    sweep(Values::All);
+}
+
+/// How many of [`HOSTILE`] each option is given.
+#[derive(Clone, Copy, PartialEq)]
+enum Values {
+    /// one, the next in turn from option to option
+    OneEach,
+    /// all of them
+    All,
+}
+
+fn sweep(values: Values) {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let case = d.join("case");
@@ -646,8 +671,11 @@ fn every_value_option_of_every_file_command_ends_cleanly() {
         ),
     ];
     let mut runs = 0;
+    let mut options = 0;
     let mut bad = Vec::new();
     for (cmd, base, output) in &commands {
+        let started = Instant::now();
+        let runs_before = runs;
         let base: Vec<String> = cmd
             .iter()
             .map(|x| x.to_string())
@@ -669,7 +697,12 @@ fn every_value_option_of_every_file_command_ends_cleanly() {
             if slow && SEED_ONLY_SLOW.contains(&opt.as_str()) {
                 continue;
             }
-            for v in HOSTILE {
+            let given: &[&str] = match values {
+                Values::All => HOSTILE,
+                Values::OneEach => std::slice::from_ref(&HOSTILE[options % HOSTILE.len()]),
+            };
+            options += 1;
+            for v in given {
                 let args = with(&base, &opt, v);
                 runs += 1;
                 let Some(o) = run(&args, d) else {
@@ -693,8 +726,17 @@ fn every_value_option_of_every_file_command_ends_cleanly() {
                 let _ = std::fs::remove_dir_all(d.join("sim"));
             }
         }
+        eprintln!(
+            "{}: {} hostile runs, {:.1} s",
+            cmd.join(" "),
+            runs - runs_before,
+            started.elapsed().as_secs_f64()
+        );
     }
-    eprintln!("{runs} hostile runs");
-    assert!(runs > 200, "only {runs} runs: is --help parsed?");
+    eprintln!("{runs} hostile runs over {options} options");
+    assert!(options > 40, "only {options} options: is --help parsed?");
+    if values == Values::All {
+        assert_eq!(runs, options * HOSTILE.len());
+    }
     assert!(bad.is_empty(), "{}", bad.join("\n"));
 }

@@ -3,7 +3,7 @@
 //! headless Chromium) and the event stream give `camreg position`'s move to 0.01 mm / 0.01°,
 //! and the indicator is green exactly when the tool is within tolerance of the plan.
 
-mod common;
+use crate::common;
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::{TcpListener, TcpStream};
