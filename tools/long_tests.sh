@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The full-size experiments whose short case the default suite runs: each is an `#[ignore]`d
-# test in tests/it whose reason starts "full size" (BENCHMARKS.md, "Test suite"). Runs them one
+# test in tests/it whose reason starts "full size" (BENCHMARKS.md, "CI and the test suite"). Runs them one
 # after another with their output and each one's wall time; extra arguments go to the test
 # harness (e.g. `--test-threads 1`).
 #   tools/long_tests.sh [harness args…]

@@ -58,6 +58,9 @@ pub struct BagOptions {
     pub station_deg: f64,
     /// Keep every still frame instead of one per station.
     pub all_frames: bool,
+    /// The camera a stated intrinsics covariance is of (a `calibrate` output): the bag's colour
+    /// camera must be it.
+    pub camera: Option<Intrinsics>,
 }
 
 impl Default for BagOptions {
@@ -72,6 +75,7 @@ impl Default for BagOptions {
             station_mm: 1.0,
             station_deg: 0.5,
             all_frames: false,
+            camera: None,
         }
     }
 }
@@ -334,6 +338,18 @@ pub fn import_bag(
         Ok((t.to_string(), intr))
     };
     let (color_info_topic, color_cam) = info_for(color)?;
+    if let Some(c) = &opts.camera {
+        if !same_camera(c, &color_cam) {
+            return Err(Error::format(
+                bag,
+                format!(
+                    "the camera file's camera ({}×{}, fx {:.2} fy {:.2} cx {:.2} cy {:.2}) is not the bag's colour camera ({color_info_topic}: {}×{}, fx {:.2} fy {:.2} cx {:.2} cy {:.2}): its covariance is not this camera's",
+                    c.width, c.height, c.fx, c.fy, c.cx, c.cy,
+                    color_cam.width, color_cam.height, color_cam.fx, color_cam.fy, color_cam.cx, color_cam.cy
+                ),
+            ));
+        }
+    }
     // Depth: its camera, whether it needs aligning (and with what), and its unit.
     let mut align: Option<(Intrinsics, Iso3)> = None;
     let mut depth_unit_mm = None;

@@ -3,6 +3,12 @@
 //! middlebury`), so the stereo stage runs on real calibrated images. The scene frame becomes the
 //! base frame and each camera its own flange (`T_flange_cam` = identity, `T_base_flange` =
 //! `T_base_cam`), in millimetres.
+//!
+//! What the capture states it knows ([`stated_uncertainty`]): the set's poses are camera poses,
+//! so there is no hand-eye to be wrong (stated exact: a pose's error is all in the per-view pose
+//! error, the robot term); the accuracy of those poses only when the user states it (the set
+//! documents none, so the registration assumes camreg's default and names it as assumed); the
+//! camera's covariance when a camera file with one is given.
 
 use std::path::Path;
 
@@ -12,10 +18,38 @@ use super::manifest::{self, Frame, Manifest, Provenance};
 use crate::camera::Intrinsics;
 use crate::geometry::pose::{Base, Cam};
 use crate::geometry::{Iso3, Pose};
+use crate::uncertainty::{CaptureUncertainty, IntrinsicsCovariance, PoseCovariance, RobotAccuracy};
 use crate::{Error, Result};
 
-/// Reads a `_par.txt` and writes a capture folder at `out` (images copied as `rgb/NNN.png`).
-pub fn import_par(par: &Path, out: &Path, force: bool) -> Result<Manifest> {
+/// The uncertainty a Middlebury capture states: the camera poses' accuracy when known, the
+/// hand-eye exact (`T_flange_cam` is the identity by construction), the camera's covariance
+/// when known; nothing about depth (an RGB capture).
+pub fn stated_uncertainty(
+    pose_accuracy: Option<RobotAccuracy>,
+    intrinsics: Option<IntrinsicsCovariance>,
+) -> CaptureUncertainty {
+    CaptureUncertainty {
+        robot: pose_accuracy,
+        hand_eye: Some(PoseCovariance {
+            covariance: [[0.0; 6]; 6],
+            convention: crate::uncertainty::POSE_CONVENTION.into(),
+        }),
+        intrinsics,
+        depth_scale_sd: None,
+    }
+}
+
+/// Reads a `_par.txt` and writes a capture folder at `out` (images copied as `rgb/NNN.png`)
+/// with `uncertainty` (see [`stated_uncertainty`]). `camera`, when given, is the camera the
+/// stated intrinsics covariance belongs to: the set's `K` must be it.
+pub fn import_par(
+    par: &Path,
+    out: &Path,
+    uncertainty: &CaptureUncertainty,
+    camera: Option<&Intrinsics>,
+    force: bool,
+) -> Result<Manifest> {
+    uncertainty.validate("middlebury import")?;
     let text = std::fs::read_to_string(par).map_err(|e| Error::io(par, e))?;
     let dir = par.parent().unwrap_or(Path::new("."));
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
@@ -88,6 +122,28 @@ pub fn import_par(par: &Path, out: &Path, force: bool) -> Result<Manifest> {
         cy: k0[(1, 2)],
         distortion: [0.0; 5],
     };
+    if let Some(c) = camera {
+        let differs = [
+            (c.fx, intrinsics.fx),
+            (c.fy, intrinsics.fy),
+            (c.cx, intrinsics.cx),
+            (c.cy, intrinsics.cy),
+        ]
+        .iter()
+        .any(|(a, b)| (a - b).abs() > 1e-6 * b.abs().max(1.0))
+            || (c.width, c.height) != (width, height)
+            || c.distortion.iter().any(|d| *d != 0.0);
+        if differs {
+            return Err(Error::format(
+                par,
+                format!(
+                    "the camera file is another camera ({}×{}, fx {} fy {} cx {} cy {}, distortion {:?}) than the set's K ({width}×{height}, fx {} fy {} cx {} cy {}, no distortion): its covariance is not this camera's",
+                    c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.distortion,
+                    intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy
+                ),
+            ));
+        }
+    }
     crate::io::check_output(&out.join("manifest.json"), force)?;
     std::fs::create_dir_all(out.join("rgb")).map_err(|e| Error::io(out.join("rgb"), e))?;
     let mut m = Manifest::new(
@@ -103,6 +159,7 @@ pub fn import_par(par: &Path, out: &Path, force: bool) -> Result<Manifest> {
         },
     );
     m.flange_from_cam = Some(Pose::<Base, Base>::from_iso(Iso3::identity()).to_rows());
+    m.uncertainty = Some(uncertainty.clone());
     for (k, (name, _, cam_from_base)) in views.iter().enumerate() {
         let src = dir.join(name);
         let rel = format!("rgb/{k:03}.png");

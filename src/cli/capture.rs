@@ -117,7 +117,9 @@ pub struct CaptureArgs {
     #[arg(long, default_value = "1280x720@30")]
     stream: String,
     /// Camera intrinsics (files): camreg's camera JSON, Open3D's PinholeCameraIntrinsic JSON or
-    /// a ROS CameraInfo YAML (calibration file or message).
+    /// a ROS CameraInfo YAML (calibration file or message). With bag and middlebury, whose
+    /// images bring their own camera: a `calibrate` output of that same camera, for its
+    /// "uncertainty" (the covariance the registration's error budget takes).
     #[arg(long, required_if_eq("backend", "files"))]
     camera: Option<PathBuf>,
     /// Hand-eye calibration: a JSON file with "T_flange_cam" (mm).
@@ -140,10 +142,10 @@ pub struct CaptureArgs {
     /// Flange poses farther than this from the base origin are not planned (sim, mm).
     #[arg(long, default_value_t = 850.0)]
     reach_mm: f64,
-    /// Depth-scale uncertainty recorded in the manifest (relative sd; RGB-D backends, default
-    /// 0.005). The robot's stated accuracy is --robot-accuracy-mm/deg (default 0.2 mm / 0.03°
-    /// for a real robot); the hand-eye and camera covariances come from the --hand-eye and
-    /// --camera files' "uncertainty".
+    /// Depth-scale uncertainty recorded in the manifest (relative sd; RGB-D captures). The
+    /// robot's stated accuracy is --robot-accuracy-mm/deg; the hand-eye and camera covariances
+    /// come from the --hand-eye and --camera files' "uncertainty". What is not given is not
+    /// written: the registration assumes camreg's documented default for it and names it.
     #[arg(long)]
     depth_scale_sd: Option<f64>,
     #[command(flatten, next_help_heading = "Simulator (--backend sim)")]
@@ -201,25 +203,24 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         }
         Backend::Bag => return capture_bag(a, g),
         Backend::Realsense => return capture_realsense(a, g),
-        Backend::Middlebury => {
-            let par = a.par.as_ref().context("--backend middlebury needs --par")?;
-            let m = camreg::capture::middlebury::import_par(par, &a.out, a.force)?;
-            println!(
-                "capture {}: {} calibrated RGB views of {}×{} from {}",
-                a.out.display(),
-                m.frames.len(),
-                m.intrinsics.width,
-                m.intrinsics.height,
-                par.display()
-            );
-            return Ok(0);
-        }
+        Backend::Middlebury => return capture_middlebury(&a),
         Backend::Files => (
             a.images.clone().context("--backend files needs --images")?,
             a.poses.clone().context("--backend files needs --poses")?,
             a.camera.clone().context("--backend files needs --camera")?,
         ),
     };
+    refuse_unusable(
+        "files",
+        &[
+            (
+                a.depth_scale_sd.is_some() && a.depth.is_none(),
+                "--depth-scale-sd without --depth: colour frames have no depth scale",
+            ),
+            (a.par.is_some(), "--par (that is --backend middlebury)"),
+            (a.bag.is_some(), "--bag (that is --backend bag)"),
+        ],
+    )?;
     let (intr, camera_cov) = super::calibrate::read_camera(&camera)?;
     let cal = calibration(&a, camera_cov)?;
     let spec = import::FilesImport {
@@ -246,7 +247,12 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
             ", no hand-eye yet"
         }
     );
-    for line in &done.statements {
+    for line in done
+        .statements
+        .iter()
+        .cloned()
+        .chain(statements(m.uncertainty.as_ref(), m.is_rgbd()))
+    {
         println!("  {line}");
     }
     Ok(0)
@@ -254,12 +260,13 @@ pub fn capture(a: CaptureArgs, g: &super::Global) -> Result<i32> {
 
 /// The hand-eye (the --hand-eye file's "T_flange_cam") and what a real capture states its
 /// sources are known to within: the robot accuracy flags, the hand-eye file's and the camera's
-/// covariances (`camera_cov`), the depth-scale sd (kept for RGB-D captures only).
+/// covariances (`camera_cov`), the depth-scale sd (kept for RGB-D captures only); only what was
+/// given.
 fn calibration(
     a: &CaptureArgs,
     camera_cov: Option<camreg::uncertainty::IntrinsicsCovariance>,
 ) -> Result<Calibration> {
-    use camreg::uncertainty::{defaults, CaptureUncertainty, PoseCovariance, RobotAccuracy};
+    use camreg::uncertainty::{CaptureUncertainty, PoseCovariance};
     let (flange_from_cam, hand_eye) = match &a.hand_eye {
         Some(p) => {
             let v = json::read_value(p)?;
@@ -283,19 +290,140 @@ fn calibration(
         None => (None, None),
     };
     let u = CaptureUncertainty {
-        robot: Some(RobotAccuracy {
-            translation_mm: a.sim.robot_accuracy_mm.unwrap_or(defaults::ROBOT_MM),
-            rotation_deg: a.sim.robot_accuracy_deg.unwrap_or(defaults::ROBOT_DEG),
-        }),
+        robot: stated_robot(a),
         hand_eye,
         intrinsics: camera_cov,
-        depth_scale_sd: Some(a.depth_scale_sd.unwrap_or(defaults::DEPTH_SCALE)),
+        depth_scale_sd: a.depth_scale_sd,
     };
     u.validate("capture flags")?;
     Ok(Calibration {
         flange_from_cam,
         uncertainty: Some(u),
     })
+}
+
+/// The robot's accuracy as the flags state it: `None` when neither is given (the registration
+/// then assumes camreg's default and names it); one given alone takes the other's default.
+fn stated_robot(a: &CaptureArgs) -> Option<camreg::uncertainty::RobotAccuracy> {
+    use camreg::uncertainty::{defaults, RobotAccuracy};
+    match (a.sim.robot_accuracy_mm, a.sim.robot_accuracy_deg) {
+        (None, None) => None,
+        (mm, deg) => Some(RobotAccuracy {
+            translation_mm: mm.unwrap_or(defaults::ROBOT_MM),
+            rotation_deg: deg.unwrap_or(defaults::ROBOT_DEG),
+        }),
+    }
+}
+
+/// What a capture's manifest states of each source, in words, and what the registration will
+/// assume instead.
+fn statements(u: Option<&camreg::uncertainty::CaptureUncertainty>, rgbd: bool) -> Vec<String> {
+    use camreg::uncertainty::defaults;
+    let u = u.cloned().unwrap_or_default();
+    let mut said = vec![match &u.robot {
+        Some(r) => format!(
+            "robot pose accuracy: {} mm / {}° per axis, as stated",
+            r.translation_mm, r.rotation_deg
+        ),
+        None => format!(
+            "robot pose accuracy: not stated (--robot-accuracy-mm/deg); the registration assumes {} mm / {}°",
+            defaults::ROBOT_MM,
+            defaults::ROBOT_DEG
+        ),
+    }];
+    said.push(match &u.hand_eye {
+        Some(h) if h.covariance.iter().flatten().all(|c| *c == 0.0) => {
+            "hand-eye: stated exact".into()
+        }
+        Some(_) => "hand-eye covariance: from --hand-eye".into(),
+        None => format!(
+            "hand-eye covariance: not stated; the registration assumes {} mm / {}°",
+            defaults::HAND_EYE_MM,
+            defaults::HAND_EYE_DEG
+        ),
+    });
+    said.push(match &u.intrinsics {
+        Some(_) => "intrinsics covariance: from --camera".into(),
+        None => format!(
+            "intrinsics covariance: not stated; the registration assumes focal lengths {} %, principal point {} px",
+            100.0 * defaults::FOCAL_REL,
+            defaults::PRINCIPAL_PX
+        ),
+    });
+    if rgbd {
+        said.push(match u.depth_scale_sd {
+            Some(s) => format!("depth scale: {s} (relative sd), as stated"),
+            None => format!(
+                "depth scale: not stated (--depth-scale-sd); the registration assumes {}",
+                defaults::DEPTH_SCALE
+            ),
+        });
+    }
+    said
+}
+
+/// The first of `given` (an option set, its name and why) that the backend cannot use, as the
+/// error that refuses it.
+fn refuse_unusable(backend: &str, given: &[(bool, &str)]) -> Result<()> {
+    match given.iter().find(|(set, _)| *set) {
+        Some((_, what)) => anyhow::bail!("--backend {backend} cannot use {what}"),
+        None => Ok(()),
+    }
+}
+
+/// A Middlebury set: its poses are camera poses, with no hand-eye of their own; the pose
+/// accuracy and the camera's covariance are stated when given, else assumed and said so.
+fn capture_middlebury(a: &CaptureArgs) -> Result<i32> {
+    let par = a.par.as_ref().context("--backend middlebury needs --par")?;
+    refuse_unusable(
+        "middlebury",
+        &[
+            (
+                a.hand_eye.is_some(),
+                "--hand-eye: the set's poses are camera poses (T_flange_cam is the identity; a pose's error is all in --robot-accuracy-mm/deg)",
+            ),
+            (
+                a.depth_scale_sd.is_some(),
+                "--depth-scale-sd: a Middlebury set has no depth",
+            ),
+            (a.depth.is_some(), "--depth: a Middlebury set has no depth"),
+            (
+                a.images.is_some() || a.poses.is_some(),
+                "--images/--poses: the images and their poses are the par file's",
+            ),
+            (
+                a.mask_dir.is_some(),
+                "--mask-dir: import the set with --backend files to give masks",
+            ),
+        ],
+    )?;
+    let (camera, intrinsics_cov) = match &a.camera {
+        Some(path) => {
+            let (k, cov) = super::calibrate::read_camera(path)?;
+            let cov = cov.with_context(|| {
+                format!(
+                    "{}: no \"uncertainty\": with --backend middlebury the camera file only states the covariance of the set's camera",
+                    path.display()
+                )
+            })?;
+            (Some(k), Some(cov))
+        }
+        None => (None, None),
+    };
+    let u = camreg::capture::middlebury::stated_uncertainty(stated_robot(a), intrinsics_cov);
+    let m = camreg::capture::middlebury::import_par(par, &a.out, &u, camera.as_ref(), a.force)?;
+    println!(
+        "capture {}: {} calibrated RGB views of {}×{} from {} (camera poses: T_flange_cam = I)",
+        a.out.display(),
+        m.frames.len(),
+        m.intrinsics.width,
+        m.intrinsics.height,
+        par.display()
+    );
+    for line in statements(m.uncertainty.as_ref(), false) {
+        println!("  {line}");
+    }
+    Ok(0)
 }
 
 fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
@@ -331,9 +459,28 @@ fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         },
         ..Default::default()
     };
-    let cal = calibration(&a, None)?;
+    let (camera, camera_cov) = match &a.camera {
+        Some(path) => {
+            let (k, cov) = super::calibrate::read_camera(path)?;
+            let cov = cov.with_context(|| {
+                format!(
+                    "{}: no \"uncertainty\": with --backend bag the camera file only states the covariance of the bag's colour camera",
+                    path.display()
+                )
+            })?;
+            (Some(k), Some(cov))
+        }
+        None => (None, None),
+    };
+    let opts = BagOptions { camera, ..opts };
+    let cal = calibration(&a, camera_cov)?;
     let x = cal.flange_from_cam;
     let (m, summary) = import_bag(bag, &poses, &opts, &cal, &a.out, a.force, g.quiet)?;
+    if a.depth_scale_sd.is_some() && !m.is_rgbd() {
+        tracing::warn!(
+            "--depth-scale-sd not written: the bag gave colour frames only (no depth topic)"
+        );
+    }
     tracing::info!("bag import: {}", serde_json::to_string(&summary)?);
     println!(
         "capture {}: {} frames ({} stations) of {} on {}{}; dropped {} while the robot moved, {} \
@@ -364,6 +511,9 @@ fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
             ", no hand-eye yet"
         }
     );
+    for line in statements(m.uncertainty.as_ref(), m.is_rgbd()) {
+        println!("  {line}");
+    }
     Ok(0)
 }
 

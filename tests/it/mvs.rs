@@ -449,12 +449,35 @@ fn temple_sparse_ring_at_level_1_matches_pmvs2_inside_the_box() {
         "middlebury",
         "--par",
         common::s(&data.join("mvs-templeSparseRing/templeSR_par.txt")),
+        "--robot-accuracy-mm",
+        "0.3",
+        "--robot-accuracy-deg",
+        "0.03",
         "--out",
         common::s(&cap_dir),
     ]);
     assert!(o.status.success(), "{}", common::stderr(&o));
     let cap = Capture::open(&cap_dir).unwrap();
     assert_eq!(cap.manifest.frames.len(), 16);
+    // what the import states: the pose accuracy given, the hand-eye exact (camera poses), the
+    // intrinsics' covariance not known (assumed by the registration, and said so)
+    let u = cap
+        .manifest
+        .uncertainty
+        .as_ref()
+        .expect("stated uncertainty");
+    let r = u.robot.expect("the stated pose accuracy");
+    assert_eq!((r.translation_mm, r.rotation_deg), (0.3, 0.03));
+    let he = u.hand_eye.as_ref().expect("the hand-eye stated");
+    assert!(he.covariance.iter().flatten().all(|c| *c == 0.0));
+    assert!(u.intrinsics.is_none() && u.depth_scale_sd.is_none());
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        said.contains("robot pose accuracy: 0.3 mm / 0.03° per axis, as stated")
+            && said.contains("hand-eye: stated exact")
+            && said.contains("intrinsics covariance: not stated; the registration assumes"),
+        "{said}"
+    );
     // the first camera: K [R | t] of the par file, metres → mm
     let x = cap.base_from_cam(0).unwrap();
     let c = x.iso().translation.vector;
@@ -590,5 +613,58 @@ fn bad_middlebury_files_are_clear_errors() {
         ],
         &out.join("manifest.json"),
         "R is not a rotation",
+    );
+    // options the backend cannot use are refused, not ignored
+    let line = "a.png 1500 0 300 0 1500 240 0 0 1 1 0 0 0 1 0 0 0 1 0 0 0.5";
+    std::fs::write(&par, format!("1\n{line}\n")).unwrap();
+    for (flag, value, said) in [
+        ("--depth-scale-sd", "0.01", "cannot use --depth-scale-sd"),
+        ("--hand-eye", "he.json", "cannot use --hand-eye"),
+    ] {
+        common::expect_error(
+            &[
+                "capture",
+                "--backend",
+                "middlebury",
+                "--par",
+                common::s(&par),
+                flag,
+                value,
+                "--out",
+                common::s(&out),
+            ],
+            &out.join("manifest.json"),
+            said,
+        );
+    }
+    // a camera file of another camera states nothing about this one
+    image::RgbImage::new(600, 480)
+        .save(dir.path().join("a.png"))
+        .unwrap();
+    let camera = dir.path().join("camera.json");
+    std::fs::write(
+        &camera,
+        serde_json::json!({
+            "width": 600, "height": 480, "fx": 1400.0, "fy": 1500.0, "cx": 300.0, "cy": 240.0,
+            "distortion": [0.0, 0.0, 0.0, 0.0, 0.0],
+            "uncertainty": {"covariance": (0..9).map(|i| (0..9).map(|j| if i == j { 1.0 } else { 0.0 }).collect::<Vec<f64>>()).collect::<Vec<_>>()}
+        })
+        .to_string(),
+    )
+    .unwrap();
+    common::expect_error(
+        &[
+            "capture",
+            "--backend",
+            "middlebury",
+            "--par",
+            common::s(&par),
+            "--camera",
+            common::s(&camera),
+            "--out",
+            common::s(&out),
+        ],
+        &out.join("manifest.json"),
+        "its covariance is not this camera's",
     );
 }

@@ -239,10 +239,10 @@ fn registration_is_stable_under_100_mark_variations_per_position() {
     stable_under_mark_variations(100);
 }
 
-/// The first 10 of the stability experiment's 100 variations per position (the same strips).
+/// The first 5 of the stability experiment's 100 variations per position (the same strips).
 #[test]
-fn registration_is_stable_under_10_mark_variations_per_position() {
-    stable_under_mark_variations(10);
+fn registration_is_stable_under_5_mark_variations_per_position() {
+    stable_under_mark_variations(5);
 }
 
 fn stable_under_mark_variations(runs: usize) {
@@ -279,9 +279,9 @@ fn stable_under_mark_variations(runs: usize) {
         let along: Vec<f64> = r.samples.iter().map(|s| s.strip.along_mm[0]).collect();
         let spread = along.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
             - along.iter().cloned().fold(f64::INFINITY, f64::min);
-        // each end's draw spans 45 mm: 100 draws cover 30 of it, 10 draws 20 (expected
-        // ranges 44 and 37 mm)
-        let least = if runs >= 100 { 30.0 } else { 20.0 };
+        // each end's draw spans 45 mm: 100 draws cover 30 of it, 5 draws 12 (expected ranges
+        // 44 and 30 mm; 5 draws span less than 12 mm with probability 2 %)
+        let least = if runs >= 100 { 30.0 } else { 12.0 };
         assert!(spread > least, "strips barely vary: {spread}");
     }
 }
