@@ -78,9 +78,10 @@ pub struct SimSceneArgs {
     robot_noise_mm: f64,
     #[arg(long, default_value_t = 0.02)]
     robot_noise_deg: f64,
-    /// The robot accuracy the manifest states (sd per axis, mm and degrees); by default the
-    /// noise put in (--robot-noise-mm/deg), for a real robot (capture --backend files, bag,
-    /// realsense) 0.2 mm / 0.03°.
+    /// The robot accuracy the manifest states (sd per axis, mm and degrees): by default the
+    /// noise put in (--robot-noise-mm/deg); for a real robot or a Middlebury set's camera poses
+    /// (capture --backend files, bag, realsense, middlebury) nothing unless given, and the
+    /// registration assumes 0.2 mm / 0.03° and says so.
     #[arg(long)]
     pub robot_accuracy_mm: Option<f64>,
     #[arg(long)]

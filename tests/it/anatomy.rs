@@ -213,17 +213,32 @@ fn a_patient_who_moved_during_an_rgb_capture_is_named() {
 /// Real other heads (the VTK headsq CT, the MNI avg152 T1 MRI) registered to a simulated
 /// patient's capture: never `ok`.
 #[test]
+#[ignore = "full size (the MRI head too, ≈ 1 min on 2 cores): tools/long_tests.sh"]
 fn real_other_heads_are_not_this_patient() {
+    other_heads_are_not_this_patient(&OTHER_HEADS);
+}
+
+/// The first of the real other heads, the VTK headsq CT.
+#[test]
+fn a_real_other_head_is_not_this_patient() {
+    other_heads_are_not_this_patient(&OTHER_HEADS[..1]);
+}
+
+/// The real heads (file under `../shared/data`, skin threshold, name) that are not the
+/// simulated patient.
+const OTHER_HEADS: [(&str, &str, &str); 2] = [
+    ("head-ct-vtk-headsq/headsq_quarter.mhd", "500", "headsq"),
+    ("head-mri-avg152t1/avg152T1_RL_nifti.nii.gz", "40", "avg152"),
+];
+
+fn other_heads_are_not_this_patient(heads: &[(&str, &str, &str)]) {
     let Some(shared) = common::shared_data() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path().join("sim");
     simulate(&d, &[]);
-    for (ct, threshold, name) in [
-        ("head-ct-vtk-headsq/headsq_quarter.mhd", "500", "headsq"),
-        ("head-mri-avg152t1/avg152T1_RL_nifti.nii.gz", "40", "avg152"),
-    ] {
+    for &(ct, threshold, name) in heads {
         let out = d.join(format!("{name}.json"));
         let o = camreg(&[
             "register",

@@ -20,9 +20,21 @@ fn tre_of(c: &HeadCase, ct_from_base: &camreg::geometry::Iso3) -> f64 {
 /// `002` Table 2 through `camreg eval positions`' function: the mark and the mark-free global
 /// search on all eight placements.
 #[test]
+#[ignore = "full size (all eight placements, ≈ 1 min on 2 cores): tools/long_tests.sh"]
 fn every_position_and_turn_registers_within_a_millimetre() {
+    positions_register(&Placement::table1());
+}
+
+/// The first four placements of Table 2 (supine and prone, each untilted and turned), with the
+/// full run's seeds; the lateral positions' mark registrations are in the stability test.
+#[test]
+fn supine_and_prone_register_within_a_millimetre_untilted_and_turned() {
+    positions_register(&Placement::table1()[..4]);
+}
+
+fn positions_register(placements: &[Placement]) {
     let (rows, worst) = camreg::eval::positions(
-        &Placement::table1(),
+        placements,
         &[CoarseMethod::Mark, CoarseMethod::Global],
         0,
         |r| {
@@ -33,7 +45,7 @@ fn every_position_and_turn_registers_within_a_millimetre() {
         },
     )
     .unwrap();
-    assert_eq!(rows.len(), 16);
+    assert_eq!(rows.len(), 2 * placements.len());
     let worst_tre = rows.iter().map(|r| r.fine_tre_mm).fold(0.0, f64::max);
     common::assert_shows_the_worst(
         &camreg::eval::pages::positions_page(&rows, worst.as_ref()).unwrap(),
