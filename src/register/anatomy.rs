@@ -482,15 +482,23 @@ pub fn robust_sd(v: &[f64]) -> f64 {
     1.4826 * d[d.len() / 2]
 }
 
-/// The views of one part of the capture: their fused cloud (base frame) and their cameras.
+/// The views of one part of the capture: their cloud (base frame), the cameras it was made
+/// with (the part's own for a fusion; every view of the capture for the stereo, whose patches
+/// are matched across the parts), the capture frame of the first of those cameras, and how many
+/// frames the part has.
 pub struct ViewGroup<'a> {
     pub cloud: &'a crate::cloud::PointCloud,
     pub views: &'a super::budget::Views,
+    pub first_frame: usize,
+    pub frames: usize,
 }
 
 /// Registers each group's head points from the whole capture's pose `reg` and compares the
-/// two registrations at the targets (CT) against what the groups' own error budgets allow:
+/// two registrations at the targets (CT) against what the groups' error budgets allow for
+/// their difference (the sources both share move both alike and cancel; [`budget::difference_at`]):
 /// a patient who moved between the groups' views shows as a disagreement beyond it.
+///
+/// [`budget::difference_at`]: super::budget::difference_at
 pub fn view_groups(
     groups: [ViewGroup<'_>; 2],
     reg: &super::pipeline::HeadRegistration,
@@ -531,7 +539,7 @@ pub fn view_groups(
                 format!("view group {}", k + 1),
                 format!(
                     "its {} frames see only {} points of the head",
-                    g.views.base_from_flange.len(),
+                    g.frames,
                     pts.len()
                 ),
             ));
@@ -549,10 +557,11 @@ pub fn view_groups(
             targets,
         )?;
         let sd = robust_sd(&residuals.iter().map(|r| r.2).collect::<Vec<_>>());
-        fits.push((r, b, g.views.base_from_flange.len(), sd));
+        fits.push((r, b, g.frames, sd));
     }
     let (ra, ba, na, sa) = &fits[0];
     let (rb, bb, nb, sb) = &fits[1];
+    let (oa, ob) = (groups[0].first_frame, groups[1].first_frame);
     let (ia, ib) = (
         ra.target_from_source.inverse(),
         rb.target_from_source.inverse(),
@@ -561,12 +570,17 @@ pub fn view_groups(
     let mut worst: Option<(f64, f64, f64, String)> = None;
     for (i, (name, t)) in targets.iter().enumerate() {
         let d = (ia * t - ib * t).norm();
-        let allowed = a.moved_min_mm.max(
-            a.moved_bound_factor
-                * ba.per_target[i]
+        // the 95 % bound of the difference; without the views' sensitivities, the two bounds
+        // as if independent
+        let bound = super::budget::difference_at(ba, oa, bb, ob, t).map_or_else(
+            || {
+                ba.per_target[i]
                     .bound95_mm
-                    .hypot(bb.per_target[i].bound95_mm),
+                    .hypot(bb.per_target[i].bound95_mm)
+            },
+            |c| crate::uncertainty::norm_quantile95(&c),
         );
+        let allowed = a.moved_min_mm.max(a.moved_bound_factor * bound);
         let score = d / allowed.max(1e-12);
         if worst.as_ref().is_none_or(|w| score > w.0) {
             worst = Some((score, d, allowed, name.clone()));
@@ -610,16 +624,30 @@ pub fn test_halves(
                 format!("{n} frames: too few to register the early and late views apart (6), or their halves were not fused"),
             ));
         };
-        let (va, vb) = (cap.frames(ra)?.views()?, cap.frames(rb)?.views()?);
+        // a fused half is made of its own views; a stereo half's patches (split by reference
+        // view) were matched in the views of both halves, so its budget takes them all
+        let fused = cap.manifest.is_rgbd();
+        let (va, vb) = if fused {
+            (
+                cap.frames(ra.clone())?.views()?,
+                cap.frames(rb.clone())?.views()?,
+            )
+        } else {
+            (cap.views()?, cap.views()?)
+        };
         view_groups(
             [
                 ViewGroup {
                     cloud: ca,
                     views: &va,
+                    first_frame: if fused { ra.start } else { 0 },
+                    frames: ra.len(),
                 },
                 ViewGroup {
                     cloud: cb,
                     views: &vb,
+                    first_frame: if fused { rb.start } else { 0 },
+                    frames: rb.len(),
                 },
             ],
             r,

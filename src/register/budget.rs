@@ -13,13 +13,21 @@
 //!
 //! Which views saw a point is not kept by the fusion or the stereo, so it is recomputed: a view
 //! sees a point that projects into its image and faces it, weighted by the point's pixel density
-//! in that view (`cos θ / z²`), as leaf averaging weighs the pixels it averages.
+//! in that view (`cos θ / z²`), as leaf averaging weighs the pixels it averages. How the point
+//! moves with those views' errors is [`super::support`]'s: a depth camera's point moves with
+//! their weighted mean displacement, a stereo point with the triangulation's linearisation (the
+//! difference of its views' errors, amplified along its front ray by about depth / baseline), so
+//! every patch a view supports moves with that view's error and the errors do not average away
+//! over points or views. Not modelled for the stereo: its own matching error (the `depth` source
+//! is zero on RGB captures), occlusions in which views support a patch, and the effect of a
+//! view's rotation on its ray's direction (second order at the point).
 
 use nalgebra::{Matrix3, Matrix6, SMatrix};
 use rayon::prelude::*;
 use serde::Serialize;
 
 use super::predict::{residual_jacobian, target_map, PredictedError};
+use super::support::{self, Seen, Support};
 use crate::camera::Intrinsics;
 use crate::geometry::{Iso3, Point3};
 use crate::metrics::PlaneResidual;
@@ -196,6 +204,65 @@ pub struct Budget {
     /// re-fit cannot absorb: how far the reconstruction itself is expected to be bent out of
     /// shape (views that disagree), which the anatomy checks allow for.
     pub distortion_mm: f64,
+    /// How the pose moves per unit of each source (with the capture's views), to compare two
+    /// registrations whose sources are partly shared ([`difference_at`]).
+    #[serde(skip)]
+    pub sensitivity: Option<Sensitivity>,
+}
+
+/// The pose change `ξ = G θ` (perturbation of `T_ct_base` about [`Budget::centre`]) per unit of
+/// each source `θ`, with the sources' covariances.
+#[derive(Debug, Clone)]
+pub struct Sensitivity {
+    pub hand_eye: Matrix6<f64>,
+    /// Per frame of the views, in their order.
+    pub robot: Vec<Matrix6<f64>>,
+    pub intrinsics: SMatrix<f64, 6, 9>,
+    pub depth_scale: nalgebra::Vector6<f64>,
+    pub sources: Sources,
+}
+
+/// The covariance (mm²) at target `t` (CT) of the difference between two registrations' errors
+/// whose budgets are `a` and `b`: their fits' noise independent, the hand-eye, intrinsics and
+/// depth scale shared, and frame `i` of `a`'s views the frame `i + offset_a` of the capture
+/// (likewise `b`), so a robot pose error both saw moves both alike. `None` without
+/// sensitivities.
+pub fn difference_at(
+    a: &Budget,
+    offset_a: usize,
+    b: &Budget,
+    offset_b: usize,
+    t: &Point3,
+) -> Option<Matrix3<f64>> {
+    let (sa, sb) = (a.sensitivity.as_ref()?, b.sensitivity.as_ref()?);
+    let (ma, mb) = (target_map(t, &a.centre), target_map(t, &b.centre));
+    let mut cov = ma * a.covariance[0] * ma.transpose() + mb * b.covariance[0] * mb.transpose();
+    let diff = |ga: &SMatrix<f64, 6, 6>, gb: &SMatrix<f64, 6, 6>| ma * ga - mb * gb;
+    let he = diff(&sa.hand_eye, &sb.hand_eye);
+    cov += he * sa.sources.hand_eye * he.transpose();
+    let sr = isotropic_pose(
+        sa.sources.robot.translation_mm,
+        sa.sources.robot.rotation_deg,
+    );
+    let frames = (offset_a + sa.robot.len()).max(offset_b + sb.robot.len());
+    let zero = Matrix6::zeros();
+    for f in 0..frames {
+        let ga = f
+            .checked_sub(offset_a)
+            .and_then(|i| sa.robot.get(i))
+            .unwrap_or(&zero);
+        let gb = f
+            .checked_sub(offset_b)
+            .and_then(|i| sb.robot.get(i))
+            .unwrap_or(&zero);
+        let d = diff(ga, gb);
+        cov += d * sr * d.transpose();
+    }
+    let k = ma * sa.intrinsics - mb * sb.intrinsics;
+    cov += k * sa.sources.intrinsics * k.transpose();
+    let d = ma * sa.depth_scale - mb * sb.depth_scale;
+    cov += d * d.transpose() * sa.sources.depth_scale_sd.powi(2);
+    Some(cov)
 }
 
 /// The pose covariance of `T_ct_base` by source as a file holds it (in `result.json`'s
@@ -400,6 +467,7 @@ pub fn budget(
     let mut assumed = sources.assumed.clone();
     let mut with_views = 0;
     let mut distortion_mm = 0.0;
+    let mut sensitivity = None;
     match views {
         Some(v) => {
             let n_frames = v.base_from_flange.len();
@@ -410,6 +478,21 @@ pub fn budget(
                 .collect();
             let seen = visibility(&base, v);
             with_views = seen.iter().filter(|s| !s.is_empty()).count();
+            let centres: Vec<Point3> = v
+                .base_from_flange
+                .iter()
+                .map(|f| Point3::from((f * v.flange_from_cam).translation.vector))
+                .collect();
+            let supports: Vec<Vec<Support>> = (0..residuals.len())
+                .into_par_iter()
+                .map(|j| {
+                    if v.depth {
+                        support::measured(&seen[j])
+                    } else {
+                        support::stereo(&base[j].0, &seen[j], &centres)
+                    }
+                })
+                .collect();
             // accumulate Σ_j rows_j D_j per source
             let tx = v.flange_from_cam.translation.vector;
             let frames: Vec<Frame> = v
@@ -429,22 +512,22 @@ pub fn budget(
                         let mut he = SMatrix::<f64, 3, 6>::zeros();
                         let mut k = SMatrix::<f64, 3, 9>::zeros();
                         let mut dd = nalgebra::Vector3::zeros();
-                        for &(i, w) in &seen[j] {
+                        for &Support { view: i, map: m } in &supports[j] {
                             let f = &frames[i];
-                            // hand-eye: δp = R_bf (ω × (q_f − t_x) + v)
+                            // hand-eye: view i's ray moves by R_bf (ω × (q_f − t_x) + v)
                             let q_f = f.base_from_flange.inverse_transform_point(&p);
-                            he += w * f.r_base_flange * point_jacobian(&q_f.coords, &tx);
-                            // robot pose i: δp = ω × (p − o_i) + v
+                            he += m * f.r_base_flange * point_jacobian(&q_f.coords, &tx);
+                            // robot pose i: by ω × (p − o_i) + v
                             let o = f.base_from_flange.translation.vector;
-                            let d = w * point_jacobian(&p.coords, &o);
+                            let d = m * point_jacobian(&p.coords, &o);
                             a.robot[i] += rows[j] * d;
                             let sr = nr * d;
                             a.robot_ss[i] += sr.transpose() * sr;
-                            // camera: intrinsics and depth scale
+                            // camera: intrinsics (the ray at fixed depth) and depth scale
                             let pc = f.base_from_cam.inverse_transform_point(&p);
-                            k += w * f.r_base_cam * intrinsics_jacobian(&v.intrinsics, &pc);
+                            k += m * f.r_base_cam * intrinsics_jacobian(&v.intrinsics, &pc);
                             if v.depth {
-                                dd += w * f.r_base_cam * pc.coords;
+                                dd += m * f.r_base_cam * pc.coords;
                             }
                         }
                         a.hand_eye += rows[j] * he;
@@ -483,11 +566,18 @@ pub fn budget(
                     &nalgebra::Matrix1::new(sources.depth_scale_sd.powi(2)),
                 );
             distortion_mm = (left / residuals.len() as f64).sqrt();
+            sensitivity = Some(Sensitivity {
+                hand_eye: -hinv * acc.hand_eye,
+                robot: acc.robot.iter().map(|m| -hinv * m).collect(),
+                intrinsics: g_k,
+                depth_scale: g_d,
+                sources: sources.clone(),
+            });
             if !v.depth {
-                assumed.push(
-                    "stereo: the intrinsics' effect taken as a change of each ray at fixed depth"
-                        .into(),
-                );
+                assumed.push(format!(
+                    "stereo: each patch triangulated from the views that see it within {}° (recomputed), its own matching error not propagated",
+                    support::STEREO_MAX_ANGLE_DEG
+                ));
             }
             if with_views < residuals.len() / 2 {
                 assumed.push(format!(
@@ -539,6 +629,7 @@ pub fn budget(
         covariance: parts,
         centre: c,
         distortion_mm,
+        sensitivity,
     })
 }
 
@@ -619,8 +710,8 @@ impl Acc {
 }
 
 /// For each point (with its surface normal, base frame), the views that saw it with their
-/// normalised weights.
-fn visibility(points: &[(Point3, nalgebra::Vector3<f64>)], v: &Views) -> Vec<Vec<(usize, f64)>> {
+/// normalised weights and the cosine of their direction to the outward normal.
+fn visibility(points: &[(Point3, nalgebra::Vector3<f64>)], v: &Views) -> Vec<Vec<Seen>> {
     let cams: Vec<Iso3> = v
         .base_from_flange
         .iter()
@@ -656,7 +747,7 @@ fn visibility(points: &[(Point3, nalgebra::Vector3<f64>)], v: &Views) -> Vec<Vec
         .par_iter()
         .map(|(p, n)| {
             let nb = n * sign;
-            let mut seen: Vec<(usize, f64)> = cams
+            let mut seen: Vec<Seen> = cams
                 .iter()
                 .enumerate()
                 .filter_map(|(i, c)| {
@@ -668,13 +759,16 @@ fn visibility(points: &[(Point3, nalgebra::Vector3<f64>)], v: &Views) -> Vec<Vec
                     }
                     let pc = c.inverse_transform_point(p);
                     let (u, vv) = k.project(&pc)?;
-                    ((0.0..w).contains(&u) && (0.0..h).contains(&vv))
-                        .then(|| (i, cos / (pc.z * pc.z)))
+                    ((0.0..w).contains(&u) && (0.0..h).contains(&vv)).then(|| Seen {
+                        view: i,
+                        weight: cos / (pc.z * pc.z),
+                        cos,
+                    })
                 })
                 .collect();
-            let total: f64 = seen.iter().map(|s| s.1).sum();
+            let total: f64 = seen.iter().map(|s| s.weight).sum();
             for s in &mut seen {
-                s.1 /= total;
+                s.weight /= total;
             }
             seen
         })

@@ -16,6 +16,7 @@ pub mod pipeline;
 pub mod predict;
 pub mod result;
 pub mod run;
+pub mod support;
 pub mod target;
 pub mod template;
 
