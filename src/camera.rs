@@ -23,6 +23,23 @@ pub struct Intrinsics {
 }
 
 impl Intrinsics {
+    /// The same camera: image size, focal lengths, principal point and distortion equal within
+    /// 1e-6 (relative, or absolute below 1).
+    pub fn same_camera(&self, other: &Intrinsics) -> bool {
+        let close = |x: f64, y: f64| (x - y).abs() <= 1e-6 * x.abs().max(1.0);
+        self.width == other.width
+            && self.height == other.height
+            && close(self.fx, other.fx)
+            && close(self.fy, other.fy)
+            && close(self.cx, other.cx)
+            && close(self.cy, other.cy)
+            && self
+                .distortion
+                .iter()
+                .zip(&other.distortion)
+                .all(|(x, y)| close(*x, *y))
+    }
+
     /// Intrinsics from a ROS `CameraInfo` (message or calibration file): `k` the row-major
     /// 3×3 camera matrix, `d` the coefficients of distortion `model`. Plumb-bob (and
     /// rational-polynomial whose k4–k6 are zero) is OpenCV's `k1 k2 p1 p2 k3`; any model

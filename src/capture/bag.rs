@@ -236,20 +236,6 @@ fn f32_decimal(v: f32) -> f64 {
     format!("{v}").parse().unwrap_or(v as f64)
 }
 
-fn same_camera(a: &Intrinsics, b: &Intrinsics) -> bool {
-    let close = |x: f64, y: f64| (x - y).abs() <= 1e-6 * x.abs().max(1.0);
-    a.width == b.width
-        && a.height == b.height
-        && close(a.fx, b.fx)
-        && close(a.fy, b.fy)
-        && close(a.cx, b.cx)
-        && close(a.cy, b.cy)
-        && a.distortion
-            .iter()
-            .zip(&b.distortion)
-            .all(|(x, y)| close(*x, *y))
-}
-
 /// Index of the stamp in `sorted` nearest to `t`, if within `tol`.
 fn nearest(sorted: &[(u64, usize)], t: u64, tol: i64) -> Option<usize> {
     let k = sorted.partition_point(|(s, _)| *s < t);
@@ -339,7 +325,7 @@ pub fn import_bag(
     };
     let (color_info_topic, color_cam) = info_for(color)?;
     if let Some(c) = &opts.camera {
-        if !same_camera(c, &color_cam) {
+        if !c.same_camera(&color_cam) {
             return Err(Error::format(
                 bag,
                 format!(
@@ -373,7 +359,7 @@ pub fn import_bag(
         // in where it stands (a D4xx's depth imager sits ~15 mm beside its colour one)
         let elsewhere = color_from_depth
             .is_some_and(|x| x.translation.vector.norm() > 1e-3 || x.rotation.angle() > 1e-6);
-        if !same_camera(&depth_cam, &color_cam) || elsewhere {
+        if !depth_cam.same_camera(&color_cam) || elsewhere {
             let x = color_from_depth.ok_or_else(|| {
                 Error::format(
                     bag,

@@ -123,17 +123,7 @@ pub fn import_par(
         distortion: [0.0; 5],
     };
     if let Some(c) = camera {
-        let differs = [
-            (c.fx, intrinsics.fx),
-            (c.fy, intrinsics.fy),
-            (c.cx, intrinsics.cx),
-            (c.cy, intrinsics.cy),
-        ]
-        .iter()
-        .any(|(a, b)| (a - b).abs() > 1e-6 * b.abs().max(1.0))
-            || (c.width, c.height) != (width, height)
-            || c.distortion.iter().any(|d| *d != 0.0);
-        if differs {
+        if !c.same_camera(&intrinsics) {
             return Err(Error::format(
                 par,
                 format!(

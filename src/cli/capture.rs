@@ -371,6 +371,30 @@ fn refuse_unusable(backend: &str, given: &[(bool, &str)]) -> Result<()> {
     }
 }
 
+/// `--camera` where the images bring their own camera (bag, middlebury): a `calibrate` output of
+/// that camera, read for its covariance; the camera it describes is returned to be checked
+/// against the images' own.
+fn covariance_camera(
+    path: Option<&std::path::Path>,
+    backend: &str,
+    whose: &str,
+) -> Result<(
+    Option<camreg::camera::Intrinsics>,
+    Option<camreg::uncertainty::IntrinsicsCovariance>,
+)> {
+    let Some(path) = path else {
+        return Ok((None, None));
+    };
+    let (k, cov) = super::calibrate::read_camera(path)?;
+    let cov = cov.with_context(|| {
+        format!(
+            "{}: no \"uncertainty\": with --backend {backend} the camera file only states the covariance of {whose}",
+            path.display()
+        )
+    })?;
+    Ok((Some(k), Some(cov)))
+}
+
 /// A Middlebury set: its poses are camera poses, with no hand-eye of their own; the pose
 /// accuracy and the camera's covariance are stated when given, else assumed and said so.
 fn capture_middlebury(a: &CaptureArgs) -> Result<i32> {
@@ -397,19 +421,8 @@ fn capture_middlebury(a: &CaptureArgs) -> Result<i32> {
             ),
         ],
     )?;
-    let (camera, intrinsics_cov) = match &a.camera {
-        Some(path) => {
-            let (k, cov) = super::calibrate::read_camera(path)?;
-            let cov = cov.with_context(|| {
-                format!(
-                    "{}: no \"uncertainty\": with --backend middlebury the camera file only states the covariance of the set's camera",
-                    path.display()
-                )
-            })?;
-            (Some(k), Some(cov))
-        }
-        None => (None, None),
-    };
+    let (camera, intrinsics_cov) =
+        covariance_camera(a.camera.as_deref(), "middlebury", "the set's camera")?;
     let u = camreg::capture::middlebury::stated_uncertainty(stated_robot(a), intrinsics_cov);
     let m = camreg::capture::middlebury::import_par(par, &a.out, &u, camera.as_ref(), a.force)?;
     println!(
@@ -459,19 +472,8 @@ fn capture_bag(a: CaptureArgs, g: &super::Global) -> Result<i32> {
         },
         ..Default::default()
     };
-    let (camera, camera_cov) = match &a.camera {
-        Some(path) => {
-            let (k, cov) = super::calibrate::read_camera(path)?;
-            let cov = cov.with_context(|| {
-                format!(
-                    "{}: no \"uncertainty\": with --backend bag the camera file only states the covariance of the bag's colour camera",
-                    path.display()
-                )
-            })?;
-            (Some(k), Some(cov))
-        }
-        None => (None, None),
-    };
+    let (camera, camera_cov) =
+        covariance_camera(a.camera.as_deref(), "bag", "the bag's colour camera")?;
     let opts = BagOptions { camera, ..opts };
     let cal = calibration(&a, camera_cov)?;
     let x = cal.flange_from_cam;

@@ -584,87 +584,50 @@ fn bad_middlebury_files_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let par = dir.path().join("x_par.txt");
     let out = dir.path().join("cap");
-    std::fs::write(&par, "2\na.png 1 0 0 0 1 0 0 0 1\n").unwrap();
-    common::expect_error(
-        &[
+    // `capture --backend middlebury` of `par` with `extra` fails saying `said`, writing nothing
+    let refused = |extra: &[&str], said: &str| {
+        let mut args = vec![
             "capture",
             "--backend",
             "middlebury",
             "--par",
             common::s(&par),
-            "--out",
-            common::s(&out),
-        ],
-        &out.join("manifest.json"),
-        "image line 1: 10 fields, expected 22",
-    );
+        ];
+        args.extend(extra);
+        args.extend(["--out", common::s(&out)]);
+        common::expect_error(&args, &out.join("manifest.json"), said);
+    };
+    std::fs::write(&par, "2\na.png 1 0 0 0 1 0 0 0 1\n").unwrap();
+    refused(&[], "image line 1: 10 fields, expected 22");
     // R not a rotation
     let line = "a.png 1500 0 300 0 1500 240 0 0 1 1 0 0 0 2 0 0 0 1 0 0 0.5";
     std::fs::write(&par, format!("1\n{line}\n")).unwrap();
-    common::expect_error(
-        &[
-            "capture",
-            "--backend",
-            "middlebury",
-            "--par",
-            common::s(&par),
-            "--out",
-            common::s(&out),
-        ],
-        &out.join("manifest.json"),
-        "R is not a rotation",
-    );
+    refused(&[], "R is not a rotation");
     // options the backend cannot use are refused, not ignored
     let line = "a.png 1500 0 300 0 1500 240 0 0 1 1 0 0 0 1 0 0 0 1 0 0 0.5";
     std::fs::write(&par, format!("1\n{line}\n")).unwrap();
-    for (flag, value, said) in [
-        ("--depth-scale-sd", "0.01", "cannot use --depth-scale-sd"),
-        ("--hand-eye", "he.json", "cannot use --hand-eye"),
-    ] {
-        common::expect_error(
-            &[
-                "capture",
-                "--backend",
-                "middlebury",
-                "--par",
-                common::s(&par),
-                flag,
-                value,
-                "--out",
-                common::s(&out),
-            ],
-            &out.join("manifest.json"),
-            said,
-        );
-    }
+    refused(&["--depth-scale-sd", "0.01"], "cannot use --depth-scale-sd");
+    refused(&["--hand-eye", "he.json"], "cannot use --hand-eye");
     // a camera file of another camera states nothing about this one
     image::RgbImage::new(600, 480)
         .save(dir.path().join("a.png"))
         .unwrap();
     let camera = dir.path().join("camera.json");
+    let identity: Vec<Vec<f64>> = (0..9)
+        .map(|i| (0..9).map(|j| if i == j { 1.0 } else { 0.0 }).collect())
+        .collect();
     std::fs::write(
         &camera,
         serde_json::json!({
             "width": 600, "height": 480, "fx": 1400.0, "fy": 1500.0, "cx": 300.0, "cy": 240.0,
             "distortion": [0.0, 0.0, 0.0, 0.0, 0.0],
-            "uncertainty": {"covariance": (0..9).map(|i| (0..9).map(|j| if i == j { 1.0 } else { 0.0 }).collect::<Vec<f64>>()).collect::<Vec<_>>()}
+            "uncertainty": {"covariance": identity}
         })
         .to_string(),
     )
     .unwrap();
-    common::expect_error(
-        &[
-            "capture",
-            "--backend",
-            "middlebury",
-            "--par",
-            common::s(&par),
-            "--camera",
-            common::s(&camera),
-            "--out",
-            common::s(&out),
-        ],
-        &out.join("manifest.json"),
+    refused(
+        &["--camera", common::s(&camera)],
         "its covariance is not this camera's",
     );
 }
