@@ -248,7 +248,11 @@ fn ray_box(n: &Node, o: &Point3, inv: &Vector3, t_max: f64) -> Option<f64> {
 }
 
 /// Möller–Trumbore: `(t, u, v)` of the hit with triangle `[a, b, c]`, both sides, `t > 0`.
-fn ray_triangle(o: &Point3, d: &Vector3, [a, b, c]: &[Point3; 3]) -> Option<(f64, f64, f64)> {
+pub(super) fn ray_triangle(
+    o: &Point3,
+    d: &Vector3,
+    [a, b, c]: &[Point3; 3],
+) -> Option<(f64, f64, f64)> {
     let (e1, e2) = (b - a, c - a);
     let pv = d.cross(&e2);
     let det = e1.dot(&pv);

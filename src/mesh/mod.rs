@@ -1,6 +1,8 @@
-//! Triangle meshes (the CT skin surface) and exact closest points on them ([`bvh`]).
+//! Triangle meshes (the CT skin surface), exact closest points and ray hits on them ([`bvh`]),
+//! and the first hits of a camera's rays ([`raster`]).
 
 pub mod bvh;
+pub mod raster;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -15,7 +15,8 @@ use crate::camera::Intrinsics;
 use crate::capture::manifest::{self, Frame, Manifest, Provenance};
 use crate::geometry::pose::{Base, Cam, Ct, Flange};
 use crate::geometry::{Iso3, Point3, Pose, Vector3};
-use crate::mesh::{Bvh, TriangleMesh};
+use crate::mesh::raster::first_hits;
+use crate::mesh::TriangleMesh;
 use crate::{Error, Result};
 
 /// Depth counts per mm in the written 16-bit images (0.1 mm a count, up to 6.5 m).
@@ -413,7 +414,6 @@ pub fn simulate_rgbd_with(
         }
     }
     let scene = Scene::build(&p.scene)?;
-    let bvh = Bvh::new(&scene.mesh)?;
     let base_from_ct = scene.base_from_ct;
     let c = scene.head_centre;
     let moved = match &p.patient_motion {
@@ -432,9 +432,7 @@ pub fn simulate_rgbd_with(
                 * about
                 * Iso3::new(Vector3::zeros(), r)
                 * about.inverse();
-            let s = scene.with_head_moved(&motion);
-            let b = Bvh::new(&s.mesh)?;
-            Some((m.from_view, s, b))
+            Some((m.from_view, scene.with_head_moved(&motion)))
         }
         None => None,
     };
@@ -487,7 +485,12 @@ pub fn simulate_rgbd_with(
             list.iter().map(|s| s.pose * flange_from_cam).collect()
         }
     };
-    let rays = intr.undistortion_table();
+    // each pixel's unit viewing ray in the camera frame, through the lens's distortion
+    let rays: Vec<Vector3> = intr
+        .undistortion_table()
+        .into_iter()
+        .map(|(xn, yn)| Vector3::new(xn, yn, 1.0).normalize())
+        .collect();
     std::fs::create_dir_all(dir.join("rgb")).map_err(|e| Error::io(dir.join("rgb"), e))?;
     for (sub, on) in [("depth", p.depth), ("masks", p.masks)] {
         if on {
@@ -528,23 +531,21 @@ pub fn simulate_rgbd_with(
     manifest.intrinsics = believed_intr;
     manifest.uncertainty = Some(simulated_uncertainty(p, &intr));
     for (k, base_from_cam) in views.iter().enumerate() {
-        let (scene, bvh) = match &moved {
-            Some((from, s, b)) if k >= *from => (s, b),
-            _ => (&scene, &bvh),
+        let scene = match &moved {
+            Some((from, s)) if k >= *from => s,
+            _ => &scene,
         };
         let mut rng =
             ChaCha8Rng::seed_from_u64(p.seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
-        let (w, h) = (p.width as usize, p.height as usize);
-        let origin = Point3::from(base_from_cam.iso().translation.vector);
-        let table = &rays;
-        // ray cast every pixel in parallel (row chunks); noise afterwards, serially from the seed
-        let hits: Vec<Option<PixelHit>> = (0..w * h)
-            .into_par_iter()
-            .map(|i| {
-                let (xn, yn) = table[i];
-                let d_cam = Vector3::new(xn, yn, 1.0).normalize();
-                let d = base_from_cam.transform_vector(&d_cam);
-                let hit = bvh.ray_cast(&origin, &d, 5000.0)?;
+        let w = p.width as usize;
+        // the first surface every pixel sees; shading and noise afterwards, serially from the seed
+        let first = first_hits(&scene.mesh, base_from_cam.iso(), &rays, 5000.0)?;
+        let hits: Vec<Option<PixelHit>> = first
+            .par_iter()
+            .zip(&rays)
+            .map(|(hit, d_cam)| {
+                let hit = hit.as_ref()?;
+                let d = base_from_cam.transform_vector(d_cam);
                 let z = hit.t * d_cam.z;
                 let shade = 0.35 + 0.65 * hit.normal.dot(&light).abs();
                 let albedo = scene.albedo(hit.face, &hit.point);

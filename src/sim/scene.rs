@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use super::head::{fsaverage_head, internal_targets};
 use crate::cloud::PointCloud;
-use crate::geometry::pose::{Base, Ct};
+use crate::geometry::pose::{Base, Cam, Ct};
 use crate::geometry::{Point3, Pose, Vector3};
 use crate::mesh::{Bvh, TriangleMesh};
 use crate::register::template::{PatientPosition, Template};
@@ -510,10 +510,7 @@ impl Default for PointCaptureParams {
 /// frame / outlier. Base frame. Deterministic in the seed.
 pub fn capture_points(scene: &Scene, p: &PointCaptureParams) -> Result<PointCloud> {
     let bvh = Bvh::new(&scene.mesh)?;
-    let eyes: Vec<Point3> = super::rgbd::arc_views(&scene.head_centre, p.distance_mm, p.views)
-        .iter()
-        .map(|t| Point3::from(t.iso().translation.vector))
-        .collect();
+    let views = super::rgbd::arc_views(&scene.head_centre, p.distance_mm, p.views);
     // only the table near the head is in view
     let near = |q: &Point3| (q - scene.head_centre).xy().norm() < 200.0;
     let n = (scene.mesh.area() * p.density_per_mm2) as usize;
@@ -522,23 +519,15 @@ pub fn capture_points(scene: &Scene, p: &PointCaptureParams) -> Result<PointClou
         .normals
         .as_ref()
         .ok_or_else(|| Error::invalid("surface sample", "has no normals"))?;
-    let seen: Vec<bool> = (0..samples.len())
-        .into_par_iter()
-        .map(|i| {
-            let (q, nq) = (samples.points[i], normals[i]);
-            near(&q)
-                && eyes.iter().any(|e| {
-                    let d = e - q;
-                    let dist = d.norm();
-                    let dir = d / dist;
-                    // facing the camera, and nothing in between
-                    dir.dot(&nq).abs() > 0.2
-                        && bvh
-                            .ray_cast(&(q + dir * 0.05), &dir, dist)
-                            .is_none_or(|h| h.t >= dist - 0.1)
-                })
-        })
-        .collect();
+    let candidates: Vec<bool> = samples.points.iter().map(near).collect();
+    let seen = seen_from(
+        &scene.mesh,
+        &bvh,
+        &views,
+        &samples.points,
+        normals,
+        &candidates,
+    )?;
     let mut rng = ChaCha8Rng::seed_from_u64(p.seed ^ 0x5eed);
     let noise = super::gaussian("noise_mm", p.noise_mm)?;
     let (mut colors, mut labels) = (Vec::new(), Vec::new());
@@ -586,9 +575,107 @@ pub fn capture_points(scene: &Scene, p: &PointCaptureParams) -> Result<PointClou
     Ok(cloud)
 }
 
+/// Which of the surface points (with their normals) are seen from any of the views: facing it
+/// (within 78° of its normal) with nothing in between; only the `candidates` are tested.
+fn seen_from(
+    mesh: &TriangleMesh,
+    bvh: &Bvh,
+    views: &[Pose<Base, Cam>],
+    points: &[Point3],
+    normals: &[Vector3],
+    candidates: &[bool],
+) -> Result<Vec<bool>> {
+    // nothing between the sample at `q` and the eye `dist` along `dir`, from the sample's side
+    let clear_from_sample = |q: &Point3, dir: &Vector3, dist: f64| {
+        bvh.ray_cast(&(q + dir * 0.05), dir, dist)
+            .is_none_or(|h| h.t >= dist - 0.1)
+    };
+    // each eye tests its samples at once from its own side (the first surface each ray from
+    // the eye meets), the same segment: clear if that surface is within 0.05 mm of the sample
+    let mut seen = vec![false; points.len()];
+    for view in views {
+        let eye = Point3::from(view.iso().translation.vector);
+        let eye_from_base = view.iso().inverse();
+        let todo: Vec<(usize, f64, Vector3)> = (0..points.len())
+            .into_par_iter()
+            .filter(|&i| !seen[i] && candidates[i])
+            .filter_map(|i| {
+                let d = eye - points[i];
+                let dist = d.norm();
+                let dir = d / dist;
+                // facing the camera
+                (dir.dot(&normals[i]).abs() > 0.2).then_some((i, dist, dir))
+            })
+            .collect();
+        // rays from the eye in its frame; one it cannot bin (beside or behind it) is tested
+        // from the sample
+        let (front, beside): (Vec<_>, Vec<_>) = todo
+            .iter()
+            .map(|&(i, dist, dir)| (i, dist, dir, eye_from_base.transform_vector(&-dir)))
+            .partition(|t| t.3.z > 1e-6);
+        let rays: Vec<Vector3> = front.iter().map(|t| t.3).collect();
+        let far = front.iter().fold(0.0f64, |m, t| m.max(t.1)) + 1.0;
+        let hits = crate::mesh::raster::first_hits(mesh, view.iso(), &rays, far)?;
+        let clear: Vec<(usize, bool)> = front
+            .par_iter()
+            .zip(&hits)
+            .map(|(&(i, dist, dir, _), hit)| {
+                let q = points[i];
+                let ok = match hit {
+                    None => true,
+                    // a surface at the eye itself hides what the segment test sees
+                    Some(h) if h.t <= 0.05 => clear_from_sample(&q, &dir, dist),
+                    Some(h) => h.t >= dist - 0.05,
+                };
+                (i, ok)
+            })
+            .chain(
+                beside
+                    .par_iter()
+                    .map(|&(i, dist, dir, _)| (i, clear_from_sample(&points[i], &dir, dist))),
+            )
+            .collect();
+        for (i, ok) in clear {
+            seen[i] |= ok;
+        }
+    }
+    Ok(seen)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn what_an_eye_sees_is_what_ray_casting_from_the_samples_finds() {
+        let scene = Scene::build(&SceneParams::default()).unwrap();
+        let bvh = Bvh::new(&scene.mesh).unwrap();
+        let views = super::super::rgbd::arc_views(&scene.head_centre, 350.0, 6);
+        let (samples, _) = scene.mesh.sample_surface_faces(20_000, 3).unwrap();
+        let normals = samples.normals.as_ref().unwrap();
+        let all = vec![true; samples.len()];
+        let seen = seen_from(&scene.mesh, &bvh, &views, &samples.points, normals, &all).unwrap();
+        let want: Vec<bool> = samples
+            .points
+            .par_iter()
+            .zip(normals)
+            .map(|(q, nq)| {
+                views.iter().any(|v| {
+                    let d = Point3::from(v.iso().translation.vector) - q;
+                    let (dist, dir) = (d.norm(), d.normalize());
+                    dir.dot(nq).abs() > 0.2
+                        && bvh
+                            .ray_cast(&(q + dir * 0.05), &dir, dist)
+                            .is_none_or(|h| h.t >= dist - 0.1)
+                })
+            })
+            .collect();
+        let differ = seen.iter().zip(&want).filter(|(a, b)| a != b).count();
+        let n_seen = want.iter().filter(|&&w| w).count();
+        // the same segment from its two ends: only a ray grazing an edge may differ
+        assert!(n_seen > samples.len() / 4, "{n_seen}");
+        assert!(differ * 2000 < n_seen, "{differ} of {n_seen}");
+    }
 
     #[test]
     fn placements_put_the_up_side_up_and_the_head_on_the_table() {
