@@ -5,7 +5,8 @@
 //! are read from each command's own `--help`, so a new option is swept without a new test.
 //!
 //! The default suite gives every option one of the five values, in turn (so each value meets a
-//! fifth of the options and every option meets one); the full sweep, every value on every
+//! fifth of the options and every option meets one), as two tests of half the commands each
+//! that the harness runs side by side; the full sweep, every value on every
 //! option, is `#[ignore]`d for its length and run by `tools/long_tests.sh`.
 
 use crate::common;
@@ -129,17 +130,25 @@ fn json(p: &Path, v: serde_json::Value) -> PathBuf {
     p.to_path_buf()
 }
 
-/// Every option, one hostile value each, taken in turn.
+/// Every option, one hostile value each, taken in turn: the commands in two parts of about equal
+/// time (up to the simulator's `capture`, and the rest), two tests the harness runs side by side,
+/// each option meeting the value it meets in one pass over all of them.
 #[test]
-fn every_value_option_of_every_file_command_ends_cleanly() {
-    sweep(Values::OneEach);
+fn every_value_option_of_every_file_command_ends_cleanly_first_half() {
+    sweep(Values::OneEach, Some(0));
+}
+
+/// The other half of [`every_value_option_of_every_file_command_ends_cleanly_first_half`].
+#[test]
+fn every_value_option_of_every_file_command_ends_cleanly_second_half() {
+    sweep(Values::OneEach, Some(1));
 }
 
 /// Every option with every hostile value.
 #[test]
 #[ignore = "full size (every value on every option, ≈ 5 min on 2 cores): tools/long_tests.sh"]
 fn every_value_option_with_every_hostile_value_ends_cleanly() {
-    sweep(Values::All);
+    sweep(Values::All, None);
 }
 
 /// How many of [`HOSTILE`] each option is given.
@@ -151,7 +160,10 @@ enum Values {
     All,
 }
 
-fn sweep(values: Values) {
+/// The sweep over every command, or over the first (`Some(0)`: up to the simulator's `capture`)
+/// or the second part of them (`Some(1)`); the options of the commands left out still take their
+/// turn of the values.
+fn sweep(values: Values, half: Option<usize>) {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let case = d.join("case");
@@ -673,7 +685,19 @@ fn sweep(values: Values) {
     let mut runs = 0;
     let mut options = 0;
     let mut bad = Vec::new();
-    for (cmd, base, output) in &commands {
+    // the two parts: the file commands, the simulator and its capture (≈ 35 s); the imports, the
+    // calibrations, the network and the evaluations (≈ 33 s)
+    let split = 1 + commands
+        .iter()
+        .position(|(cmd, _, _)| cmd[..] == ["capture"])
+        .unwrap();
+    for (k, (cmd, base, output)) in commands.iter().enumerate() {
+        let slow = matches!(cmd[..], ["eval", "positions"]);
+        let swept = |opt: &String| !(slow && SEED_ONLY_SLOW.contains(&opt.as_str()));
+        if half.is_some_and(|h| (k >= split) != (h == 1)) {
+            options += value_options(cmd).iter().filter(|o| swept(o)).count();
+            continue;
+        }
         let started = Instant::now();
         let runs_before = runs;
         let base: Vec<String> = cmd
@@ -692,11 +716,7 @@ fn sweep(values: Values) {
         let _ = std::fs::remove_file(output);
         let _ = std::fs::remove_dir_all(d.join("case2"));
         let _ = std::fs::remove_dir_all(d.join("sim"));
-        let slow = matches!(cmd[..], ["eval", "positions"]);
-        for opt in value_options(cmd) {
-            if slow && SEED_ONLY_SLOW.contains(&opt.as_str()) {
-                continue;
-            }
+        for opt in value_options(cmd).into_iter().filter(|o| swept(o)) {
             let given: &[&str] = match values {
                 Values::All => HOSTILE,
                 Values::OneEach => std::slice::from_ref(&HOSTILE[options % HOSTILE.len()]),
