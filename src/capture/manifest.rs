@@ -228,6 +228,7 @@ impl Capture {
             flange_from_cam: *self.hand_eye()?.iso(),
             intrinsics: self.manifest.intrinsics,
             depth: self.manifest.is_rgbd(),
+            patches: None,
         })
     }
 

@@ -320,7 +320,7 @@ fn one_run(
             .map(|(i, t)| (format!("T{:02}", i + 1), *t))
             .collect();
         let mut reg =
-            register_capture_cloud(&cloud, &halves, &capture, &truth.head_ct, &named, &pp)?;
+            register_capture_cloud(&cloud, &halves, &capture, None, &truth.head_ct, &named, &pp)?;
         let views = capture.views()?;
         let b = budget::apply(
             &mut reg,

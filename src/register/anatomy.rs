@@ -607,10 +607,12 @@ pub fn view_groups(
 /// reconstructed into `clouds` (RGB-D: `fuse_rgbd_halves`; RGB: the stereo patches split by
 /// reference view, `mvs::split_by_reference`; see [`view_groups`]), recorded in
 /// `r.anatomy.moved`; a capture too short or a test that cannot
-/// run is said in the warnings (the verdict is then not changed).
+/// run is said in the warnings (the verdict is then not changed). `views`: the cameras as the
+/// reconstruction knew them (see [`super::pipeline::register_capture_cloud`]).
 pub fn test_halves(
     r: &mut super::pipeline::HeadRegistration,
     cap: &crate::capture::Capture,
+    views: Option<&super::budget::Views>,
     clouds: &[crate::cloud::PointCloud],
     skin: &MeshTarget,
     targets: &[(String, Point3)],
@@ -625,7 +627,8 @@ pub fn test_halves(
             ));
         };
         // a fused half is made of its own views; a stereo half's patches (split by reference
-        // view) were matched in the views of both halves, so its budget takes them all
+        // view) were matched in the views of both halves, so its budget takes them all (with
+        // the views each patch was matched in, when the stereo said)
         let fused = cap.manifest.is_rgbd();
         let (va, vb) = if fused {
             (
@@ -633,7 +636,11 @@ pub fn test_halves(
                 cap.frames(rb.clone())?.views()?,
             )
         } else {
-            (cap.views()?, cap.views()?)
+            let all = match views {
+                Some(v) => v.clone(),
+                None => cap.views()?,
+            };
+            (all.clone(), all)
         };
         view_groups(
             [

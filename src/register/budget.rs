@@ -11,15 +11,17 @@
 //! share of the pose covariance; robot poses are independent per frame, so each frame's share
 //! is taken alone. A target `t` then errs by `A(t) ξ` with `A = [−[t − c]×, I]`.
 //!
-//! Which views saw a point is not kept by the fusion or the stereo, so it is recomputed: a view
-//! sees a point that projects into its image and faces it, weighted by the point's pixel density
-//! in that view (`cos θ / z²`), as leaf averaging weighs the pixels it averages. How the point
+//! Which views saw a point is not kept by the fusion, so it is recomputed: a view sees a point
+//! that projects into its image and faces it, weighted by the point's pixel density in that view
+//! (`cos θ / z²`), as leaf averaging weighs the pixels it averages. The stereo's own views (each
+//! patch's reference and the views photo-consistent with it, [`Views::patches`]) are taken when
+//! the cloud came from camreg's stereo in the same run, else recomputed alike. How the point
 //! moves with those views' errors is [`super::support`]'s: a depth camera's point moves with
 //! their weighted mean displacement, a stereo point with the triangulation's linearisation (the
 //! difference of its views' errors, amplified along its front ray by about depth / baseline), so
 //! every patch a view supports moves with that view's error and the errors do not average away
 //! over points or views. Not modelled for the stereo: its own matching error (the `depth` source
-//! is zero on RGB captures), occlusions in which views support a patch, and the effect of a
+//! is zero on RGB captures), occlusions where the supporting views are recomputed, and the effect of a
 //! view's rotation on its ray's direction (second order at the point).
 
 use nalgebra::{Matrix3, Matrix6, SMatrix};
@@ -27,7 +29,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::predict::{residual_jacobian, target_map, PredictedError};
-use super::support::{self, Seen, Support};
+use super::support::{self, PatchViews, Seen, Support};
 use crate::camera::Intrinsics;
 use crate::geometry::{Iso3, Point3};
 use crate::metrics::PlaneResidual;
@@ -47,6 +49,9 @@ pub struct Views {
     pub intrinsics: Intrinsics,
     /// Depth measured by the camera (RGB-D) rather than triangulated (stereo).
     pub depth: bool,
+    /// The views the stereo matched each of its patches in, when it is known (a cloud camreg's
+    /// stereo reconstructed in the same run); else they are recomputed ([`visibility`]).
+    pub patches: Option<std::sync::Arc<PatchViews>>,
 }
 
 /// Every source's covariance, the stated ones and the assumed defaults.
@@ -477,22 +482,27 @@ pub fn budget(
                 .map(|(tp, n, _)| (base_from_ct * tp, base_from_ct * n))
                 .collect();
             let seen = visibility(&base, v);
-            with_views = seen.iter().filter(|s| !s.is_empty()).count();
             let centres: Vec<Point3> = v
                 .base_from_flange
                 .iter()
                 .map(|f| Point3::from((f * v.flange_from_cam).translation.vector))
                 .collect();
-            let supports: Vec<Vec<Support>> = (0..residuals.len())
+            // each with whether the stereo's own views gave it
+            let (supports, own): (Vec<Vec<Support>>, Vec<bool>) = (0..residuals.len())
                 .into_par_iter()
                 .map(|j| {
+                    let p = &base[j].0;
                     if v.depth {
-                        support::measured(&seen[j])
+                        (support::measured(&seen[j]), false)
+                    } else if let Some(views) = v.patches.as_ref().and_then(|m| m.of(p)) {
+                        (support::matched(p, views, &centres), true)
                     } else {
-                        support::stereo(&base[j].0, &seen[j], &centres)
+                        (support::stereo(p, &seen[j], &centres), false)
                     }
                 })
-                .collect();
+                .unzip();
+            let own = own.iter().filter(|&&o| o).count();
+            with_views = supports.iter().filter(|s| !s.is_empty()).count();
             // accumulate Σ_j rows_j D_j per source
             let tx = v.flange_from_cam.translation.vector;
             let frames: Vec<Frame> = v
@@ -574,9 +584,23 @@ pub fn budget(
                 sources: sources.clone(),
             });
             if !v.depth {
-                assumed.push(format!(
-                    "stereo: each patch triangulated from the views that see it within {}° (recomputed), its own matching error not propagated",
+                let recomputed = format!(
+                    "from the views that see it within {}° (recomputed)",
                     support::STEREO_MAX_ANGLE_DEG
+                );
+                let how = match v.patches {
+                    Some(_) if own == residuals.len() => {
+                        "from the views its patch was matched in".to_string()
+                    }
+                    Some(_) => format!(
+                        "from the views its patch was matched in ({own} of {} points; the \
+                         rest {recomputed})",
+                        residuals.len()
+                    ),
+                    None => recomputed,
+                };
+                assumed.push(format!(
+                    "stereo: each point triangulated {how}, its own matching error not propagated"
                 ));
             }
             if with_views < residuals.len() / 2 {

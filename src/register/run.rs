@@ -9,6 +9,7 @@ use serde_json::json;
 
 use super::budget::{self, Budget, Views};
 use super::pipeline::{register_capture_cloud, register_head_at, HeadRegistration, PipelineParams};
+use super::support::PatchViews;
 use crate::capture::Capture;
 use crate::cloud::PointCloud;
 use crate::geometry::Point3;
@@ -17,6 +18,11 @@ use crate::io::points::NamedPoint;
 use crate::mesh::TriangleMesh;
 use crate::uncertainty::CaptureUncertainty;
 use crate::Result;
+
+/// How far a registered point (a leaf centroid of the head, [`PipelineParams::fine_voxel_mm`]
+/// = 2 mm by default) may lie from the stereo patch whose views it takes: a leaf's half
+/// diagonal and a margin; a point farther from every patch falls back to the recomputed views.
+pub const PATCH_REACH_MM: f64 = 3.0;
 
 /// The intra-operative side of a registration: the cloud in the base frame and what is known of
 /// the cameras it came from.
@@ -57,7 +63,7 @@ impl Scan {
     pub fn of_capture(dir: &Path, quiet: bool) -> Result<Scan> {
         let t = Instant::now();
         let cap = Capture::open(dir)?;
-        let geometry = Some((cap.views()?, cap.manifest.uncertainty.clone()));
+        let mut geometry = Some((cap.views()?, cap.manifest.uncertainty.clone()));
         let cameras = (0..cap.base_from_flange.len())
             .filter_map(|i| cap.base_from_cam(i).ok())
             .map(|c| (*c.iso(), cap.manifest.intrinsics))
@@ -70,8 +76,17 @@ impl Scan {
         } else {
             let pb = crate::progress::spinner("multi-view stereo", quiet);
             let p = crate::reconstruct::mvs::MvsParams::default();
-            let (cloud, stats) = crate::reconstruct::mvs::reconstruct(&cap, &p)?;
+            let (cloud, matched, stats) =
+                crate::reconstruct::mvs::reconstruct_with_views(&cap, &p)?;
             pb.finish_and_clear();
+            // the budget triangulates each point from the views its patch was matched in
+            if let (Some((views, _)), false) = (geometry.as_mut(), cloud.is_empty()) {
+                views.patches = Some(std::sync::Arc::new(PatchViews::new(
+                    &cloud.points,
+                    matched,
+                    PATCH_REACH_MM,
+                )?));
+            }
             // each half's patches by their reference view
             let halves = match cap.halves() {
                 Some(h) => crate::reconstruct::mvs::split_by_reference(&cloud, &h)?,
@@ -123,7 +138,15 @@ pub fn register(
             .collect(),
     };
     let mut r = match &scan.capture {
-        Some((cap, halves)) => register_capture_cloud(&scan.cloud, halves, cap, skin, &named, pp),
+        Some((cap, halves)) => register_capture_cloud(
+            &scan.cloud,
+            halves,
+            cap,
+            scan.geometry.as_ref().map(|g| &g.0),
+            skin,
+            &named,
+            pp,
+        ),
         None => {
             let positions: Vec<Point3> = named.iter().map(|n| n.1).collect();
             register_head_at(&scan.cloud, skin, &positions, pp)

@@ -13,12 +13,16 @@
 //!
 //! A displacement common to every view moves the point with it (`Σ C_j = I`); the views'
 //! disagreement moves it along the front ray, amplified by about depth / baseline. Which views
-//! supported a patch is recomputed ([`stereo`]): those that see it within the stereo's largest
-//! angle ([`STEREO_MAX_ANGLE_DEG`]); occlusions are not modelled.
+//! supported a patch is the stereo's own when the cloud came from it in the same run
+//! ([`PatchViews`], [`matched`]: the patch's reference and the views photo-consistent with it);
+//! otherwise it is recomputed ([`stereo`]): the views that see the point within the stereo's
+//! largest angle ([`STEREO_MAX_ANGLE_DEG`]), occlusions not modelled.
 
 use nalgebra::Matrix3;
 
+use crate::cloud::kdtree::KdTree;
 use crate::geometry::{Point3, Vector3};
+use crate::Result;
 
 /// The largest angle between a patch normal and a supporting view's direction: the stereo's
 /// default (`MvsParams::max_angle_deg`).
@@ -48,6 +52,74 @@ pub fn measured(seen: &[Seen]) -> Vec<Support> {
             map: Matrix3::identity() * s.weight,
         })
         .collect()
+}
+
+/// The views the stereo matched each patch in (capture frame indices, the reference first),
+/// found for a point of the registered cloud by its nearest patch centre (base frame).
+pub struct PatchViews {
+    tree: KdTree,
+    views: Vec<Vec<usize>>,
+    reach_mm: f64,
+}
+
+impl PatchViews {
+    /// Patches at `centres` with their views; a point farther than `reach_mm` from every
+    /// centre has none (it did not come from these patches). Errors when the two lists differ
+    /// in length, on no patches, a non-finite centre or a patch without views.
+    pub fn new(centres: &[Point3], views: Vec<Vec<usize>>, reach_mm: f64) -> Result<Self> {
+        if centres.len() != views.len() {
+            return Err(crate::Error::invalid(
+                "patch views",
+                format!("{} centres but {} view lists", centres.len(), views.len()),
+            ));
+        }
+        if let Some(i) = views.iter().position(Vec::is_empty) {
+            return Err(crate::Error::invalid(
+                "patch views",
+                format!("patch {i} has no view"),
+            ));
+        }
+        if !(reach_mm.is_finite() && reach_mm > 0.0) {
+            return Err(crate::Error::param(
+                "reach_mm",
+                reach_mm,
+                "must be a positive number of mm",
+            ));
+        }
+        Ok(PatchViews {
+            tree: KdTree::new(centres)?,
+            views,
+            reach_mm,
+        })
+    }
+
+    /// The views of the patch nearest to `p`, if one lies within reach.
+    pub fn of(&self, p: &Point3) -> Option<&[usize]> {
+        self.tree
+            .nearest_within(p, self.reach_mm)
+            .map(|(i, _)| self.views[i].as_slice())
+    }
+}
+
+impl std::fmt::Debug for PatchViews {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "PatchViews({} patches)", self.views.len())
+    }
+}
+
+/// A stereo point `p` matched in `views` (its patch's: the reference, whose ray it lies on,
+/// first; cameras at `centres`): triangulated from them. Views not among `centres` are left
+/// out.
+pub fn matched(p: &Point3, views: &[usize], centres: &[Point3]) -> Vec<Support> {
+    let known: Vec<usize> = views
+        .iter()
+        .copied()
+        .filter(|&v| v < centres.len())
+        .collect();
+    match known.split_first() {
+        Some((&front, others)) => triangulated(p, front, others, centres),
+        None => Vec::new(),
+    }
 }
 
 /// A triangulated point `p` seen by `seen` (cameras at `centres`, base frame): the views within
@@ -224,5 +296,34 @@ mod tests {
             crate::reconstruct::mvs::MvsParams::default().max_angle_deg,
             STEREO_MAX_ANGLE_DEG
         );
+    }
+
+    #[test]
+    fn the_stereos_own_views_triangulate_from_the_reference_and_reach_only_near_patches() {
+        let (p, c) = cameras(60.0);
+        let pv = PatchViews::new(
+            &[p, p + Vector3::new(0.0, 0.0, 20.0)],
+            vec![vec![2, 0], vec![1]],
+            1.0,
+        )
+        .unwrap();
+        // the nearest patch's views, the reference first: view 2's ray holds the point
+        let near = pv.of(&(p + Vector3::new(0.3, 0.0, 0.0))).unwrap();
+        assert_eq!(near, &[2, 0]);
+        assert_eq!(matched(&p, near, &c), triangulated(&p, 2, &[0], &c));
+        // a lone view moves the point alone; a point off every patch has none
+        assert_eq!(pv.of(&(p + Vector3::new(0.0, 0.0, 20.5))).unwrap(), &[1]);
+        assert!(pv.of(&(p + Vector3::new(5.0, 0.0, 0.0))).is_none());
+        // a view the capture does not have is left out
+        assert_eq!(matched(&p, &[7, 2, 0], &c), triangulated(&p, 2, &[0], &c));
+        assert!(matched(&p, &[9], &c).is_empty());
+        // malformed lists are refused by name
+        let e = PatchViews::new(&[p], vec![], 1.0).unwrap_err().to_string();
+        assert!(e.contains("1 centres but 0 view lists"), "{e}");
+        let e = PatchViews::new(&[p], vec![vec![]], 1.0)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("patch 0 has no view"), "{e}");
+        assert!(PatchViews::new(&[p], vec![vec![0]], f64::NAN).is_err());
     }
 }

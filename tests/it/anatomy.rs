@@ -196,6 +196,17 @@ fn a_patient_who_moved_during_an_rgb_capture_is_named() {
         let (code, r) = register(&d, &d.join("ct_skin.ply"), name);
         let m = &r["anatomy"]["moved"];
         assert_eq!(m["groups"], serde_json::json!([8, 8]), "{name}: {m}");
+        // the budget triangulates each point from the views the stereo matched its patch in
+        let stereo: Vec<&str> = r["predicted_error"]["assumed"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|a| a.as_str().filter(|a| a.starts_with("stereo:")))
+            .collect();
+        assert!(
+            matches!(&stereo[..], [s] if s.contains("from the views its patch was matched in")),
+            "{name}: {stereo:?}"
+        );
         let (dis, allowed) = (
             m["disagreement_mm"].as_f64().unwrap(),
             m["allowed_mm"].as_f64().unwrap(),

@@ -491,12 +491,22 @@ pub fn reconstruct(
     capture: &crate::capture::Capture,
     p: &MvsParams,
 ) -> Result<(PointCloud, MvsStats)> {
+    reconstruct_with_views(capture, p).map(|(cloud, _, st)| (cloud, st))
+}
+
+/// [`reconstruct`], with the views each point's patch was matched in (capture frame indices,
+/// its reference first), for the error budget's triangulation.
+pub fn reconstruct_with_views(
+    capture: &crate::capture::Capture,
+    p: &MvsParams,
+) -> Result<(PointCloud, Vec<Vec<usize>>, MvsStats)> {
     let t = Instant::now();
     let views = views::load_views(capture, p.level)?;
     let load = t.elapsed().as_secs_f64();
-    let (cloud, mut st) = reconstruct_views(&views, p)?;
+    let (kept, mut st) = patches(&views, p)?;
     st.seconds_load = load;
-    Ok((cloud, st))
+    let cloud = to_cloud(&views, &kept);
+    Ok((cloud, kept.into_iter().map(|a| a.views).collect(), st))
 }
 
 #[cfg(test)]

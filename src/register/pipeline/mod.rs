@@ -325,10 +325,13 @@ fn prepare_and_register(
 /// [`register_head_at`] for the cloud fused from a capture, at the named targets (CT), with
 /// the moved-patient test on the capture's halves fused apart into `halves` (see
 /// [`crate::reconstruct::fuse_rgbd_halves`]; empty: the test is skipped with a warning).
+/// `views`: the cameras with what the reconstruction knows of them (the stereo's patch views),
+/// for the halves' budgets; `None`: the capture's ([`crate::capture::Capture::views`]).
 pub fn register_capture_cloud(
     cloud: &PointCloud,
     halves: &[PointCloud],
     capture: &crate::capture::Capture,
+    views: Option<&super::budget::Views>,
     ct_skin: &TriangleMesh,
     targets: &[(String, Point3)],
     p: &PipelineParams,
@@ -336,7 +339,7 @@ pub fn register_capture_cloud(
     let positions: Vec<Point3> = targets.iter().map(|t| t.1).collect();
     let (mut r, ct) = prepare_and_register(cloud, ct_skin, &positions, p)?;
     let t = Instant::now();
-    anatomy::test_halves(&mut r, capture, halves, ct.target(), targets, p);
+    anatomy::test_halves(&mut r, capture, views, halves, ct.target(), targets, p);
     r.timings_s
         .push(("view_groups".to_string(), t.elapsed().as_secs_f64()));
     Ok(r)
