@@ -20,9 +20,12 @@
 //! their weighted mean displacement, a stereo point with the triangulation's linearisation (the
 //! difference of its views' errors, amplified along its front ray by about depth / baseline), so
 //! every patch a view supports moves with that view's error and the errors do not average away
-//! over points or views. Not modelled for the stereo: its own matching error (the `depth` source
-//! is zero on RGB captures), occlusions where the supporting views are recomputed, and the effect of a
-//! view's rotation on its ray's direction (second order at the point).
+//! over points or views. The stereo's own matching error is the fit's ([`super::predict`]): the
+//! residuals' spread, shared by the neighbours whose errors correlate with it (a patch's window
+//! and expansion spread one error over millimetres), not a separate source (the `depth` source
+//! is zero on RGB captures). Not modelled for the stereo: occlusions where the supporting views
+//! are recomputed, and the effect of a view's rotation on its ray's direction (second order at
+//! the point).
 
 use nalgebra::{Matrix3, Matrix6, SMatrix};
 use rayon::prelude::*;
@@ -600,7 +603,8 @@ pub fn budget(
                     None => recomputed,
                 };
                 assumed.push(format!(
-                    "stereo: each point triangulated {how}, its own matching error not propagated"
+                    "stereo: each point triangulated {how}; its matching error is in the fit, the residuals' spread shared by {:.1} neighbouring points",
+                    fit.patch_points
                 ));
             }
             if with_views < residuals.len() / 2 {

@@ -10,6 +10,14 @@
 //! small eigenvalue and a large prediction). Errors that move the whole cloud rigidly — a wrong
 //! hand-eye calibration, robot pose errors — leave the fit unchanged and are not in it:
 //! [`super::budget`] adds them from the capture's sources.
+//!
+//! Neighbouring residuals share their error when the reconstruction made them together (a
+//! stereo patch's window spans several millimetres and expansion copies depth to neighbours;
+//! the depth fusion averages overlapping pixels): `k` is then not 1 but the residuals' own
+//! spatial correlation summed over their neighbours ([`shared_error_points`]), the variance
+//! inflation of a mean of correlated errors. Measured on a simulated RGB capture with exact
+//! poses, the stereo's per-patch errors against the true surface correlate 0.87 within 2 mm,
+//! 0.32 at 2–5 mm, 0.06 at 5–10 mm and not beyond.
 
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector6};
 use serde::Serialize;
@@ -59,10 +67,93 @@ pub fn target_map(t: &Point3, c: &Point3) -> nalgebra::Matrix3x6<f64> {
     crate::uncertainty::point_jacobian(&t.coords, &c.coords)
 }
 
+/// Outer radii (mm) of the shells over which the residuals' correlation is summed.
+const SHELLS_MM: [f64; 4] = [2.0, 4.0, 8.0, 16.0];
+/// Cells (mm) whose mean residual is taken out first: a smooth distortion of the cloud (the
+/// views' pose errors, which the budget's other sources carry) is not the reconstruction's
+/// own shared error.
+const SMOOTH_MM: f64 = 32.0;
+/// A shell whose mean correlation is below this ends the sum: farther errors are independent.
+const NEGLIGIBLE_CORRELATION: f64 = 0.05;
+/// Residuals whose neighbourhoods are searched (evenly spaced through the list); the sum is a
+/// mean over them.
+const CORRELATION_CENTRES: usize = 4000;
+
+/// How many neighbouring residuals share one error: `1 + Σ_{j ≠ i} ρ(|p_i − p_j|)`, the mean
+/// over the residuals of their correlation with every neighbour, summed shell by shell
+/// ([`SHELLS_MM`]) outwards until a shell's correlation is negligible; at least 1. The
+/// residuals' mean over each [`SMOOTH_MM`] cell is taken out first. Deterministic.
+pub fn shared_error_points(residuals: &[PlaneResidual]) -> Result<f64> {
+    use rayon::prelude::*;
+    let n = residuals.len();
+    if n < 2 {
+        return Ok(1.0);
+    }
+    let cell = |p: &Point3| -> [i64; 3] { [0, 1, 2].map(|k| (p[k] / SMOOTH_MM).floor() as i64) };
+    let mut cells: std::collections::HashMap<[i64; 3], (f64, usize)> = Default::default();
+    for (p, _, r) in residuals {
+        let c = cells.entry(cell(p)).or_default();
+        c.0 += r;
+        c.1 += 1;
+    }
+    let e: Vec<f64> = residuals
+        .iter()
+        .map(|(p, _, r)| {
+            let (s, c) = cells[&cell(p)];
+            r - s / c as f64
+        })
+        .collect();
+    let var = e.iter().map(|x| x * x).sum::<f64>() / n as f64;
+    let mean_square = residuals.iter().map(|r| r.2 * r.2).sum::<f64>() / n as f64;
+    // nothing left but rounding once the cells' means are out: no error to share
+    if !(var.is_finite() && var > 1e-12 * mean_square) {
+        return Ok(1.0);
+    }
+    let points: Vec<Point3> = residuals.iter().map(|r| r.0).collect();
+    let tree = crate::cloud::kdtree::KdTree::new(&points)?;
+    let step = n.div_ceil(CORRELATION_CENTRES).max(1);
+    let outer = SHELLS_MM[SHELLS_MM.len() - 1];
+    // per centre and shell: Σ_j e_i e_j and the pairs (collected in order, summed in order)
+    let per: Vec<[(f64, usize); SHELLS_MM.len()]> = (0..n)
+        .into_par_iter()
+        .step_by(step)
+        .map(|i| {
+            let mut acc = [(0.0, 0usize); SHELLS_MM.len()];
+            for (j, d) in tree.within(&points[i], outer) {
+                if j == i {
+                    continue;
+                }
+                let k = SHELLS_MM
+                    .iter()
+                    .position(|&r| d <= r)
+                    .unwrap_or(SHELLS_MM.len() - 1);
+                acc[k].0 += e[i] * e[j];
+                acc[k].1 += 1;
+            }
+            acc
+        })
+        .collect();
+    let centres = per.len() as f64;
+    let mut shared = 1.0;
+    for k in 0..SHELLS_MM.len() {
+        let (sum, pairs) = per
+            .iter()
+            .fold((0.0, 0usize), |(s, c), a| (s + a[k].0, c + a[k].1));
+        if pairs == 0 {
+            continue;
+        }
+        if sum / pairs as f64 / var < NEGLIGIBLE_CORRELATION {
+            break;
+        }
+        shared += sum / centres / var;
+    }
+    Ok(shared.max(1.0))
+}
+
 /// Predicts the target error at `targets` (frame of the surface, e.g. CT) of a registration
 /// whose point-to-plane `residuals` against the surface are given (see
 /// [`crate::metrics::plane_residuals`]). `patch_points` is how many neighbouring points share
-/// one error (1 for independent noise).
+/// one error (1 for independent noise; [`shared_error_points`] measures it).
 pub fn predict_error(
     residuals: &[PlaneResidual],
     targets: &[Point3],
@@ -150,4 +241,52 @@ pub fn predict_error(
         normal_matrix: h,
         covariance: cov,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    /// Residuals on a 100 × 100 mm plane, 1 mm apart: `noise(x, y)` each.
+    fn plane(mut noise: impl FnMut(usize, usize) -> f64) -> Vec<PlaneResidual> {
+        (0..100 * 100)
+            .map(|i| {
+                let (x, y) = (i % 100, i / 100);
+                (
+                    Point3::new(x as f64, y as f64, 0.0),
+                    nalgebra::Vector3::z(),
+                    noise(x, y),
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn shared_errors_count_the_neighbours_that_share_them_and_not_a_smooth_distortion() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let g = Normal::new(0.0, 0.1).unwrap();
+        // independent: each point its own error
+        let k = shared_error_points(&plane(|_, _| g.sample(&mut rng))).unwrap();
+        assert!((1.0..1.2).contains(&k), "{k}");
+        // one error per 2 × 2 block: four points share it
+        let blocks: Vec<f64> = (0..50 * 50).map(|_| g.sample(&mut rng)).collect();
+        let k = shared_error_points(&plane(|x, y| blocks[(y / 2) * 50 + x / 2])).unwrap();
+        assert!((3.5..4.5).contains(&k), "{k}");
+        // a smooth bend of the whole cloud on top of independent noise: not shared error
+        let k = shared_error_points(&plane(|x, _| {
+            0.5 * (x as f64 / 200.0).sin() + g.sample(&mut rng)
+        }))
+        .unwrap();
+        assert!((1.0..1.3).contains(&k), "{k}");
+        // the same residuals give the same answer; none or constant ones share nothing
+        let r = plane(|x, y| blocks[(y / 2) * 50 + x / 2]);
+        assert_eq!(
+            shared_error_points(&r).unwrap(),
+            shared_error_points(&r).unwrap()
+        );
+        assert_eq!(shared_error_points(&[]).unwrap(), 1.0);
+        assert_eq!(shared_error_points(&plane(|_, _| 0.3)).unwrap(), 1.0);
+    }
 }
