@@ -546,8 +546,7 @@ pub fn view_groups(
         }
         let (r, partners) = super::icp::icp_with_partners(&pts, skin, &reg.ct_from_base, &pp.fine)?;
         let residuals = crate::metrics::partner_residuals(&partners);
-        let shared = super::predict::shared_error_points(&residuals)?;
-        let fit = super::predict::predict_error(&residuals, &positions, shared)?;
+        let fit = super::predict::predict_error(&residuals, &positions)?;
         let sources = Sources::resolve(uncertainty, Some(g.views));
         let b = budget(
             &r.target_from_source,

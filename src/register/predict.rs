@@ -89,17 +89,21 @@ pub fn shared_error_points(residuals: &[PlaneResidual]) -> Result<f64> {
     if n < 2 {
         return Ok(1.0);
     }
-    let cell = |p: &Point3| -> [i64; 3] { [0, 1, 2].map(|k| (p[k] / SMOOTH_MM).floor() as i64) };
-    let mut cells: std::collections::HashMap<[i64; 3], (f64, usize)> = Default::default();
+    let points: Vec<Point3> = residuals.iter().map(|r| r.0).collect();
+    let Some((lo, hi)) = crate::cloud::bounds(&points) else {
+        return Ok(1.0);
+    };
+    let grid = crate::cloud::downsample::LeafGrid::new(lo, hi, SMOOTH_MM)?;
+    let mut cells: std::collections::HashMap<u64, (f64, usize)> = Default::default();
     for (p, _, r) in residuals {
-        let c = cells.entry(cell(p)).or_default();
+        let c = cells.entry(grid.key(p)).or_default();
         c.0 += r;
         c.1 += 1;
     }
     let e: Vec<f64> = residuals
         .iter()
         .map(|(p, _, r)| {
-            let (s, c) = cells[&cell(p)];
+            let (s, c) = cells[&grid.key(p)];
             r - s / c as f64
         })
         .collect();
@@ -109,7 +113,6 @@ pub fn shared_error_points(residuals: &[PlaneResidual]) -> Result<f64> {
     if !(var.is_finite() && var > 1e-12 * mean_square) {
         return Ok(1.0);
     }
-    let points: Vec<Point3> = residuals.iter().map(|r| r.0).collect();
     let tree = crate::cloud::kdtree::KdTree::new(&points)?;
     let step = n.div_ceil(CORRELATION_CENTRES).max(1);
     let outer = SHELLS_MM[SHELLS_MM.len() - 1];
@@ -152,13 +155,9 @@ pub fn shared_error_points(residuals: &[PlaneResidual]) -> Result<f64> {
 
 /// Predicts the target error at `targets` (frame of the surface, e.g. CT) of a registration
 /// whose point-to-plane `residuals` against the surface are given (see
-/// [`crate::metrics::plane_residuals`]). `patch_points` is how many neighbouring points share
-/// one error (1 for independent noise; [`shared_error_points`] measures it).
-pub fn predict_error(
-    residuals: &[PlaneResidual],
-    targets: &[Point3],
-    patch_points: f64,
-) -> Result<PredictedError> {
+/// [`crate::metrics::plane_residuals`]), with as many neighbouring points sharing one error as
+/// [`shared_error_points`] measures in them.
+pub fn predict_error(residuals: &[PlaneResidual], targets: &[Point3]) -> Result<PredictedError> {
     let pairs = residuals;
     if pairs.len() < 6 {
         return Err(Error::invalid(
@@ -204,7 +203,8 @@ pub fn predict_error(
                 .into(),
         });
     };
-    let cov = hinv * (sigma2 * patch_points.max(1.0));
+    let patch_points = shared_error_points(residuals)?;
+    let cov = hinv * (sigma2 * patch_points);
     let rot: Matrix3<f64> = cov.fixed_view::<3, 3>(0, 0).into();
     let tra: Matrix3<f64> = cov.fixed_view::<3, 3>(3, 3).into();
     let largest = |m: &Matrix3<f64>| {

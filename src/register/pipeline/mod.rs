@@ -542,9 +542,7 @@ pub fn register_prepared(
     };
     let t = Instant::now();
     let residuals = crate::metrics::partner_residuals(&partners[chosen]);
-    let predicted = match super::predict::shared_error_points(&residuals)
-        .and_then(|k| predict_error(&residuals, &ct.targets_ct, k))
-    {
+    let predicted = match predict_error(&residuals, &ct.targets_ct) {
         Ok(e) => Some(e),
         Err(e) => {
             warnings.push(format!("no predicted error: {e}"));
