@@ -81,13 +81,22 @@ pub struct CompletenessArgs {
 pub struct ErrorBudgetArgs {
     #[command(flatten)]
     out: ExperimentOut,
+    /// Runs on each capture path.
     #[arg(long, default_value_t = 200)]
     runs: usize,
-    /// Size of the rendered capture images.
+    /// The capture paths to judge: RGB-D (depth fusion), RGB (multi-view stereo) or both.
+    #[arg(long, value_parser = crate::cli::choice::<camreg::eval::error_budget::Paths>(), default_value = "both")]
+    capture: camreg::eval::error_budget::Paths,
+    /// Size of the rendered RGB-D images.
     #[arg(long, default_value_t = 320)]
     width: u32,
     #[arg(long, default_value_t = 240)]
     height: u32,
+    /// Size of the rendered RGB images (the stereo's).
+    #[arg(long, default_value_t = 640)]
+    rgb_width: u32,
+    #[arg(long, default_value_t = 480)]
+    rgb_height: u32,
 }
 
 #[derive(Debug, Args)]
@@ -707,20 +716,24 @@ fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
     let p = eb::BudgetParams {
         runs: a.runs,
         seed: a.out.seed,
+        capture: a.capture,
         width: a.width,
         height: a.height,
+        rgb_width: a.rgb_width,
+        rgb_height: a.rgb_height,
     };
-    let pb = camreg::progress::bar(a.runs as u64, "runs", g.quiet);
+    let pb = camreg::progress::bar((a.runs * a.capture.paths().len()) as u64, "runs", g.quiet);
     let (runs, worst) = eb::error_budget(&p, || pb.inc(1))?;
     pb.finish_and_clear();
-    let summary = eb::summarise(&runs)?;
+    let summaries = eb::summarise(&runs)?;
     let lines: Vec<String> = runs
         .iter()
         .flat_map(|r| {
             r.targets.iter().map(move |t| {
                 format!(
-                    "{},{},{},{},{},{}",
+                    "{},{},{},{},{},{},{}",
                     r.run,
+                    r.path.name(),
                     t.target,
                     f(t.predicted_mm),
                     f(t.bound95_mm),
@@ -730,38 +743,28 @@ fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
             })
         })
         .collect();
+    let by_path: serde_json::Map<String, serde_json::Value> = summaries
+        .iter()
+        .map(|s| Ok((s.path.name().to_string(), serde_json::to_value(s)?)))
+        .collect::<Result<_>>()?;
     // every output of the experiment, or none of them
     camreg::io::all_or_nothing(|| {
         write_csv(
             &a.out.out.join("runs.csv"),
-            "run,target,predicted_mm,bound95_mm,true_mm,median_mm",
+            "run,path,target,predicted_mm,bound95_mm,true_mm,median_mm",
             &lines,
             a.out.force,
         )?;
         write_json(
             &a.out.out.join("summary.json"),
-            &json!({ "summary": summary, "params": p, "runs": runs }),
+            &json!({ "summary": by_path, "params": p, "runs": runs }),
             a.out.force,
         )?;
-        camreg::eval::pages::error_budget_page(&runs, &summary, worst.as_ref())?
+        camreg::eval::pages::error_budget_page(&runs, &summaries, &worst)?
             .write(&a.out.out, a.out.force)?;
-        println!(
-        "{} runs ({} failed, {} rejected by their verdict), {} targets: median true/predicted {:.3} (true/predicted median {:.3}, RMS ratio {:.3}), 95 % bound covers {:.1} %, Spearman {:.3} (a perfect predictor: {:.3}, 5–95 % {:.3}–{:.3}); true RMS TRE {:.2}–{:.2} mm",
-        summary.runs,
-        summary.failed,
-        summary.flagged,
-        summary.targets,
-        summary.median_ratio,
-        summary.median_ratio_to_median,
-        summary.rms_ratio,
-        100.0 * summary.coverage95,
-        summary.spearman,
-        summary.spearman_perfect[0],
-        summary.spearman_perfect[1],
-        summary.spearman_perfect[2],
-        summary.true_rms_min_mm,
-        summary.true_rms_max_mm
-    );
+        for s in &summaries {
+            println!("{}: {}", s.path.name(), s.line());
+        }
         println!("-> {} (index.html: the report)", a.out.out.display());
         Ok(0)
     })

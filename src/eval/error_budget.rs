@@ -1,8 +1,11 @@
 //! `camreg eval error-budget`: is the predicted target error worth trusting? Each run calibrates
 //! the hand-eye as a user would (board stations with robot and pixel noise, camreg's
-//! refinement and its covariance), captures the head with the true mount while the manifest
-//! holds the calibrated one, registers, and sets the predicted error and its 95 % bound beside
-//! the true error at every target (DESIGN §12: median ratio, coverage, rank correlation).
+//! refinement and its covariance), captures the head with the true mount and camera while the
+//! manifest holds the calibrated mount and intrinsics off by a drawn error (with the
+//! standard deviations it was drawn from), registers as `camreg register --capture` does, and
+//! sets the predicted error and its 95 % bound beside the true error at every target (DESIGN
+//! §12: median ratio, coverage, rank correlation). Both capture paths are judged apart: RGB-D
+//! (depth fusion) and RGB (the multi-view stereo, seed 002's chain).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -11,24 +14,80 @@ use serde::Serialize;
 
 use super::Exemplar;
 use crate::calib::handeye::{self, RefineOptions};
-use crate::capture::Capture;
+use crate::choice::Choice;
 use crate::geometry::{Iso3, Point3};
-use crate::reconstruct::{fuse_rgbd_halves, FusionParams};
-use crate::register::budget;
-use crate::register::pipeline::{register_capture_cloud, PipelineParams};
+use crate::io::points::NamedPoint;
+use crate::register::pipeline::PipelineParams;
+use crate::register::run::{self, Scan};
 use crate::register::template::PatientPosition;
 use crate::sim::rgbd::{simulate_rgbd, true_flange_from_cam, RgbdParams};
 use crate::sim::scene::{Placement, SceneParams};
 use crate::{Error, Result};
 
+/// The capture a run registers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CapturePath {
+    /// Depth frames fused into leaves.
+    Rgbd,
+    /// Colour images through the multi-view stereo.
+    Rgb,
+}
+
+impl Choice for CapturePath {
+    const CHOICES: &'static [(Self, &'static str, &'static str)] = &[
+        (CapturePath::Rgbd, "rgbd", "RGB-D frames, depth fusion"),
+        (CapturePath::Rgb, "rgb", "RGB images, multi-view stereo"),
+    ];
+}
+
+impl CapturePath {
+    pub fn name(self) -> &'static str {
+        crate::choice::name_of(self)
+    }
+}
+
+/// Which capture paths an experiment runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Paths {
+    Rgbd,
+    Rgb,
+    Both,
+}
+
+impl Choice for Paths {
+    const CHOICES: &'static [(Self, &'static str, &'static str)] = &[
+        (Paths::Rgbd, "rgbd", "RGB-D captures only"),
+        (Paths::Rgb, "rgb", "RGB captures only"),
+        (Paths::Both, "both", "each run on both paths"),
+    ];
+}
+
+impl Paths {
+    pub fn paths(self) -> &'static [CapturePath] {
+        match self {
+            Paths::Rgbd => &[CapturePath::Rgbd],
+            Paths::Rgb => &[CapturePath::Rgb],
+            Paths::Both => &[CapturePath::Rgbd, CapturePath::Rgb],
+        }
+    }
+}
+
 /// What the experiment varies over its runs.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct BudgetParams {
+    /// Runs on each path.
     pub runs: usize,
     pub seed: u64,
-    /// Size of the rendered capture images.
+    pub capture: Paths,
+    /// Size of the rendered RGB-D images.
     pub width: u32,
     pub height: u32,
+    /// Size of the rendered RGB images (the stereo needs more pixels than depth fusion: at
+    /// 480 × 360 and below it loses the mark and the registration's verdict rejects it).
+    pub rgb_width: u32,
+    pub rgb_height: u32,
 }
 
 impl Default for BudgetParams {
@@ -36,8 +95,11 @@ impl Default for BudgetParams {
         BudgetParams {
             runs: 200,
             seed: 1,
+            capture: Paths::Both,
             width: 320,
             height: 240,
+            rgb_width: 640,
+            rgb_height: 480,
         }
     }
 }
@@ -46,6 +108,7 @@ impl Default for BudgetParams {
 #[derive(Debug, Clone, Serialize)]
 pub struct BudgetRun {
     pub run: usize,
+    pub path: CapturePath,
     pub position: String,
     pub views: usize,
     /// The calibration session: stations, corner noise (px), robot noise (mm, degrees).
@@ -64,7 +127,14 @@ pub struct BudgetRun {
     /// Robot noise of the capture (mm, degrees), depth noise factor over the default.
     pub capture_robot_mm: f64,
     pub capture_robot_deg: f64,
+    /// Depth noise factor over the default (RGB-D; NaN for RGB).
     pub depth_noise_factor: f64,
+    /// The intrinsics' stated standard deviations (focal length relative, principal point px)
+    /// and the errors of the manifest's intrinsics, drawn from them.
+    pub focal_sd_rel: f64,
+    pub focal_error_rel: f64,
+    pub principal_point_sd_px: f64,
+    pub principal_point_error_px: f64,
     pub predicted_rms_mm: f64,
     pub true_rms_mm: f64,
     pub verdict: String,
@@ -78,6 +148,9 @@ pub struct BudgetRun {
     /// A run that failed, with the reason (then it has no targets).
     pub error: Option<String>,
 }
+
+/// The tolerance every run's verdict is judged with (`--max-tre-mm`'s default).
+pub const MAX_TRE_MM: f64 = 2.0;
 
 /// How many times each run's error is drawn from its own prediction for
 /// [`BudgetSummary::spearman_perfect`].
@@ -132,6 +205,7 @@ impl BudgetRun {
 /// The experiment's verdict figures over every target of every successful run.
 #[derive(Debug, Clone, Serialize)]
 pub struct BudgetSummary {
+    pub path: CapturePath,
     pub runs: usize,
     /// Runs that errored, and runs whose verdict rejected the registration (left out of the
     /// figures, see [`BudgetRun::flagged`]; `flagged_true_rms_mm` says how far off they were).
@@ -158,48 +232,111 @@ pub struct BudgetSummary {
     /// Range of the true RMS TRE over the runs (mm).
     pub true_rms_min_mm: f64,
     pub true_rms_max_mm: f64,
+    /// Registered runs whose true worst-target error is beyond [`MAX_TRE_MM`], and how many of
+    /// them ended `ok` (the gate let a registration through that it should have stopped).
+    pub over_tolerance: usize,
+    pub over_tolerance_ok: usize,
+    /// Registered runs within the tolerance (no patient moved, the right anatomy) called
+    /// `moved`, `anatomy_mismatch` or `mirrored`: false alarms.
+    pub false_alarms: usize,
 }
 
-/// Runs the experiment; `progress` is called after each run. Also returns the run the
-/// prediction understated most (largest true over predicted RMS TRE), for the page to draw.
+impl BudgetSummary {
+    /// The figures in one line, as the command prints them and the page states them.
+    pub fn line(&self) -> String {
+        format!(
+            "{} runs ({} failed, {} rejected by their own verdict and left out), {} targets: \
+             median true/predicted {:.3} (a right RMS prediction gives 0.67–0.89), true/predicted \
+             median {:.3}, RMS of true/predicted {:.3}; the 95 % bound covers {:.1} % (target \
+             90–99 %); Spearman of the runs' RMS {:.3} (a perfect predictor, its truth drawn from \
+             its own prediction: {:.3}, 5–95 % {:.3}–{:.3}); true RMS TRE {:.2}–{:.2} mm; {} \
+             runs beyond {MAX_TRE_MM} mm at a target, {} of them ok; {} false alarms (moved, \
+             anatomy or mirrored within the tolerance)",
+            self.runs,
+            self.failed,
+            self.flagged,
+            self.targets,
+            self.median_ratio,
+            self.median_ratio_to_median,
+            self.rms_ratio,
+            100.0 * self.coverage95,
+            self.spearman,
+            self.spearman_perfect[0],
+            self.spearman_perfect[1],
+            self.spearman_perfect[2],
+            self.true_rms_min_mm,
+            self.true_rms_max_mm,
+            self.over_tolerance,
+            self.over_tolerance_ok,
+            self.false_alarms
+        )
+    }
+}
+
+/// The run on each path the prediction understated most (largest true over predicted RMS TRE),
+/// for the page to draw.
+pub type Worst = Vec<(CapturePath, Exemplar)>;
+
+/// Runs the experiment: `p.runs` runs on each path of `p.capture` (run `k` of either path from
+/// the same seed, so both see the same calibration session); `progress` is called after each.
 pub fn error_budget(
     p: &BudgetParams,
     mut progress: impl FnMut(),
-) -> Result<(Vec<BudgetRun>, Option<Exemplar>)> {
+) -> Result<(Vec<BudgetRun>, Worst)> {
     if p.runs == 0 || p.runs > 100_000 {
         return Err(Error::param("runs", p.runs, "must be between 1 and 100000"));
     }
     let work = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
-    let mut out = Vec::with_capacity(p.runs);
-    let mut worst: Option<(f64, Exemplar)> = None;
-    for run in 0..p.runs {
-        let seed = p.seed.wrapping_mul(100_003).wrapping_add(run as u64);
-        let dir = work.path().join(format!("run{run}"));
-        let (r, ex) = one_run(run, seed, p, &dir);
-        let ratio = r.true_rms_mm / r.predicted_rms_mm;
-        if let Some(ex) = ex.filter(|_| worst.as_ref().is_none_or(|(w, _)| ratio > *w)) {
-            worst = Some((ratio, ex));
+    let mut out = Vec::with_capacity(p.runs * p.capture.paths().len());
+    let mut worst = Vec::new();
+    for &path in p.capture.paths() {
+        let mut w: Option<(f64, Exemplar)> = None;
+        for run in 0..p.runs {
+            let seed = p.seed.wrapping_mul(100_003).wrapping_add(run as u64);
+            let dir = work.path().join(format!("{}{run}", path.name()));
+            let (r, ex) = one_run(path, run, seed, p, &dir);
+            let ratio = r.true_rms_mm / r.predicted_rms_mm;
+            if let Some(ex) = ex.filter(|_| w.as_ref().is_none_or(|(x, _)| ratio > *x)) {
+                w = Some((ratio, ex));
+            }
+            out.push(r);
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+            }
+            progress();
         }
-        out.push(r);
-        if dir.exists() {
-            std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        }
-        progress();
+        worst.extend(w.map(|(_, e)| (path, e)));
     }
-    Ok((out, worst.map(|(_, e)| e)))
+    Ok((out, worst))
+}
+
+/// The intrinsics error of a run: standard deviations drawn log-uniform (focal length
+/// 0.03–0.3 %, principal point 0.1–1.5 px of a 640-pixel-wide image, scaled to `width`: a
+/// calibration from good to careless), the error one draw from them; from its own stream, so
+/// the other draws of a seed stay as they were.
+fn intrinsics_error(seed: u64, width: u32) -> Result<[f64; 4]> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1a7_71a5);
+    let focal_sd = log_uniform(&mut rng, 3e-4, 3e-3);
+    let pp_sd = log_uniform(&mut rng, 0.1, 1.5) * width as f64 / 640.0;
+    let focal = crate::sim::gaussian("focal length error", focal_sd)?.sample(&mut rng);
+    let pp = crate::sim::gaussian("principal point error", pp_sd)?.sample(&mut rng);
+    Ok([focal_sd, focal, pp_sd, pp])
+}
+
+/// A value drawn evenly on a log scale between `lo` and `hi`.
+fn log_uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    (lo.ln() + rng.random::<f64>() * (hi.ln() - lo.ln())).exp()
 }
 
 /// One run, and its registration as an exemplar when it got that far.
 fn one_run(
+    path: CapturePath,
     run: usize,
     seed: u64,
     p: &BudgetParams,
     dir: &std::path::Path,
 ) -> (BudgetRun, Option<Exemplar>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let log_uniform = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| {
-        (lo.ln() + rng.random::<f64>() * (hi.ln() - lo.ln())).exp()
-    };
     // the calibration session's quality: one log-uniform factor over a factor 40 scales corner
     // and robot noise together (each also drawn within a factor 2), so the hand-eye errs evenly
     // on a log scale from ~0.05 to a few mm
@@ -208,13 +345,25 @@ fn one_run(
     let pixel_sd = 0.05 * quality * log_uniform(&mut rng, 0.7, 1.4);
     let calib_robot_mm = 0.02 * quality * log_uniform(&mut rng, 0.7, 1.4);
     let calib_robot_deg = calib_robot_mm * 0.15;
-    let views = rng.random_range(8..=28);
+    // the stereo needs more views than fusion to see every part of the head twice
+    let views = match path {
+        CapturePath::Rgbd => rng.random_range(8..=28),
+        CapturePath::Rgb => rng.random_range(14..=28),
+    };
     let position = PatientPosition::ALL[rng.random_range(0..4)];
-    let capture_robot_mm = log_uniform(&mut rng, 0.05, 0.4);
+    // a robot from a repeatable arm to an absolute accuracy of most serial arms
+    let capture_robot_mm = log_uniform(&mut rng, 0.05, 0.8);
     let capture_robot_deg = capture_robot_mm * 0.2;
     let depth_noise_factor = log_uniform(&mut rng, 0.5, 2.0);
+    let (width, height) = match path {
+        CapturePath::Rgbd => (p.width, p.height),
+        CapturePath::Rgb => (p.rgb_width, p.rgb_height),
+    };
+    let [focal_sd_rel, focal_error_rel, principal_point_sd_px, principal_point_error_px] =
+        intrinsics_error(seed, width).unwrap_or([f64::NAN; 4]);
     let mut r = BudgetRun {
         run,
+        path,
         position: position.name().to_string(),
         views,
         stations,
@@ -228,7 +377,14 @@ fn one_run(
         hand_eye_inflation: f64::NAN,
         capture_robot_mm,
         capture_robot_deg,
-        depth_noise_factor,
+        depth_noise_factor: match path {
+            CapturePath::Rgbd => depth_noise_factor,
+            CapturePath::Rgb => f64::NAN,
+        },
+        focal_sd_rel,
+        focal_error_rel,
+        principal_point_sd_px,
+        principal_point_error_px,
         predicted_rms_mm: f64::NAN,
         true_rms_mm: f64::NAN,
         verdict: String::new(),
@@ -284,12 +440,13 @@ fn one_run(
         r.hand_eye_stated_mm = (c[3][3] + c[4][4] + c[5][5]).sqrt();
         r.hand_eye_stated_deg = (c[0][0] + c[1][1] + c[2][2]).sqrt().to_degrees();
         r.hand_eye_inflation = u.inflation;
-        // 2. capture with the true mount, the calibrated one in the manifest
+        // 2. capture with the true mount and camera, the calibrated ones in the manifest
         let base = RgbdParams::default();
         let cp = RgbdParams {
             views,
-            width: p.width,
-            height: p.height,
+            width,
+            height,
+            depth: path == CapturePath::Rgbd,
             robot_noise_mm: capture_robot_mm,
             robot_noise_deg: capture_robot_deg,
             robot_accuracy_mm: capture_robot_mm,
@@ -297,6 +454,9 @@ fn one_run(
             depth_noise_base_mm: base.depth_noise_base_mm * depth_noise_factor,
             depth_noise_per_m2_mm: base.depth_noise_per_m2_mm * depth_noise_factor,
             believed_hand_eye: Some((cal.flange_from_cam, u.covariance)),
+            focal_error_rel,
+            principal_point_error_px,
+            intrinsics_sd: Some([focal_sd_rel, principal_point_sd_px]),
             scene: SceneParams {
                 placement: Placement::new(position),
                 ..Default::default()
@@ -305,41 +465,35 @@ fn one_run(
             ..base
         };
         let truth = simulate_rgbd(dir, &cp, false)?;
-        let capture = Capture::open(dir)?;
-        let (cloud, halves) = fuse_rgbd_halves(&capture, &FusionParams::default())?;
-        // 3. register the true head surface and predict
+        // 3. reconstruct and register as `camreg register --capture` does, and predict
+        let scan = Scan::of_capture(dir, true)?;
         let pp = PipelineParams {
             seed,
             position: Some(position),
             ..Default::default()
         };
-        let named: Vec<(String, Point3)> = truth
+        let named: Vec<NamedPoint> = truth
             .targets_ct
             .iter()
             .enumerate()
-            .map(|(i, t)| (format!("T{:02}", i + 1), *t))
+            .map(|(i, t)| NamedPoint {
+                name: format!("T{:02}", i + 1),
+                position: *t,
+            })
             .collect();
-        let mut reg =
-            register_capture_cloud(&cloud, &halves, &capture, None, &truth.head_ct, &named, &pp)?;
-        let views = capture.views()?;
-        let b = budget::apply(
-            &mut reg,
-            Some(&views),
-            capture.manifest.uncertainty.as_ref(),
-            &named,
-            2.0,
-            &pp.anatomy,
-        )
-        .ok_or(Error::Numerical {
+        let o = run::register(&scan, &truth.head_ct, Some(&named), &pp, MAX_TRE_MM)?;
+        let reg = o.registration;
+        let b = o.budget.ok_or(Error::Numerical {
             what: "error budget",
             message: reg.warnings.last().cloned().unwrap_or_default(),
         })?;
         r.anatomy = reg.anatomy.clone();
         let base_from_ct = reg.ct_from_base.inverse();
-        for (t, (name, ct)) in b.per_target.iter().zip(&named) {
-            let e = (base_from_ct * ct - truth.base_from_ct.transform_point(ct)).norm();
+        for (t, n) in b.per_target.iter().zip(&named) {
+            let ct = n.position;
+            let e = (base_from_ct * ct - truth.base_from_ct.transform_point(&ct)).norm();
             r.targets.push(TargetScore {
-                target: name.clone(),
+                target: n.name.clone(),
                 predicted_mm: t.predicted_mm,
                 median_mm: t.median_mm,
                 bound95_mm: t.bound95_mm,
@@ -350,13 +504,14 @@ fn one_run(
         r.true_rms_mm = (r.targets.iter().map(|t| t.true_mm.powi(2)).sum::<f64>() / n).sqrt();
         r.predicted_rms_mm = b.total_tre_mm;
         let total: nalgebra::Matrix6<f64> = b.covariance.iter().sum();
-        let cts: Vec<Point3> = named.iter().map(|(_, t)| *t).collect();
+        let cts: Vec<Point3> = named.iter().map(|t| t.position).collect();
         r.oracle_rms_mm = oracle_draws(&total, &b.centre, &cts, ORACLE_DRAWS, seed ^ 0x0_5eed);
         r.verdict = reg.verdict.clone();
         Ok(Exemplar {
             caption: format!(
-                "The run the prediction understated most: run {run}, {} views, {}, RMS TRE \
+                "The {} run the prediction understated most: run {run}, {} views, {}, RMS TRE \
                  {:.3} mm against {:.3} mm predicted, verdict {}.",
+                path.name(),
                 truth.base_from_cam.len(),
                 position.name(),
                 r.true_rms_mm,
@@ -368,29 +523,48 @@ fn one_run(
             targets_ct: cts,
             base_from_ct: *truth.base_from_ct.iso(),
             cameras: truth.cameras(),
-            cloud,
+            cloud: scan.cloud,
         })
     })();
     match result {
         Ok(ex) => (r, Some(ex)),
         Err(e) => {
-            tracing::warn!("error-budget run {run}: {e}");
+            tracing::warn!("error-budget {} run {run}: {e}", path.name());
             r.error = Some(e.to_string());
             (r, None)
         }
     }
 }
 
-/// The verdict figures over the runs that succeeded.
-pub fn summarise(runs: &[BudgetRun]) -> Result<BudgetSummary> {
+/// The verdict figures of each path the runs took, over its runs that succeeded.
+pub fn summarise(runs: &[BudgetRun]) -> Result<Vec<BudgetSummary>> {
+    CapturePath::CHOICES
+        .iter()
+        .map(|c| c.0)
+        .filter(|&path| runs.iter().any(|r| r.path == path))
+        .map(|path| {
+            let of_path: Vec<&BudgetRun> = runs.iter().filter(|r| r.path == path).collect();
+            summarise_path(path, &of_path)
+        })
+        .collect()
+}
+
+/// The verdict figures of one path's runs.
+fn summarise_path(path: CapturePath, runs: &[&BudgetRun]) -> Result<BudgetSummary> {
     let ok: Vec<&BudgetRun> = runs
         .iter()
+        .copied()
         .filter(|r| r.error.is_none() && !r.flagged())
         .collect();
     let targets: Vec<&TargetScore> = ok.iter().flat_map(|r| &r.targets).collect();
     if targets.is_empty() {
-        return Err(Error::invalid("error-budget runs", "no run succeeded"));
+        return Err(Error::invalid(
+            "error-budget runs",
+            format!("no {} run succeeded", path.name()),
+        ));
     }
+    let registered: Vec<&BudgetRun> = runs.iter().copied().filter(|r| r.error.is_none()).collect();
+    let beyond = |r: &BudgetRun| r.targets.iter().any(|t| t.true_mm > MAX_TRE_MM);
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
@@ -400,6 +574,7 @@ pub fn summarise(runs: &[BudgetRun]) -> Result<BudgetSummary> {
     let pred: Vec<f64> = ok.iter().map(|r| r.predicted_rms_mm).collect();
     let truth: Vec<f64> = ok.iter().map(|r| r.true_rms_mm).collect();
     Ok(BudgetSummary {
+        path,
         runs: runs.len(),
         failed: runs.iter().filter(|r| r.error.is_some()).count(),
         flagged: runs.iter().filter(|r| r.flagged()).count(),
@@ -441,6 +616,21 @@ pub fn summarise(runs: &[BudgetRun]) -> Result<BudgetSummary> {
         },
         true_rms_min_mm: truth.iter().cloned().fold(f64::INFINITY, f64::min),
         true_rms_max_mm: truth.iter().cloned().fold(0.0, f64::max),
+        over_tolerance: registered.iter().filter(|r| beyond(r)).count(),
+        over_tolerance_ok: registered
+            .iter()
+            .filter(|r| beyond(r) && r.verdict == "ok")
+            .count(),
+        false_alarms: registered
+            .iter()
+            .filter(|r| {
+                !beyond(r)
+                    && matches!(
+                        r.verdict.as_str(),
+                        "moved" | "anatomy_mismatch" | "mirrored"
+                    )
+            })
+            .count(),
     })
 }
 
@@ -478,6 +668,23 @@ pub fn spearman(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn intrinsics_errors_are_drawn_from_their_stated_range_and_scale_with_the_image() {
+        for seed in 0..50 {
+            let [f_sd, f, pp_sd, pp] = intrinsics_error(seed, 640).unwrap();
+            assert!((3e-4..=3e-3).contains(&f_sd) && (0.1..=1.5).contains(&pp_sd));
+            assert!(f.abs() < 6.0 * f_sd && pp.abs() < 6.0 * pp_sd);
+            // the same draw, in pixels of an image half as wide
+            let [f_sd2, f2, pp_sd2, pp2] = intrinsics_error(seed, 320).unwrap();
+            assert_eq!((f_sd2, f2), (f_sd, f));
+            assert!((pp_sd2 - pp_sd / 2.0).abs() < 1e-12 && (pp2 - pp / 2.0).abs() < 1e-12);
+        }
+        assert_ne!(
+            intrinsics_error(1, 640).unwrap(),
+            intrinsics_error(2, 640).unwrap()
+        );
+    }
 
     #[test]
     fn spearman_is_one_for_monotone_and_minus_one_for_reversed() {

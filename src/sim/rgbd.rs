@@ -57,6 +57,9 @@ pub struct RgbdParams {
     /// covariance holds each as one standard deviation).
     pub focal_error_rel: f64,
     pub principal_point_error_px: f64,
+    /// The standard deviations the manifest states for the intrinsics instead (focal length
+    /// relative, principal point px), when the error above is one draw from them.
+    pub intrinsics_sd: Option<[f64; 2]>,
     /// Depth-scale bias of the written depth images (relative; recorded as its sd).
     pub depth_scale_error: f64,
     /// Voxel size of the synthesised CT volume (mm), and how far the scanner's axes are turned
@@ -95,6 +98,7 @@ impl Default for RgbdParams {
             believed_hand_eye: None,
             focal_error_rel: 0.0,
             principal_point_error_px: 0.0,
+            intrinsics_sd: None,
             depth_scale_error: 0.0,
             ct_spacing_mm: [1.0, 1.0, 1.5],
             ct_tilt_deg: [1.5, -1.0, 2.0],
@@ -404,6 +408,16 @@ pub fn simulate_rgbd_with(
             100.0,
         ),
         ("depth_scale_error", p.depth_scale_error.abs(), 0.2),
+        (
+            "intrinsics_sd[0]",
+            p.intrinsics_sd.map_or(0.0, |s| s[0]),
+            0.2,
+        ),
+        (
+            "intrinsics_sd[1]",
+            p.intrinsics_sd.map_or(0.0, |s| s[1]),
+            100.0,
+        ),
     ] {
         if !(v.is_finite() && (0.0..=hi).contains(&v)) {
             return Err(Error::param(
@@ -674,11 +688,14 @@ fn simulated_uncertainty(
 ) -> crate::uncertainty::CaptureUncertainty {
     use crate::uncertainty as u;
     let s3 = 3f64.sqrt();
+    let [focal, pp] = p
+        .intrinsics_sd
+        .unwrap_or([p.focal_error_rel, p.principal_point_error_px]);
     let mut k = [[0.0; 9]; 9];
-    k[0][0] = (p.focal_error_rel * intr.fx).powi(2);
-    k[1][1] = (p.focal_error_rel * intr.fy).powi(2);
-    k[2][2] = p.principal_point_error_px.powi(2);
-    k[3][3] = p.principal_point_error_px.powi(2);
+    k[0][0] = (focal * intr.fx).powi(2);
+    k[1][1] = (focal * intr.fy).powi(2);
+    k[2][2] = pp.powi(2);
+    k[3][3] = pp.powi(2);
     u::CaptureUncertainty {
         robot: Some(u::RobotAccuracy {
             translation_mm: p.robot_accuracy_mm,

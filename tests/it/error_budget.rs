@@ -204,3 +204,63 @@ fn the_demo_prediction_is_within_30_percent_of_its_true_tre() {
     eprintln!("demo: true {tre:.3} mm, predicted {predicted:.3} mm");
     assert!((predicted / tre - 1.0).abs() <= 0.3, "{predicted} vs {tre}");
 }
+
+/// RGB captures through the stereo (issue 38): with exact poses the stereo's own matching
+/// error is the budget, with 0.5 mm / 0.08° robot noise the poses are; in both the truth lies
+/// inside every target's 95 % bound, the bound is not a blanket (within 6× the worst true
+/// error), and the budget triangulates from the stereo's own patch views.
+#[test]
+fn rgb_captures_hold_their_truth_inside_the_bound_with_exact_and_noisy_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, seed, mm, deg) in [("exact", "5", "0", "0"), ("noisy", "11", "0.5", "0.08")] {
+        let d = common::simulate(
+            &dir.path().join(name),
+            &[
+                "--seed",
+                seed,
+                "--robot-noise-mm",
+                mm,
+                "--robot-noise-deg",
+                deg,
+                "--hand-eye-error-mm",
+                "0",
+                "--hand-eye-error-deg",
+                "0",
+            ],
+        );
+        let (code, r) = register(&d, &d.join("result.json"), &["--max-tre-mm", "10"]);
+        let (tre, per) = true_tre(&d, &r);
+        let p = &r["predicted_error"];
+        let bounds: Vec<f64> = p["per_target"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t["bound95_mm"].as_f64().unwrap())
+            .collect();
+        let worst = per.iter().cloned().fold(0.0, f64::max);
+        eprintln!(
+            "{name}: true {tre:.3} (max {worst:.3}) mm, predicted {:.3}, bound {:.3}, {}",
+            p["total_tre_mm"], p["bound95_mm"], p["budget_mm"]
+        );
+        assert_eq!((code, r["verdict"].as_str()), (0, Some("ok")), "{name}");
+        assert_eq!(bounds.len(), per.len());
+        for (i, (e, b)) in per.iter().zip(&bounds).enumerate() {
+            assert!(
+                e <= b,
+                "{name}: target {i}: true {e:.3} mm outside its bound {b:.3}"
+            );
+        }
+        let bound = p["bound95_mm"].as_f64().unwrap();
+        assert!(
+            bound <= 6.0 * worst,
+            "{name}: bound {bound:.3} mm, worst {worst:.3}"
+        );
+        assert!(
+            p["assumed"].as_array().unwrap().iter().any(|a| a
+                .as_str()
+                .is_some_and(|a| a.starts_with("stereo: each point"))),
+            "{name}: {}",
+            p["assumed"]
+        );
+    }
+}

@@ -162,39 +162,55 @@ fn calibration_errors_move_the_reconstruction_more_than_they_deform_it() {
     assert!(representation(&[], &capture, 3, || {}).is_err());
 }
 
+/// `camreg eval error-budget ARGS --out OUT -q`, which must succeed; prints its summary lines.
+fn run_error_budget(out: &std::path::Path, args: &[&str]) {
+    let o = camreg(
+        &[
+            &["eval", "error-budget"][..],
+            args,
+            &["--out", s(out), "-q"],
+        ]
+        .concat(),
+    );
+    assert_eq!(o.status.code(), Some(0), "{args:?}: {}", stderr(&o));
+    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
+}
+
 /// `camreg eval error-budget` run short (24 runs at 240×180): its files, and the prediction
 /// judged as the full experiment judges it, with bounds loosened for the small sample (the
-/// 200-run figures are in BENCHMARKS.md).
+/// 100-run figures are in BENCHMARKS.md).
 #[test]
 fn error_budget_predictions_track_the_truth_over_simulated_calibrations() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("budget");
-    let o = camreg(&[
-        "eval",
-        "error-budget",
-        "--runs",
-        "24",
-        "--width",
-        "240",
-        "--height",
-        "180",
-        "--seed",
-        "3",
-        "--out",
-        s(&out),
-        "-q",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    run_error_budget(
+        &out,
+        &[
+            "--capture",
+            "rgbd",
+            "--runs",
+            "24",
+            "--width",
+            "240",
+            "--height",
+            "180",
+            "--seed",
+            "3",
+        ],
+    );
     let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
     let mut lines = csv.lines();
     assert_eq!(
         lines.next(),
-        Some("run,target,predicted_mm,bound95_mm,true_mm,median_mm")
+        Some("run,path,target,predicted_mm,bound95_mm,true_mm,median_mm")
     );
     let rows: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').skip(2).map(|v| v.parse().unwrap()).collect())
+        .inspect(|l| assert_eq!(l.split(',').nth(1), Some("rgbd"), "{l}"))
+        .map(|l| l.split(',').skip(3).map(|v| v.parse().unwrap()).collect())
         .collect();
-    let s = &read_json(&out.join("summary.json"))["summary"];
+    let summary = &read_json(&out.join("summary.json"))["summary"];
+    assert_eq!(summary.as_object().unwrap().len(), 1, "{summary}");
+    let s = &summary["rgbd"];
     eprintln!("{s}");
     assert_eq!(s["failed"], 0);
     assert_eq!(s["flagged"], 0, "a registration rejected by its verdict");
@@ -255,6 +271,134 @@ fn error_budget_predictions_track_the_truth_over_simulated_calibrations() {
         &["CT skin", "registered cloud", "targets", "cameras"],
         true,
     );
+}
+
+/// `camreg eval error-budget --capture both` run short (4 runs a path): the RGB runs go
+/// through the stereo at 640 × 480, each path is summarised apart in `summary.json` and on the
+/// page, `runs.csv` names each row's path, and the RGB prediction holds its truth (bounds loose
+/// for 4 runs; the 100-run figures are in BENCHMARKS.md).
+#[test]
+fn error_budget_judges_the_rgb_and_rgbd_paths_apart() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("budget");
+    run_error_budget(
+        &out,
+        &[
+            "--capture",
+            "both",
+            "--runs",
+            "4",
+            "--width",
+            "240",
+            "--height",
+            "180",
+            "--seed",
+            "5",
+        ],
+    );
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let paths: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(1))
+        .collect();
+    for path in ["rgbd", "rgb"] {
+        assert_eq!(
+            paths.iter().filter(|p| **p == path).count(),
+            4 * 13,
+            "{path}"
+        );
+    }
+    let json = read_json(&out.join("summary.json"));
+    let summary = json["summary"].as_object().unwrap();
+    assert_eq!(summary.keys().collect::<Vec<_>>(), ["rgb", "rgbd"]);
+    for (path, s) in summary {
+        eprintln!("{path}: {s}");
+        assert_eq!(s["path"], path.as_str());
+        assert_eq!(
+            (s["runs"].as_u64(), s["failed"].as_u64()),
+            (Some(4), Some(0)),
+            "{s}"
+        );
+    }
+    let rgb = &summary["rgb"];
+    assert_eq!(rgb["flagged"], 0, "{rgb}");
+    let v = rgb["rms_ratio"].as_f64().unwrap();
+    assert!((0.5..2.0).contains(&v), "RGB RMS ratio {v}");
+    let c = rgb["coverage95"].as_f64().unwrap();
+    assert!(c >= 0.75, "RGB coverage {c}");
+    // each run states its intrinsics error and the sd it was drawn from; RGB renders at 640 px
+    for r in json["runs"].as_array().unwrap() {
+        let (sd, e) = (
+            r["principal_point_sd_px"].as_f64().unwrap(),
+            r["principal_point_error_px"].as_f64().unwrap(),
+        );
+        let width = if r["path"] == "rgb" { 640.0 } else { 240.0 };
+        assert!((0.1..=1.5).contains(&(sd * 640.0 / width)), "{r}");
+        assert!(e.abs() <= 5.0 * sd, "{r}");
+        let f = r["focal_sd_rel"].as_f64().unwrap();
+        assert!((3e-4..=3e-3).contains(&f), "{r}");
+    }
+    let page = std::fs::read_to_string(out.join("index.html")).unwrap();
+    for h in [
+        "RGB-D captures (depth fusion)",
+        "RGB captures (multi-view stereo)",
+    ] {
+        assert!(page.contains(h), "page lacks {h}");
+    }
+    assert!(page.contains("The rgb run the prediction understated most"));
+}
+
+/// The full size of the test above (issue 38's checks): 200 runs on each path with a seed no
+/// default test uses (at 100 the coverage's sampling error, ±2.5 % with the 13 targets of a run
+/// moving together, is as wide as half the window it is judged in). Per path: the median of true over predicted median error in [0.8, 1.25]
+/// (true over predicted RMS is 0.67–0.89 for a right prediction, so it is reported, not
+/// judged); the 95 % bound covering 90–99 % of the targets; Spearman inside the 5–95 % range
+/// a perfect predictor scores on the same runs; of the runs beyond the 2 mm tolerance at a
+/// target at most 5 % `ok`; at most 2 % false `moved`/`anatomy_mismatch`/`mirrored`; and the
+/// gross failures the verdict rejects (the RGB path's come from a mark the stereo did not
+/// reconstruct) bounded.
+#[test]
+#[ignore = "full size (200 runs a path, ≈ 30 min): tools/long_tests.sh"]
+fn error_budget_holds_on_both_paths_over_200_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("budget");
+    run_error_budget(&out, &["--runs", "200", "--seed", "101"]);
+    let json = read_json(&out.join("summary.json"));
+    for (path, max_flagged) in [("rgbd", 16), ("rgb", 50)] {
+        let s = &json["summary"][path];
+        let n = |k: &str| s[k].as_u64().unwrap();
+        let v = |k: &str| s[k].as_f64().unwrap();
+        assert_eq!(n("runs"), 200, "{path}");
+        assert!(n("failed") <= 4, "{path}: {s}");
+        assert!(n("flagged") <= max_flagged, "{path}: {s}");
+        let m = v("median_ratio_to_median");
+        assert!((0.8..=1.25).contains(&m), "{path}: median ratio {m}");
+        let c = v("coverage95");
+        assert!((0.90..=0.99).contains(&c), "{path}: coverage {c}");
+        let rho = v("spearman");
+        let perfect = &s["spearman_perfect"];
+        let (lo, hi) = (perfect[1].as_f64().unwrap(), perfect[2].as_f64().unwrap());
+        assert!(
+            (lo..=hi).contains(&rho),
+            "{path}: Spearman {rho} outside {lo}–{hi}"
+        );
+        // the drawn errors span the range the budget must judge, past the tolerance
+        let (lo, hi) = (v("true_rms_min_mm"), v("true_rms_max_mm"));
+        assert!(lo < 0.2 && hi > 2.0, "{path}: true RMS {lo}–{hi} mm");
+        assert!(n("over_tolerance") >= 3, "{path}: {s}");
+        assert!(
+            n("over_tolerance_ok") * 20 <= n("over_tolerance"),
+            "{path}: {} of {} runs beyond the tolerance ok",
+            n("over_tolerance_ok"),
+            n("over_tolerance")
+        );
+        assert!(
+            n("false_alarms") <= 2,
+            "{path}: {} false alarms",
+            n("false_alarms")
+        );
+    }
 }
 
 /// `eval images` and `eval representation` run small through the CLI: each writes its page,

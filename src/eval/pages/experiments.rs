@@ -448,73 +448,87 @@ pub fn representation_page(
 /// figures the prediction is judged by, and every run.
 pub fn error_budget_page(
     runs: &[crate::eval::error_budget::BudgetRun],
-    s: &crate::eval::error_budget::BudgetSummary,
-    worst: Option<&Exemplar>,
+    summaries: &[crate::eval::error_budget::BudgetSummary],
+    worst: &crate::eval::error_budget::Worst,
 ) -> Result<Report> {
+    use crate::eval::error_budget::CapturePath;
     use crate::eval::report::scatter_svg;
     let mut rep = Report::new("camreg eval error-budget: predicted against true target error");
     rep.text(
         "Each run calibrates the hand-eye from simulated board stations (robot and corner noise \
-         varied), captures the head with the true mount while the manifest holds the calibrated \
-         one and its covariance, registers, and scores the predicted error and its 95 % bound \
-         against the truth at every target.",
+         varied), captures the head with the true mount and camera while the manifest holds the \
+         calibrated mount and intrinsics off by a drawn error (with their covariances), \
+         registers as camreg register --capture does, and scores the predicted error and its \
+         95 % bound against the truth at every target. Each capture path is judged apart.",
     );
-    rep.verdict(format!(
-        "{} runs ({} failed, {} rejected by their own verdict and left out), {} targets: median true/predicted {:.3} (a right RMS prediction gives 0.67–0.89), true/predicted median {:.3}, RMS of true/predicted {:.3}; the 95 % bound covers {:.1} % (target 90–99 %); Spearman of the runs' RMS {:.3} (a perfect predictor, its truth drawn from its own prediction: {:.3}, 5–95 % {:.3}–{:.3}); true RMS TRE {:.2}–{:.2} mm",
-        s.runs, s.failed, s.flagged, s.targets, s.median_ratio, s.median_ratio_to_median, s.rms_ratio, 100.0 * s.coverage95, s.spearman, s.spearman_perfect[0], s.spearman_perfect[1], s.spearman_perfect[2], s.true_rms_min_mm, s.true_rms_max_mm
-    ));
-    let per_target: Vec<(f64, f64)> = runs
-        .iter()
-        .filter(|r| !r.flagged())
-        .flat_map(|r| r.targets.iter().map(|t| (t.predicted_mm, t.true_mm)))
-        .collect();
-    rep.svg(
-        "per target: true error against predicted (mm, log–log; the line is equality)",
-        scatter_svg(&per_target, "predicted mm", "true mm")?,
-    );
-    let per_run: Vec<(f64, f64)> = runs
-        .iter()
-        .filter(|r| r.error.is_none() && !r.flagged())
-        .map(|r| (r.predicted_rms_mm, r.true_rms_mm))
-        .collect();
-    rep.svg(
-        "per run: true RMS TRE against predicted (mm)",
-        scatter_svg(&per_run, "predicted RMS mm", "true RMS mm")?,
-    );
-    let table = runs
-        .iter()
-        .map(|r| {
-            vec![
-                r.run.to_string(),
-                r.position.clone(),
-                r.views.to_string(),
-                format!(
-                    "{} / {:.2} px / {:.2} mm",
-                    r.stations, r.pixel_sd, r.calib_robot_mm
-                ),
-                format!(
-                    "{:.2} mm / {:.3}°",
-                    r.hand_eye_error_mm, r.hand_eye_error_deg
-                ),
-                f3(r.predicted_rms_mm),
-                f3(r.true_rms_mm),
-                r.error.clone().unwrap_or_else(|| r.verdict.clone()),
-            ]
-        })
-        .collect();
-    rep.table(
-        &[
-            "run",
-            "position",
-            "views",
-            "calibration: stations / corner sd / robot sd",
-            "hand-eye error",
-            "predicted RMS mm",
-            "true RMS mm",
-            "verdict",
-        ],
-        table,
-    );
-    exemplar_view(&mut rep, worst)?;
+    for s in summaries {
+        let runs: Vec<_> = runs.iter().filter(|r| r.path == s.path).collect();
+        rep.heading(match s.path {
+            CapturePath::Rgbd => "RGB-D captures (depth fusion)",
+            CapturePath::Rgb => "RGB captures (multi-view stereo)",
+        });
+        rep.verdict(s.line());
+        let per_target: Vec<(f64, f64)> = runs
+            .iter()
+            .filter(|r| !r.flagged())
+            .flat_map(|r| r.targets.iter().map(|t| (t.predicted_mm, t.true_mm)))
+            .collect();
+        rep.svg(
+            "per target: true error against predicted (mm, log–log; the line is equality)",
+            scatter_svg(&per_target, "predicted mm", "true mm")?,
+        );
+        let per_run: Vec<(f64, f64)> = runs
+            .iter()
+            .filter(|r| r.error.is_none() && !r.flagged())
+            .map(|r| (r.predicted_rms_mm, r.true_rms_mm))
+            .collect();
+        rep.svg(
+            "per run: true RMS TRE against predicted (mm)",
+            scatter_svg(&per_run, "predicted RMS mm", "true RMS mm")?,
+        );
+        let table = runs
+            .iter()
+            .map(|r| {
+                vec![
+                    r.run.to_string(),
+                    r.position.clone(),
+                    r.views.to_string(),
+                    format!(
+                        "{} / {:.2} px / {:.2} mm",
+                        r.stations, r.pixel_sd, r.calib_robot_mm
+                    ),
+                    format!(
+                        "{:.2} mm / {:.3}°",
+                        r.hand_eye_error_mm, r.hand_eye_error_deg
+                    ),
+                    format!(
+                        "{:.3} % / {:.2} px",
+                        100.0 * r.focal_error_rel,
+                        r.principal_point_error_px
+                    ),
+                    format!("{:.2} mm", r.capture_robot_mm),
+                    f3(r.predicted_rms_mm),
+                    f3(r.true_rms_mm),
+                    r.error.clone().unwrap_or_else(|| r.verdict.clone()),
+                ]
+            })
+            .collect();
+        rep.table(
+            &[
+                "run",
+                "position",
+                "views",
+                "calibration: stations / corner sd / robot sd",
+                "hand-eye error",
+                "focal / principal point error",
+                "capture robot sd",
+                "predicted RMS mm",
+                "true RMS mm",
+                "verdict",
+            ],
+            table,
+        );
+        exemplar_view(&mut rep, worst.iter().find(|w| w.0 == s.path).map(|w| &w.1))?;
+    }
     Ok(rep)
 }
