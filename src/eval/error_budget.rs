@@ -143,6 +143,9 @@ pub struct BudgetRun {
     /// this run's own predicted covariance (the reference for the rank correlation).
     #[serde(skip)]
     pub oracle_rms_mm: Vec<f64>,
+    /// The chance, by this run's own predicted covariance, that its worst target is beyond
+    /// [`MAX_TRE_MM`] ([`ORACLE_TAIL_DRAWS`] draws).
+    pub oracle_beyond: f64,
     /// The anatomy checks, as judged with the budget's distortion.
     pub anatomy: Option<crate::register::anatomy::AnatomyCheck>,
     /// A run that failed, with the reason (then it has no targets).
@@ -156,15 +159,19 @@ pub const MAX_TRE_MM: f64 = 2.0;
 /// [`BudgetSummary::spearman_perfect`].
 pub const ORACLE_DRAWS: usize = 200;
 
-/// RMS over `targets` (CT) of `draws` rigid errors drawn from the pose covariance `cov` about
-/// `centre`, seeded.
+/// How many draws [`BudgetRun::oracle_beyond`] takes: enough to see a tail of a tenth of a
+/// percent.
+pub const ORACLE_TAIL_DRAWS: usize = 20_000;
+
+/// `draws` rigid errors drawn from the pose covariance `cov` about `centre`, seeded: each
+/// one's RMS and largest error over `targets` (CT).
 fn oracle_draws(
     cov: &nalgebra::Matrix6<f64>,
     centre: &Point3,
     targets: &[Point3],
     draws: usize,
     seed: u64,
-) -> Vec<f64> {
+) -> Vec<(f64, f64)> {
     let e = nalgebra::SymmetricEigen::new(*cov);
     let root = e.eigenvectors
         * nalgebra::Matrix6::from_diagonal(&e.eigenvalues.map(|v| v.max(0.0).sqrt()));
@@ -177,10 +184,24 @@ fn oracle_draws(
         .map(|_| {
             let z = nalgebra::Vector6::from_fn(|_, _| StandardNormal.sample(&mut rng));
             let d = root * z;
-            let s: f64 = maps.iter().map(|a| (a * d).norm_squared()).sum();
-            (s / maps.len().max(1) as f64).sqrt()
+            let sq: Vec<f64> = maps.iter().map(|a| (a * d).norm_squared()).collect();
+            let rms = (sq.iter().sum::<f64>() / sq.len().max(1) as f64).sqrt();
+            (rms, sq.iter().cloned().fold(0.0, f64::max).sqrt())
         })
         .collect()
+}
+
+/// The 95th percentile of a Poisson count of mean `lambda`: the most of a rare event a right
+/// prediction leaves, 19 times in 20.
+fn poisson_q95(lambda: f64) -> usize {
+    let (mut k, mut p) = (0usize, (-lambda).exp());
+    let mut cdf = p;
+    while cdf < 0.95 && k < 100_000 {
+        k += 1;
+        p *= lambda / k as f64;
+        cdf += p;
+    }
+    k
 }
 
 /// One target of one run: the prediction (RMS, median, 95 % bound) and the true error (mm).
@@ -236,6 +257,11 @@ pub struct BudgetSummary {
     /// them ended `ok` (the gate let a registration through that it should have stopped).
     pub over_tolerance: usize,
     pub over_tolerance_ok: usize,
+    /// What a perfect predictor leaves of those: the expected number of `ok` runs whose worst
+    /// target is beyond the tolerance, each run's chance drawn from its own prediction, and
+    /// that count's 95th percentile. A 95 % bound lets some through; how many depends on how
+    /// many runs come near the tolerance, so `over_tolerance_ok` is judged against this.
+    pub over_tolerance_ok_perfect: [f64; 2],
     /// Registered runs within the tolerance (no patient moved, the right anatomy) called
     /// `moved`, `anatomy_mismatch` or `mirrored`: false alarms.
     pub false_alarms: usize,
@@ -250,8 +276,9 @@ impl BudgetSummary {
              median {:.3}, RMS of true/predicted {:.3}; the 95 % bound covers {:.1} % (target \
              90–99 %); Spearman of the runs' RMS {:.3} (a perfect predictor, its truth drawn from \
              its own prediction: {:.3}, 5–95 % {:.3}–{:.3}); true RMS TRE {:.2}–{:.2} mm; {} \
-             runs beyond {MAX_TRE_MM} mm at a target, {} of them ok; {} false alarms (moved, \
-             anatomy or mirrored within the tolerance)",
+             runs beyond {MAX_TRE_MM} mm at a target, {} of them ok (a perfect predictor: \
+             {:.2}, 95 % at most {}); {} false alarms (moved, anatomy or mirrored within the \
+             tolerance)",
             self.runs,
             self.failed,
             self.flagged,
@@ -268,6 +295,8 @@ impl BudgetSummary {
             self.true_rms_max_mm,
             self.over_tolerance,
             self.over_tolerance_ok,
+            self.over_tolerance_ok_perfect[0],
+            self.over_tolerance_ok_perfect[1],
             self.false_alarms
         )
     }
@@ -390,6 +419,7 @@ fn one_run(
         verdict: String::new(),
         targets: Vec::new(),
         oracle_rms_mm: Vec::new(),
+        oracle_beyond: f64::NAN,
         anatomy: None,
         error: None,
     };
@@ -505,7 +535,10 @@ fn one_run(
         r.predicted_rms_mm = b.total_tre_mm;
         let total: nalgebra::Matrix6<f64> = b.covariance.iter().sum();
         let cts: Vec<Point3> = named.iter().map(|t| t.position).collect();
-        r.oracle_rms_mm = oracle_draws(&total, &b.centre, &cts, ORACLE_DRAWS, seed ^ 0x0_5eed);
+        let draws = oracle_draws(&total, &b.centre, &cts, ORACLE_TAIL_DRAWS, seed ^ 0x0_5eed);
+        r.oracle_rms_mm = draws[..ORACLE_DRAWS].iter().map(|d| d.0).collect();
+        r.oracle_beyond =
+            draws.iter().filter(|d| d.1 > MAX_TRE_MM).count() as f64 / draws.len() as f64;
         r.verdict = reg.verdict.clone();
         Ok(Exemplar {
             caption: format!(
@@ -621,6 +654,15 @@ fn summarise_path(path: CapturePath, runs: &[&BudgetRun]) -> Result<BudgetSummar
             .iter()
             .filter(|r| beyond(r) && r.verdict == "ok")
             .count(),
+        over_tolerance_ok_perfect: {
+            let lambda: f64 = registered
+                .iter()
+                .filter(|r| r.verdict == "ok")
+                .map(|r| r.oracle_beyond)
+                .filter(|p| p.is_finite())
+                .sum();
+            [lambda, poisson_q95(lambda) as f64]
+        },
         false_alarms: registered
             .iter()
             .filter(|r| {
@@ -684,6 +726,32 @@ mod tests {
             intrinsics_error(1, 640).unwrap(),
             intrinsics_error(2, 640).unwrap()
         );
+    }
+
+    #[test]
+    fn a_poisson_count_stays_within_its_95th_percentile_19_times_in_20() {
+        assert_eq!(poisson_q95(0.0), 0);
+        // Poisson(1): P(X ≤ 2) = 0.920, P(X ≤ 3) = 0.981
+        assert_eq!(poisson_q95(1.0), 3);
+        // Poisson(0.05): P(X = 0) = 0.951
+        assert_eq!(poisson_q95(0.05), 0);
+        assert_eq!(poisson_q95(0.06), 1);
+    }
+
+    #[test]
+    fn oracle_draws_spread_as_their_covariance_and_repeat_with_their_seed() {
+        // 1 mm sd along x only: every target moves by the same |x|
+        let mut cov = nalgebra::Matrix6::zeros();
+        cov[(3, 3)] = 1.0;
+        let ts = [Point3::new(10.0, 0.0, 0.0), Point3::new(0.0, 20.0, 5.0)];
+        let d = oracle_draws(&cov, &Point3::origin(), &ts, 20_000, 7);
+        assert_eq!(d, oracle_draws(&cov, &Point3::origin(), &ts, 20_000, 7));
+        let ms: f64 = d.iter().map(|x| x.0 * x.0).sum::<f64>() / d.len() as f64;
+        assert!((ms - 1.0).abs() < 0.03, "{ms}");
+        assert!(d.iter().all(|x| (x.0 - x.1).abs() < 1e-9));
+        // P(|x| > 2 sd) = 4.55 %
+        let beyond = d.iter().filter(|x| x.1 > 2.0).count() as f64 / d.len() as f64;
+        assert!((beyond - 0.0455).abs() < 0.005, "{beyond}");
     }
 
     #[test]

@@ -355,7 +355,8 @@ fn error_budget_judges_the_rgb_and_rgbd_paths_apart() {
 /// (true over predicted RMS is 0.67–0.89 for a right prediction, so it is reported, not
 /// judged); the 95 % bound covering 90–99 % of the targets; Spearman inside the 5–95 % range
 /// a perfect predictor scores on the same runs; of the runs beyond the 2 mm tolerance at a
-/// target at most 5 % `ok`; at most 2 % false `moved`/`anatomy_mismatch`/`mirrored`; and the
+/// target at most 5 % `ok` (or, when that is less than a run, no more than a perfect
+/// predictor lets through 19 times in 20: `over_tolerance_ok_perfect`); at most 2 % false `moved`/`anatomy_mismatch`/`mirrored`; and the
 /// gross failures the verdict rejects (the RGB path's come from a mark the stereo did not
 /// reconstruct) bounded.
 #[test]
@@ -387,9 +388,13 @@ fn error_budget_holds_on_both_paths_over_200_runs() {
         let (lo, hi) = (v("true_rms_min_mm"), v("true_rms_max_mm"));
         assert!(lo < 0.2 && hi > 2.0, "{path}: true RMS {lo}–{hi} mm");
         assert!(n("over_tolerance") >= 3, "{path}: {s}");
+        // at most 5 %, or what a perfect predictor lets through 19 times in 20 when fewer
+        // runs come near the tolerance than make 5 % a whole run
+        let perfect = s["over_tolerance_ok_perfect"][1].as_f64().unwrap() as u64;
+        let allowed = (n("over_tolerance") / 20).max(perfect);
         assert!(
-            n("over_tolerance_ok") * 20 <= n("over_tolerance"),
-            "{path}: {} of {} runs beyond the tolerance ok",
+            n("over_tolerance_ok") <= allowed,
+            "{path}: {} of {} runs beyond the tolerance ok (allowed {allowed})",
             n("over_tolerance_ok"),
             n("over_tolerance")
         );
