@@ -221,6 +221,39 @@ fn a_patient_who_moved_during_an_rgb_capture_is_named() {
     }
 }
 
+/// The wrong-anatomy cases on an RGB capture (the stereo's cloud, its budget from the stereo's
+/// own views): the right CT `ok` within 1 mm, the mirrored CT `mirrored`, a head stretched by
+/// 4 % / 4 % / 2 % never `ok` and its fit's residual named (its halves, each sliding to fit the
+/// wrong shape, may disagree enough that the verdict names the motion instead).
+#[test]
+fn mirrored_and_other_heads_are_named_on_an_rgb_capture() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = common::simulate(&dir.path().join("rgb"), &["--seed", "4"]);
+    let skin = read_mesh(&d.join("ct_skin.ply"), Unit::Mm).unwrap();
+    let (code, r) = register(&d, &d.join("ct_skin.ply"), "right");
+    let e = tre(&d, &r);
+    assert_eq!((code, r["verdict"].as_str()), (0, Some("ok")), "TRE {e}");
+    assert!(e < 1.0, "{e}");
+    let m = d.join("mirrored.ply");
+    write(&mirrored(&skin), &m);
+    let (code_m, rm) = register(&d, &m, "mirrored");
+    assert_eq!((code_m, rm["verdict"].as_str()), (1, Some("mirrored")));
+    let o = d.join("other.ply");
+    write(&other_head(&skin, [1.04, 0.96, 1.02], 3.0), &o);
+    let (code_o, ro) = register(&d, &o, "other");
+    assert_eq!(code_o, 1, "{}", ro["verdict"]);
+    assert!(
+        matches!(ro["verdict"].as_str(), Some("anatomy_mismatch" | "moved")),
+        "{}",
+        ro["verdict"]
+    );
+    let findings = ro["anatomy"]["findings"].to_string();
+    assert!(
+        findings.contains("is this the patient of this CT?"),
+        "{findings}"
+    );
+}
+
 /// Real other heads (the VTK headsq CT, the MNI avg152 T1 MRI) registered to a simulated
 /// patient's capture: never `ok`.
 #[test]
