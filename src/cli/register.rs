@@ -86,7 +86,7 @@ pub struct RegisterArgs {
     uncertainty: Option<PathBuf>,
     /// Tolerance on the 95 % error bound at any target (mm): above it the verdict is
     /// `exceeds_tolerance` (exit code 1).
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = camreg::register::run::DEFAULT_MAX_TRE_MM)]
     max_tre_mm: f64,
     /// A simulation's truth.json ("T_base_ct"): with --targets, the report scores TRE.
     #[arg(long, requires = "targets")]

@@ -153,7 +153,7 @@ pub struct BudgetRun {
 }
 
 /// The tolerance every run's verdict is judged with (`--max-tre-mm`'s default).
-pub const MAX_TRE_MM: f64 = 2.0;
+pub const MAX_TRE_MM: f64 = run::DEFAULT_MAX_TRE_MM;
 
 /// How many times each run's error is drawn from its own prediction for
 /// [`BudgetSummary::spearman_perfect`].
@@ -343,13 +343,17 @@ pub fn error_budget(
 /// 0.03–0.3 %, principal point 0.1–1.5 px of a 640-pixel-wide image, scaled to `width`: a
 /// calibration from good to careless), the error one draw from them; from its own stream, so
 /// the other draws of a seed stay as they were.
-fn intrinsics_error(seed: u64, width: u32) -> Result<[f64; 4]> {
+fn intrinsics_error(seed: u64, width: u32) -> [f64; 4] {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1a7_71a5);
     let focal_sd = log_uniform(&mut rng, 3e-4, 3e-3);
     let pp_sd = log_uniform(&mut rng, 0.1, 1.5) * width as f64 / 640.0;
-    let focal = crate::sim::gaussian("focal length error", focal_sd)?.sample(&mut rng);
-    let pp = crate::sim::gaussian("principal point error", pp_sd)?.sample(&mut rng);
-    Ok([focal_sd, focal, pp_sd, pp])
+    let mut draw = |sd: f64| {
+        let z: f64 = StandardNormal.sample(&mut rng);
+        sd * z
+    };
+    let focal = draw(focal_sd);
+    let pp = draw(pp_sd);
+    [focal_sd, focal, pp_sd, pp]
 }
 
 /// A value drawn evenly on a log scale between `lo` and `hi`.
@@ -389,7 +393,7 @@ fn one_run(
         CapturePath::Rgb => (p.rgb_width, p.rgb_height),
     };
     let [focal_sd_rel, focal_error_rel, principal_point_sd_px, principal_point_error_px] =
-        intrinsics_error(seed, width).unwrap_or([f64::NAN; 4]);
+        intrinsics_error(seed, width);
     let mut r = BudgetRun {
         run,
         path,
@@ -714,18 +718,15 @@ mod tests {
     #[test]
     fn intrinsics_errors_are_drawn_from_their_stated_range_and_scale_with_the_image() {
         for seed in 0..50 {
-            let [f_sd, f, pp_sd, pp] = intrinsics_error(seed, 640).unwrap();
+            let [f_sd, f, pp_sd, pp] = intrinsics_error(seed, 640);
             assert!((3e-4..=3e-3).contains(&f_sd) && (0.1..=1.5).contains(&pp_sd));
             assert!(f.abs() < 6.0 * f_sd && pp.abs() < 6.0 * pp_sd);
             // the same draw, in pixels of an image half as wide
-            let [f_sd2, f2, pp_sd2, pp2] = intrinsics_error(seed, 320).unwrap();
+            let [f_sd2, f2, pp_sd2, pp2] = intrinsics_error(seed, 320);
             assert_eq!((f_sd2, f2), (f_sd, f));
             assert!((pp_sd2 - pp_sd / 2.0).abs() < 1e-12 && (pp2 - pp / 2.0).abs() < 1e-12);
         }
-        assert_ne!(
-            intrinsics_error(1, 640).unwrap(),
-            intrinsics_error(2, 640).unwrap()
-        );
+        assert_ne!(intrinsics_error(1, 640), intrinsics_error(2, 640));
     }
 
     #[test]

@@ -170,6 +170,10 @@ pub fn register(
     })
 }
 
+/// `--max-tre-mm`'s default: the 95 % error bound (mm) at any target above which the verdict is
+/// `exceeds_tolerance`.
+pub const DEFAULT_MAX_TRE_MM: f64 = 2.0;
+
 /// The tolerance on the 95 % error bound must be a positive number of mm.
 pub fn check_max_tre_mm(max_tre_mm: f64) -> Result<()> {
     if max_tre_mm.is_finite() && max_tre_mm > 0.0 {
