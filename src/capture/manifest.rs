@@ -229,6 +229,7 @@ impl Capture {
             intrinsics: self.manifest.intrinsics,
             depth: self.manifest.is_rgbd(),
             patches: None,
+            pool_mm: 0.0,
         })
     }
 

@@ -15,7 +15,8 @@
 //! that projects into its image and faces it, weighted by the point's pixel density in that view
 //! (`cos θ / z²`), as leaf averaging weighs the pixels it averages. The stereo's own views (each
 //! patch's reference and the views photo-consistent with it, [`Views::patches`]) are taken when
-//! the cloud came from camreg's stereo in the same run, else recomputed alike. How the point
+//! the cloud came from camreg's stereo in the same run (a registered point, a leaf centroid,
+//! moves with the mean of the patches its leaf averaged), else recomputed alike. How the point
 //! moves with those views' errors is [`super::support`]'s: a depth camera's point moves with
 //! their weighted mean displacement, a stereo point with the triangulation's linearisation (the
 //! difference of its views' errors, amplified along its front ray by about depth / baseline), so
@@ -55,6 +56,9 @@ pub struct Views {
     /// The views the stereo matched each of its patches in, when it is known (a cloud camreg's
     /// stereo reconstructed in the same run); else they are recomputed ([`visibility`]).
     pub patches: Option<std::sync::Arc<PatchViews>>,
+    /// How far from a registered point the patches it averaged lie ([`support::leaf_pool_mm`]
+    /// of the registration's fine leaf); 0 takes the nearest patch alone.
+    pub pool_mm: f64,
 }
 
 /// Every source's covariance, the stated ones and the assumed defaults.
@@ -497,8 +501,13 @@ pub fn budget(
                     let p = &base[j].0;
                     if v.depth {
                         (support::measured(&seen[j]), false)
-                    } else if let Some(views) = v.patches.as_ref().and_then(|m| m.of(p)) {
-                        (support::matched(p, views, &centres), true)
+                    } else if let Some(views) = v
+                        .patches
+                        .as_ref()
+                        .map(|m| m.near(p, v.pool_mm))
+                        .filter(|n| !n.is_empty())
+                    {
+                        (support::pooled(p, &views, &centres), true)
                     } else {
                         (support::stereo(p, &seen[j], &centres), false)
                     }

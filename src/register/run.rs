@@ -137,16 +137,15 @@ pub fn register(
             .map(|(i, p)| (format!("interior {}", i + 1), p))
             .collect(),
     };
+    // a registered point is a fine leaf's centroid: it averages the patches in its leaf
+    let views = scan.geometry.as_ref().map(|g| budget::Views {
+        pool_mm: crate::register::support::leaf_pool_mm(pp.fine_voxel_mm),
+        ..g.0.clone()
+    });
     let mut r = match &scan.capture {
-        Some((cap, halves)) => register_capture_cloud(
-            &scan.cloud,
-            halves,
-            cap,
-            scan.geometry.as_ref().map(|g| &g.0),
-            skin,
-            &named,
-            pp,
-        ),
+        Some((cap, halves)) => {
+            register_capture_cloud(&scan.cloud, halves, cap, views.as_ref(), skin, &named, pp)
+        }
         None => {
             let positions: Vec<Point3> = named.iter().map(|n| n.1).collect();
             register_head_at(&scan.cloud, skin, &positions, pp)
@@ -155,7 +154,7 @@ pub fn register(
     let t = Instant::now();
     let budget = budget::apply(
         &mut r,
-        scan.geometry.as_ref().map(|g| &g.0),
+        views.as_ref(),
         scan.geometry.as_ref().and_then(|g| g.1.as_ref()),
         &named,
         max_tre_mm,

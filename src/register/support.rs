@@ -14,7 +14,8 @@
 //! A displacement common to every view moves the point with it (`Σ C_j = I`); the views'
 //! disagreement moves it along the front ray, amplified by about depth / baseline. Which views
 //! supported a patch is the stereo's own when the cloud came from it in the same run
-//! ([`PatchViews`], [`matched`]: the patch's reference and the views photo-consistent with it);
+//! ([`PatchViews`], [`matched`]: the patch's reference and the views photo-consistent with it;
+//! a leaf centroid of several patches moves with their mean, [`pooled`]);
 //! otherwise it is recomputed ([`stereo`]): the views that see the point within the stereo's
 //! largest angle ([`STEREO_MAX_ANGLE_DEG`]), occlusions not modelled.
 
@@ -99,6 +100,31 @@ impl PatchViews {
             .nearest_within(p, self.reach_mm)
             .map(|(i, _)| self.views[i].as_slice())
     }
+
+    /// The views of every patch within `pool_mm` of `p` (in patch order), or of the nearest
+    /// within reach when none is that near: the patches a leaf centroid at `p` averaged.
+    pub fn near(&self, p: &Point3, pool_mm: f64) -> Vec<&[usize]> {
+        let mut pooled: Vec<usize> = if pool_mm > 0.0 {
+            self.tree
+                .within(p, pool_mm)
+                .into_iter()
+                .map(|n| n.0)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        if pooled.is_empty() {
+            return self.of(p).into_iter().collect();
+        }
+        pooled.sort_unstable();
+        pooled.iter().map(|&i| self.views[i].as_slice()).collect()
+    }
+}
+
+/// The radius of the sphere with the volume of a `leaf_mm` cube: how far from a leaf centroid
+/// the points it averaged lie, on average over the leaf's shape.
+pub fn leaf_pool_mm(leaf_mm: f64) -> f64 {
+    leaf_mm * (3.0 / (4.0 * std::f64::consts::PI)).cbrt()
 }
 
 impl std::fmt::Debug for PatchViews {
@@ -120,6 +146,27 @@ pub fn matched(p: &Point3, views: &[usize], centres: &[Point3]) -> Vec<Support> 
         Some((&front, others)) => triangulated(p, front, others, centres),
         None => Vec::new(),
     }
+}
+
+/// A point `p` averaged from several stereo patches (a leaf centroid of the cloud), each matched
+/// in its `patches` views: it moves by their mean displacement, so its maps are the mean of the
+/// patches' [`matched`] maps, one per view. Patches of different reference views err apart,
+/// and their average is bent less than any one of them.
+pub fn pooled(p: &Point3, patches: &[&[usize]], centres: &[Point3]) -> Vec<Support> {
+    let share = 1.0 / patches.len().max(1) as f64;
+    let mut out: Vec<Support> = Vec::new();
+    for views in patches {
+        for s in matched(p, views, centres) {
+            match out.iter_mut().find(|o| o.view == s.view) {
+                Some(o) => o.map += s.map * share,
+                None => out.push(Support {
+                    view: s.view,
+                    map: s.map * share,
+                }),
+            }
+        }
+    }
+    out
 }
 
 /// A triangulated point `p` seen by `seen` (cameras at `centres`, base frame): the views within
@@ -325,5 +372,49 @@ mod tests {
             .to_string();
         assert!(e.contains("patch 0 has no view"), "{e}");
         assert!(PatchViews::new(&[p], vec![vec![0]], f64::NAN).is_err());
+    }
+
+    #[test]
+    fn a_leaf_centroid_moves_with_the_mean_of_the_patches_it_averaged() {
+        let (p, c) = cameras(60.0);
+        let pv = PatchViews::new(
+            &[
+                p,
+                p + Vector3::new(0.5, 0.0, 0.0),
+                p + Vector3::new(9.0, 0.0, 0.0),
+            ],
+            vec![vec![0, 1], vec![2, 0], vec![1]],
+            3.0,
+        )
+        .unwrap();
+        // the two patches within the pool, in patch order; none near: the nearest within reach
+        assert_eq!(pv.near(&p, 1.0), vec![&[0, 1][..], &[2, 0][..]]);
+        assert_eq!(
+            pv.near(&(p + Vector3::new(7.0, 0.0, 0.0)), 1.0),
+            vec![&[1][..]]
+        );
+        assert_eq!(pv.near(&p, 0.0), vec![&[0, 1][..]]);
+        assert!(pv.near(&(p + Vector3::new(0.0, 30.0, 0.0)), 1.0).is_empty());
+        // one map per view, the mean of the patches' own: any common error moves it whole,
+        // and a view's error moves it by the mean of what it does to each patch
+        let a = matched(&p, &[0, 1], &c);
+        let b = matched(&p, &[2, 0], &c);
+        let s = pooled(&p, &[&[0, 1], &[2, 0]], &c);
+        assert_eq!(s.iter().map(|x| x.view).collect::<Vec<_>>(), vec![0, 1, 2]);
+        let of = |v: &[Support], i: usize| {
+            v.iter()
+                .find(|x| x.view == i)
+                .map_or(Matrix3::zeros(), |x| x.map)
+        };
+        for i in 0..3 {
+            assert!((of(&s, i) - (of(&a, i) + of(&b, i)) / 2.0).norm() < 1e-12);
+        }
+        let sum: Matrix3<f64> = s.iter().map(|x| x.map).sum();
+        assert!((sum - Matrix3::identity()).norm() < 1e-9);
+        // a single patch is its own triangulation
+        assert_eq!(pooled(&p, &[&[0, 1]], &c), a);
+        // the pool of a 2 mm leaf holds a sphere of the leaf's volume
+        let r = leaf_pool_mm(2.0);
+        assert!((4.0 / 3.0 * std::f64::consts::PI * r.powi(3) - 8.0).abs() < 1e-9);
     }
 }
