@@ -42,6 +42,7 @@ pub mod progress;
 pub mod reconstruct;
 pub mod register;
 pub mod sim;
+pub mod track;
 pub mod uncertainty;
 pub mod view;
 

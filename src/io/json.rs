@@ -13,6 +13,14 @@ pub fn ser_iso<S: Serializer>(iso: &Iso3, s: S) -> std::result::Result<S::Ok, S:
     serde::Serialize::serialize(&rows_from_matrix(&iso.to_homogeneous()), s)
 }
 
+/// Serialises an optional isometry as row-major nested rows, or `null`.
+pub fn ser_opt_iso<S: Serializer>(
+    iso: &Option<Iso3>,
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    serde::Serialize::serialize(&iso.map(|i| rows_from_matrix(&i.to_homogeneous())), s)
+}
+
 /// Row-major rows of an isometry, for building JSON by hand.
 pub fn iso_rows(iso: &Iso3) -> [[f64; 4]; 4] {
     rows_from_matrix(&iso.to_homogeneous())

@@ -158,6 +158,21 @@ pub fn shared_error_points(residuals: &[PlaneResidual]) -> Result<f64> {
 /// [`crate::metrics::plane_residuals`]), with as many neighbouring points sharing one error as
 /// [`shared_error_points`] measures in them.
 pub fn predict_error(residuals: &[PlaneResidual], targets: &[Point3]) -> Result<PredictedError> {
+    let shared = if residuals.len() < 6 {
+        1.0
+    } else {
+        shared_error_points(residuals)?
+    };
+    predict_error_shared(residuals, targets, shared)
+}
+
+/// [`predict_error`] with the number of points sharing one error given (`patch_points`, from
+/// [`shared_error_points`] of a like fit): a tracker measures it once and reuses it per frame.
+pub fn predict_error_shared(
+    residuals: &[PlaneResidual],
+    targets: &[Point3],
+    patch_points: f64,
+) -> Result<PredictedError> {
     let pairs = residuals;
     if pairs.len() < 6 {
         return Err(Error::invalid(
@@ -203,7 +218,7 @@ pub fn predict_error(residuals: &[PlaneResidual], targets: &[Point3]) -> Result<
                 .into(),
         });
     };
-    let patch_points = shared_error_points(residuals)?;
+    let patch_points = patch_points.max(1.0);
     let cov = hinv * (sigma2 * patch_points);
     let rot: Matrix3<f64> = cov.fixed_view::<3, 3>(0, 0).into();
     let tra: Matrix3<f64> = cov.fixed_view::<3, 3>(3, 3).into();

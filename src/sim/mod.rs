@@ -4,6 +4,7 @@
 pub mod ct;
 pub mod handeye;
 pub mod head;
+pub mod motion;
 pub mod rgbd;
 pub mod scene;
 pub mod surface_case;

@@ -34,4 +34,5 @@ mod rosbag;
 mod slicer;
 mod sweep;
 mod synthetic_head;
+mod track;
 mod view;
