@@ -14,6 +14,7 @@ mod igtl;
 mod position;
 mod register;
 mod sim;
+mod track;
 mod view;
 
 use std::path::PathBuf;
@@ -97,6 +98,9 @@ pub enum Command {
     /// Look at clouds, meshes, CT skins, captures and registrations in an interactive 3D page.
     #[command(after_help = view::EXAMPLE)]
     View(view::ViewArgs),
+    /// Follow the registered head in every new RGB-D frame: tracking, moved or lost, per frame.
+    #[command(after_help = track::EXAMPLE)]
+    Track(track::TrackArgs),
 }
 
 /// An input file with its declared unit.
@@ -172,6 +176,7 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Simulate(a) => sim::simulate(a, &cli.global),
         Command::Reconstruct(a) => sim::reconstruct(a, &cli.global),
         Command::View(a) => view::run(a),
+        Command::Track(a) => track::run(a, &cli.global),
     }
 }
 

@@ -9,7 +9,7 @@ use serde_json::json;
 
 use camreg::geometry::pose::{Base, Ct, Flange, Tool};
 use camreg::geometry::{Point3, Pose};
-use camreg::io::json::{iso_from_value, iso_rows, read_transform, write_json};
+use camreg::io::json::{iso_from_value, read_transform, write_json};
 use camreg::position::{goal, Plan, ReachBox};
 
 pub const EXAMPLE: &str = "Example:
@@ -231,12 +231,8 @@ pub fn run(a: PositionArgs) -> Result<i32> {
             &mut s,
             &Message::new("FlangeGoal", Body::transform(&g.base_from_flange.to_rows())),
         )?;
-        // Slicer's patient space is RAS; T_base_ras = T_base_ct(LPS) · diag(−1, −1, 1).
-        let mut ras = iso_rows(base_from_ct.iso());
-        for row in ras.iter_mut().take(3) {
-            row[0] = -row[0];
-            row[1] = -row[1];
-        }
+        // Slicer's patient space is RAS
+        let ras = camreg::igtl::base_from_ras_rows(base_from_ct.iso());
         net::send(&mut s, &Message::new("CTToBase", Body::transform(&ras)))?;
         println!("sent FlangeGoal and CTToBase (RAS) to {hp}");
     }

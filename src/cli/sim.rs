@@ -32,9 +32,73 @@ pub struct SimulateArgs {
     out: PathBuf,
     #[command(flatten)]
     sim: SimSceneArgs,
+    #[command(flatten)]
+    sequence: SequenceArgs,
     /// Replace an earlier simulation in the folder.
     #[arg(long)]
     force: bool,
+}
+
+/// A tracking sequence instead of a capture: one station, the head moving (`--frames`).
+#[derive(Debug, Args)]
+pub struct SequenceArgs {
+    /// Write this many depth frames from one station, the head moving as the options below
+    /// say, with `truth.jsonl` (each frame's true T_base_ct): a stream for `camreg track`.
+    #[arg(long)]
+    frames: Option<usize>,
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Breathing-like oscillation: amplitude (mm, along base z) and period (s).
+    #[arg(long, default_value_t = 0.0)]
+    breathing_mm: f64,
+    #[arg(long, default_value_t = 4.0)]
+    breathing_period_s: f64,
+    /// Slow drift along base x (mm per minute).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    drift_mm_per_min: f64,
+    /// A sudden step at --step-at-s: a shift (mm, along base x) and a turn (degrees, about
+    /// base z through the head centre).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    step_mm: f64,
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    step_deg: f64,
+    #[arg(long, default_value_t = 1.0)]
+    step_at_s: f64,
+    /// A hand (a ball of --occluder-radius-mm) passing between camera and head from this time
+    /// to --occluder-to-s (s).
+    #[arg(long)]
+    occluder_from_s: Option<f64>,
+    #[arg(long, default_value_t = 2.0)]
+    occluder_to_s: f64,
+    #[arg(long, default_value_t = 55.0)]
+    occluder_radius_mm: f64,
+}
+
+impl SequenceArgs {
+    /// The head motion the options describe, for a camera `distance_mm` from the head (the
+    /// hand passes half-way between).
+    pub fn motion(&self, distance_mm: f64) -> camreg::sim::motion::HeadMotion {
+        use camreg::sim::motion::{Breathing, HeadMotion, Occluder, Step};
+        HeadMotion {
+            breathing: (self.breathing_mm != 0.0).then_some(Breathing {
+                amplitude_mm: self.breathing_mm,
+                period_s: self.breathing_period_s,
+                direction: [0.0, 0.0, 1.0],
+            }),
+            drift_mm_per_min: [self.drift_mm_per_min, 0.0, 0.0],
+            step: (self.step_mm != 0.0 || self.step_deg != 0.0).then_some(Step {
+                at_s: self.step_at_s,
+                translation_mm: [self.step_mm, 0.0, 0.0],
+                rotation_deg: [0.0, 0.0, self.step_deg],
+            }),
+            occluder: self.occluder_from_s.map(|from_s| Occluder {
+                from_s,
+                to_s: self.occluder_to_s,
+                radius_mm: self.occluder_radius_mm,
+                standoff_mm: 0.5 * distance_mm,
+            }),
+        }
+    }
 }
 
 /// The simulated scene and camera, shared by `camreg simulate` and `camreg capture --backend sim`.
@@ -224,7 +288,48 @@ impl SimSceneArgs {
 
 pub fn simulate(a: SimulateArgs, g: &Global) -> Result<i32> {
     let p = a.sim.params()?;
-    run_simulation(&a.out, &p, &Poses::Arcs, a.force, g)
+    match a.sequence.frames {
+        Some(n) => simulate_sequence(&a.out, &p, &a.sequence, n, a.force, g),
+        None => run_simulation(&a.out, &p, &Poses::Arcs, a.force, g),
+    }
+}
+
+/// A tracking sequence of `n` frames into `out`, all or none.
+fn simulate_sequence(
+    out: &std::path::Path,
+    p: &RgbdParams,
+    s: &SequenceArgs,
+    n: usize,
+    force: bool,
+    g: &Global,
+) -> Result<i32> {
+    if !p.depth {
+        anyhow::bail!("--frames simulates a depth stream for tracking: add --rgbd");
+    }
+    for f in [
+        "manifest.json",
+        "truth.jsonl",
+        "truth.json",
+        "ct.nii.gz",
+        "targets_ct.csv",
+        "ct_skin.ply",
+    ] {
+        io::check_output(&out.join(f), force)?;
+    }
+    let t = Instant::now();
+    let seq = camreg::sim::motion::Sequence::new(p, s.motion(p.distance_mm), n, s.fps)?;
+    let pb = camreg::progress::bar(n as u64, "rendering frames", g.quiet);
+    io::all_or_nothing(|| camreg::sim::motion::write_sequence(out, &seq, force, |_| pb.inc(1)))?;
+    pb.finish_and_clear();
+    println!(
+        "simulated {n} depth frames of {}×{} at {} frames/s in {:.2} s into {}",
+        p.width,
+        p.height,
+        s.fps,
+        t.elapsed().as_secs_f64(),
+        out.display()
+    );
+    Ok(0)
 }
 
 /// Simulates into `out` (refusing to overwrite without `force`), writes the truth, reports.

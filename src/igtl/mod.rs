@@ -173,6 +173,17 @@ impl Body {
     }
 }
 
+/// `T_base_ras` of a CT registered at `base_from_ct` (LPS), as 3D Slicer's patient space reads
+/// it: `T_base_ct · diag(−1, −1, 1)`.
+pub fn base_from_ras_rows(base_from_ct: &crate::geometry::Iso3) -> [[f64; 4]; 4] {
+    let mut ras = crate::io::json::iso_rows(base_from_ct);
+    for row in ras.iter_mut().take(3) {
+        row[0] = -row[0];
+        row[1] = -row[1];
+    }
+    ras
+}
+
 /// A whole message.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Message {

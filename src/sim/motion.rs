@@ -297,3 +297,83 @@ impl Sequence {
         })
     }
 }
+
+impl Sequence {
+    /// The truth of the rest pose, as a simulated capture's (`truth.json`, the CT, its skin and
+    /// the targets are written from it).
+    pub fn rest_truth(&self) -> super::rgbd::RgbdTruth {
+        super::rgbd::RgbdTruth {
+            base_from_ct: self.scene.base_from_ct,
+            flange_from_cam: super::rgbd::true_flange_from_cam(),
+            base_from_cam: vec![self.base_from_cam],
+            head_ct: self.scene.head_ct.clone(),
+            targets_ct: self.scene.targets_ct.clone(),
+            intrinsics: self.intrinsics,
+            scene_mesh: self.scene.mesh.clone(),
+        }
+    }
+}
+
+/// Writes `seq` as an RGB-D capture folder (depth images only, one station, each frame's time
+/// in its `t_ns`; hand-eye and pose exact) with `truth.jsonl`: each frame's time and true
+/// `T_base_ct`. `on_frame` is told of every frame written (progress).
+pub fn write_sequence(
+    dir: &std::path::Path,
+    seq: &Sequence,
+    force: bool,
+    mut on_frame: impl FnMut(usize),
+) -> Result<()> {
+    use crate::capture::manifest::{self, Frame, Manifest, Provenance};
+    use image::{ImageBuffer, Luma};
+    let flange_from_cam = super::rgbd::true_flange_from_cam();
+    let base_from_flange = seq.base_from_cam * flange_from_cam.inverse();
+    let mut m = Manifest::new(
+        seq.intrinsics,
+        Provenance {
+            source: "sim".into(),
+            created_by: format!("camreg {}", env!("CARGO_PKG_VERSION")),
+            seed: Some(seq.p.seed),
+            notes: format!(
+                "simulated tracking sequence: {} frames at {} frames/s from one station",
+                seq.frames, seq.fps
+            ),
+        },
+    );
+    m.flange_from_cam = Some(flange_from_cam.to_rows());
+    std::fs::create_dir_all(dir.join("depth")).map_err(|e| Error::io(dir.join("depth"), e))?;
+    let mut truth = Vec::new();
+    for k in 0..seq.frames {
+        let f = seq.frame(k)?;
+        let (w, h) = (seq.intrinsics.width, seq.intrinsics.height);
+        let img = ImageBuffer::<Luma<u16>, Vec<u16>>::from_fn(w, h, |x, y| {
+            let z = f.z[(y * w + x) as usize];
+            Luma([(z / super::rgbd::DEPTH_UNIT_MM).round().clamp(0.0, 65535.0) as u16])
+        });
+        let name = format!("depth/{k:05}.png");
+        crate::io::save_png(&dir.join(&name), |p| img.save(p), force)?;
+        m.frames.push(Frame {
+            rgb: None,
+            depth: Some(name),
+            depth_unit_mm: Some(super::rgbd::DEPTH_UNIT_MM),
+            mask: None,
+            base_from_flange: base_from_flange.to_rows(),
+            t_ns: (f.t_s * 1e9).round() as u64,
+        });
+        let line = serde_json::json!({
+            "frame": k,
+            "t_s": f.t_s,
+            "T_base_ct": crate::io::json::iso_rows(f.base_from_ct.iso()),
+            "occluded": f.occluded,
+        });
+        truth.push(line.to_string());
+        on_frame(k);
+    }
+    manifest::write(dir, &m, force)?;
+    crate::io::atomic_write(&dir.join("truth.jsonl"), force, |w| {
+        for l in &truth {
+            writeln!(w, "{l}").map_err(|e| Error::io("<output>", e))?;
+        }
+        Ok(())
+    })?;
+    seq.rest_truth().write(dir, &seq.p, force)
+}

@@ -485,3 +485,100 @@ pub fn displacement(a: &Pose<Base, Ct>, b: &Pose<Base, Ct>, targets_ct: &[Point3
 pub fn frame_pose(base_from_cam: Iso3) -> Pose<Base, Cam> {
     Pose::from_iso(base_from_cam)
 }
+
+/// A tracking run in figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub frames: usize,
+    /// Stream time from the first frame to the last (s), and frames tracked per second of
+    /// wall time.
+    pub duration_s: f64,
+    pub rate_fps: f64,
+    /// Per-frame latency, frame in to report out (ms): median, 95th and 99th percentile, max.
+    pub latency_ms: [f64; 4],
+    /// Frames in each state, and the first frame of each.
+    pub tracking: usize,
+    pub moved: usize,
+    pub lost: usize,
+    pub first_moved: Option<usize>,
+    pub first_lost: Option<usize>,
+    /// The largest target displacement of a frame not lost (mm).
+    pub max_displacement_mm: f64,
+    /// How far the first good frame's pose lies from the registration (mm, largest target).
+    pub start_offset_mm: Option<f64>,
+}
+
+impl Summary {
+    /// One line for a person.
+    pub fn line(&self) -> String {
+        format!(
+            "{} frames in {:.1} s of stream at {:.1} frames/s (latency median {:.1} ms, 95 % {:.1} ms): {} tracking, {} moved{}, {} lost{}; largest displacement {:.2} mm",
+            self.frames,
+            self.duration_s,
+            self.rate_fps,
+            self.latency_ms[0],
+            self.latency_ms[1],
+            self.tracking,
+            self.moved,
+            self.first_moved.map_or(String::new(), |f| format!(" (first at frame {f})")),
+            self.lost,
+            self.first_lost.map_or(String::new(), |f| format!(" (first at frame {f})")),
+            self.max_displacement_mm,
+        )
+    }
+}
+
+/// Tracks every frame of `frames`, handing each report to `on_frame` (which writes or sends
+/// it) as soon as it is made; the summary at the end. A frame the source cannot deliver ends
+/// the run with its error.
+pub fn run(
+    tracker: &mut Tracker,
+    frames: impl IntoIterator<Item = Result<Frame>>,
+    mut on_frame: impl FnMut(&FrameReport) -> Result<()>,
+) -> Result<Summary> {
+    let wall = Instant::now();
+    let (mut latencies, mut times) = (Vec::new(), Vec::new());
+    let mut s = Summary {
+        frames: 0,
+        duration_s: 0.0,
+        rate_fps: 0.0,
+        latency_ms: [0.0; 4],
+        tracking: 0,
+        moved: 0,
+        lost: 0,
+        first_moved: None,
+        first_lost: None,
+        max_displacement_mm: 0.0,
+        start_offset_mm: None,
+    };
+    for f in frames {
+        let r = tracker.update(&f?)?;
+        on_frame(&r)?;
+        s.frames += 1;
+        latencies.push(r.latency_ms);
+        times.push(r.t_s);
+        match r.state {
+            State::Tracking => s.tracking += 1,
+            State::Moved => {
+                s.moved += 1;
+                s.first_moved.get_or_insert(r.frame);
+            }
+            State::Lost => {
+                s.lost += 1;
+                s.first_lost.get_or_insert(r.frame);
+            }
+        }
+        s.max_displacement_mm = s.max_displacement_mm.max(r.max_displacement_mm);
+    }
+    if s.frames == 0 {
+        return Err(Error::invalid("frames", "the stream held no frame"));
+    }
+    let elapsed = wall.elapsed().as_secs_f64();
+    s.duration_s = times.last().copied().unwrap_or(0.0) - times[0];
+    s.rate_fps = s.frames as f64 / elapsed.max(1e-9);
+    latencies.sort_by(f64::total_cmp);
+    let q = |f: f64| latencies[((latencies.len() - 1) as f64 * f).round() as usize];
+    s.latency_ms = [q(0.5), q(0.95), q(0.99), q(1.0)];
+    s.start_offset_mm = tracker.start_offset_mm();
+    Ok(s)
+}

@@ -443,3 +443,63 @@ fn malformed_polydata_and_image_are_refused() {
     let e = decode(&encode(&Message::new("I", Body::Image(img))), 1 << 20).unwrap_err();
     assert!(e.to_string().contains("pixel bytes"), "{e}");
 }
+
+#[test]
+fn camreg_track_streams_the_tracked_pose_and_state_to_pyigtl() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (sim, result) = crate::track::registered_head(d);
+    let seq = d.join("seq");
+    let o = camreg(&[
+        "simulate",
+        "--rgbd",
+        "--frames",
+        "12",
+        "--width",
+        "320",
+        "--height",
+        "240",
+        "--out",
+        s(&seq),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let port = free_port();
+    let pyigtl = PyigtlServer::start(
+        &py,
+        port,
+        "",
+        r#"out = {"matrix": [[float(x) for x in row] for row in got["CTToBase"].matrix], "string": got["TrackingState"].string}"#,
+    );
+    let out = d.join("track.jsonl");
+    let hp = format!("127.0.0.1:{port}");
+    let result = pyigtl.result_after(&[
+        "track",
+        "--registration",
+        s(&result),
+        "--ct",
+        s(&sim.join("ct.nii.gz")),
+        "--capture",
+        s(&seq),
+        "--igtl",
+        &hp,
+        "--out",
+        s(&out),
+        "--force",
+        "-q",
+    ]);
+    assert_eq!(result["string"], "tracking");
+    // the matrix is one frame's T_base_ct in Slicer's RAS, as the protocol's f32 carries it
+    let m: [[f64; 4]; 4] = serde_json::from_value(result["matrix"].clone()).unwrap();
+    let lines = common::read_json_lines(&out);
+    let sent = lines[..lines.len() - 1].iter().any(|l| {
+        let t = camreg::io::json::iso_from_value(&l["T_base_ct"], "tracked").unwrap();
+        let ras = camreg::igtl::base_from_ras_rows(&t);
+        ras.iter()
+            .flatten()
+            .zip(m.iter().flatten())
+            .all(|(a, b)| (*a as f32) as f64 == *b)
+    });
+    assert!(sent, "{m:?} is no frame's pose");
+}

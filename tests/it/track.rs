@@ -180,3 +180,131 @@ fn a_hand_in_front_of_the_head_is_lost_or_accurate_never_a_wrong_pose() {
         "found again once the hand is gone"
     );
 }
+
+/// A simulated RGB-D capture registered by `camreg register`: (capture folder, result.json).
+pub fn registered_head(d: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    use crate::common::{camreg, s, simulate, stderr};
+    let sim = simulate(
+        &d.join("sim"),
+        &[
+            "--rgbd", "--seed", "3", "--views", "12", "--width", "320", "--height", "240",
+        ],
+    );
+    let result = d.join("result.json");
+    let o = camreg(&[
+        "register",
+        "--capture",
+        s(&sim),
+        "--ct",
+        s(&sim.join("ct.nii.gz")),
+        "--targets",
+        s(&sim.join("targets_ct.csv")),
+        "--out",
+        s(&result),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    (sim, result)
+}
+
+#[test]
+fn camreg_track_follows_a_simulated_stream_and_names_the_step() {
+    use crate::common::{camreg, read_json_lines, s, stderr};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (sim, result) = registered_head(d);
+    let seq = d.join("seq");
+    let o = camreg(&[
+        "simulate",
+        "--rgbd",
+        "--frames",
+        "24",
+        "--fps",
+        "30",
+        "--width",
+        "320",
+        "--height",
+        "240",
+        "--step-mm",
+        "1.5",
+        "--step-deg",
+        "0.4",
+        "--step-at-s",
+        "0.4",
+        "--out",
+        s(&seq),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let truth = read_json_lines(&seq.join("truth.jsonl"));
+    assert_eq!(truth.len(), 24);
+    let out = d.join("track.jsonl");
+    let (ct, targets) = (sim.join("ct.nii.gz"), sim.join("targets_ct.csv"));
+    let args = [
+        "track",
+        "--registration",
+        s(&result),
+        "--ct",
+        s(&ct),
+        "--targets",
+        s(&targets),
+        "--capture",
+        s(&seq),
+        "--out",
+        s(&out),
+        "-q",
+    ];
+    let o = camreg(&args);
+    // a step is not ok: exit 1, every frame reported, the summary last
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let lines = read_json_lines(&out);
+    assert_eq!(lines.len(), 25);
+    let first_after = truth
+        .iter()
+        .position(|t| t["t_s"].as_f64().unwrap() >= 0.4)
+        .unwrap();
+    for (k, l) in lines[..24].iter().enumerate() {
+        let want = if k < first_after { "tracking" } else { "moved" };
+        assert_eq!(l["state"], want, "frame {k}: {l}");
+        // the tracked pose against the truth of its frame, at the origin of CT and 80 mm off
+        let tracked = camreg::io::json::iso_from_value(&l["T_base_ct"], "tracked").unwrap();
+        let actual = camreg::io::json::iso_from_value(&truth[k]["T_base_ct"], "truth").unwrap();
+        let (a, b) = (
+            tracked.inverse() * actual,
+            nalgebra::Point3::new(80.0, 0.0, 0.0),
+        );
+        assert!(
+            (a * b - b).norm() < 1.0,
+            "frame {k}: {:.3} mm off",
+            (a * b - b).norm()
+        );
+    }
+    let summary = &lines[24]["summary"];
+    assert_eq!(summary["frames"], 24);
+    assert_eq!(summary["first_moved"], first_after);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("24 frames"));
+    // the output is not replaced unasked; an unverified registration is refused
+    let o = camreg(&args);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let bad = d.join("bad.json");
+    let mut v = crate::common::read_json(&result);
+    v["verdict"] = serde_json::json!("moved");
+    std::fs::write(&bad, v.to_string()).unwrap();
+    let out2 = d.join("t2.jsonl");
+    crate::common::expect_error(
+        &[
+            "track",
+            "--registration",
+            s(&bad),
+            "--ct",
+            s(&sim.join("ct.nii.gz")),
+            "--capture",
+            s(&seq),
+            "--out",
+            s(&out2),
+            "-q",
+        ],
+        &out2,
+        "refusing to track the patient",
+    );
+}
