@@ -48,6 +48,33 @@ pub enum EvalCommand {
     /// and of the head surface any camera sees. Writes completeness.json, completeness.csv (a
     /// row per subset) and index.html.
     Completeness(CompletenessArgs),
+    /// The tracker on simulated moving heads scored against the truth of every frame: a still
+    /// head (jitter, false moved), breathing, drift, a step (its delay to moved) and a hand in
+    /// front. Writes tracking.json, tracking.csv (a row per frame) and index.html.
+    Tracking(TrackingArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct TrackingArgs {
+    #[command(flatten)]
+    out: ExperimentOut,
+    /// Frames of the still sequence, and of each moving one.
+    #[arg(long, default_value_t = 3000)]
+    still_frames: usize,
+    #[arg(long, default_value_t = 300)]
+    frames: usize,
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
+    /// Camera to head centre (mm).
+    #[arg(long, default_value_t = 450.0)]
+    distance_mm: f64,
+    /// A target displaced more than this is `moved` (mm).
+    #[arg(long, default_value_t = 1.0)]
+    tolerance_mm: f64,
 }
 
 #[derive(Debug, Args)]
@@ -193,7 +220,39 @@ pub fn run(c: EvalCommand, g: &super::Global) -> Result<i32> {
         EvalCommand::Representation(a) => representation(a, g),
         EvalCommand::ErrorBudget(a) => error_budget(a, g),
         EvalCommand::Completeness(a) => completeness(a, g),
+        EvalCommand::Tracking(a) => tracking(a, g),
     }
+}
+
+fn tracking(a: TrackingArgs, g: &super::Global) -> Result<i32> {
+    use camreg::eval::tracking::{run, write, TrackingEvalParams};
+    prepare(&a.out, &["tracking.json", "tracking.csv", "index.html"])?;
+    let p = TrackingEvalParams {
+        capture: camreg::sim::rgbd::RgbdParams {
+            width: a.width,
+            height: a.height,
+            distance_mm: a.distance_mm,
+            seed: a.out.seed,
+            ..Default::default()
+        },
+        track: camreg::track::TrackParams {
+            tolerance_mm: a.tolerance_mm,
+            ..Default::default()
+        },
+        still_frames: a.still_frames,
+        frames: a.frames,
+        fps: a.fps,
+    };
+    let total = a.still_frames + 4 * a.frames;
+    let pb = camreg::progress::bar(total as u64, "frames", g.quiet);
+    let e = run(&p, || pb.inc(1))?;
+    pb.finish_and_clear();
+    write(&a.out.out, &e, a.out.force)?;
+    for s in &e.sequences {
+        println!("{}", s.line());
+    }
+    println!("-> {} (index.html: the report)", a.out.out.display());
+    Ok(0)
 }
 
 /// Refuses (before any work) to replace results unless --force; creates the folder.

@@ -112,8 +112,15 @@ impl<'a> SimFrames<'a> {
     }
 }
 
+/// What a simulated frame truly shows: the head's pose and how much of it a hand hides.
+#[derive(Debug, Clone, Copy)]
+pub struct Truth {
+    pub base_from_ct: Pose<Base, Ct>,
+    pub occluded: f64,
+}
+
 impl Iterator for SimFrames<'_> {
-    type Item = Result<(Frame, Pose<Base, Ct>)>;
+    type Item = Result<(Frame, Truth)>;
 
     fn next(&mut self) -> Option<Self::Item> {
         let k = self.next;
@@ -132,7 +139,10 @@ impl Iterator for SimFrames<'_> {
                     z: f.z,
                     base_from_cam: s.base_from_cam,
                 },
-                f.base_from_ct,
+                Truth {
+                    base_from_ct: f.base_from_ct,
+                    occluded: f.occluded,
+                },
             )
         }))
     }

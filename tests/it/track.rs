@@ -29,7 +29,7 @@ fn track(motion: HeadMotion, frames: usize, seed: u64) -> Vec<(FrameReport, Pose
     SimFrames::new(&seq)
         .map(|f| {
             let (frame, truth) = f.unwrap();
-            (tracker.update(&frame).unwrap(), truth)
+            (tracker.update(&frame).unwrap(), truth.base_from_ct)
         })
         .collect()
 }
@@ -307,4 +307,61 @@ fn camreg_track_follows_a_simulated_stream_and_names_the_step() {
         &out2,
         "refusing to track the patient",
     );
+}
+
+#[test]
+fn eval_tracking_scores_every_sequence_against_the_truth() {
+    use crate::common::{camreg, read_json, s, stderr};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("eval");
+    let o = camreg(&[
+        "eval",
+        "tracking",
+        "--still-frames",
+        "150",
+        "--frames",
+        "45",
+        "--fps",
+        "15",
+        "--out",
+        s(&out),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v = read_json(&out.join("tracking.json"));
+    let seqs = v["sequences"].as_array().unwrap();
+    let by = |name: &str| {
+        seqs.iter()
+            .find(|x| x["name"].as_str().unwrap().starts_with(name))
+            .unwrap()
+    };
+    let f = |x: &serde_json::Value, k: &str| x[k].as_f64().unwrap();
+    let still = by("still");
+    assert_eq!(still["frames"], 150);
+    assert_eq!(
+        (still["false_moved"].as_u64(), still["lost"].as_u64()),
+        (Some(0), Some(0))
+    );
+    assert!(
+        f(still, "jitter_mm") <= 0.05 && f(still, "jitter_deg") <= 0.04,
+        "{still}"
+    );
+    for name in ["breathing", "drift"] {
+        let x = by(name);
+        assert!(f(x, "error_rms_mm") <= 0.1, "{name}: {x}");
+        assert_eq!(
+            (x["false_moved"].as_u64(), x["missed_moved"].as_u64()),
+            (Some(0), Some(0)),
+            "{name}"
+        );
+    }
+    assert_eq!(by("step")["step_delay_frames"], 0);
+    let hand = by("hand");
+    assert_eq!(hand["wrong_tracking"], 0);
+    assert!(hand["lost"].as_u64().unwrap() > 0);
+    // a row a frame, the page with a plot a sequence
+    let csv = std::fs::read_to_string(out.join("tracking.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 150 + 4 * 45);
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert_eq!(html.matches("<svg").count(), 5, "a plot per sequence");
 }

@@ -4,6 +4,7 @@
 mod experiments;
 mod registration;
 mod stereo;
+mod tracking;
 
 pub use experiments::{
     completeness_page, error_budget_page, images_page, positions_page, representation_page,
@@ -11,6 +12,7 @@ pub use experiments::{
 };
 pub use registration::{registration_page, Context, FULL_CLOUD, VIEW_POINTS};
 pub use stereo::stereo_page;
+pub use tracking::tracking_page;
 
 /// Side of the report's pictures (pixels).
 const PICTURE: u32 = 420;
