@@ -48,6 +48,14 @@ pub struct PositionArgs {
     /// stage not converged, anatomy check failed): logged, and recorded in the goal file.
     #[arg(long, alias = "allow-unverified")]
     force_unverified: bool,
+    /// A tracking stream (`camreg track --out`): position only while its last frame says
+    /// `tracking`; refused when it says `moved` or `lost`.
+    #[arg(long)]
+    tracking: Option<PathBuf>,
+    /// With --tracking: when it says `moved`, take its last tracked pose instead of the
+    /// registration (logged, and recorded in the goal file).
+    #[arg(long, requires = "tracking")]
+    follow: bool,
     /// Also send the goal (and the registration) to 3D Slicer over OpenIGTLink: host:port.
     #[arg(long)]
     igtl: Option<String>,
@@ -175,6 +183,16 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         plan,
         predicted,
     } = load_setup(&a.files, "position the robot", a.force_unverified)?;
+    let followed = match &a.tracking {
+        Some(t) => camreg::track::stream::require_still(
+            &camreg::track::stream::latest(t)?,
+            &t.display().to_string(),
+            "position the robot",
+            a.follow,
+        )?,
+        None => None,
+    };
+    let base_from_ct = followed.map_or(base_from_ct, Pose::from_iso);
     let current: Option<Pose<Base, Flange>> = a
         .current
         .as_ref()
@@ -205,6 +223,8 @@ pub fn run(a: PositionArgs) -> Result<i32> {
         "registration": a.files.registration,
         "registration_verdict": verdict,
         "forced_unverified": forced,
+        "tracking": a.tracking,
+        "followed_tracking": followed.is_some(),
     });
     write_json(&a.out, &out, a.force)?;
     let t = g.base_from_flange.iso().translation.vector;

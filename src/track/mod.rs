@@ -21,6 +21,7 @@
 //! the number of points sharing one error measured on the reference frame) and its time.
 
 pub mod source;
+pub mod stream;
 
 use std::time::Instant;
 

@@ -212,3 +212,96 @@ fn placement_errors_of_measured_poses() {
     );
     assert!((r["e_p_mm"]["max"].as_f64().unwrap() - 1.0).abs() < 1e-9);
 }
+
+#[test]
+fn positioning_honours_the_tracking_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (reg, tool, plan, track) = (
+        d.join("reg.json"),
+        d.join("tool.json"),
+        d.join("plan.json"),
+        d.join("track.jsonl"),
+    );
+    let registered =
+        serde_json::json!([[0, -1, 0, 400], [1, 0, 0, 0], [0, 0, 1, 200], [0, 0, 0, 1]]);
+    write(
+        &reg,
+        serde_json::json!({"T_base_ct": registered, "verdict": "ok"}),
+    );
+    write(
+        &tool,
+        serde_json::json!({"T_flange_tool": [[1,0,0,0],[0,1,0,0],[0,0,1,150],[0,0,0,1]]}),
+    );
+    write(
+        &plan,
+        serde_json::json!({"entry_ct": [10.0, 20.0, 80.0], "target_ct": [10.0, 20.0, 30.0], "standoff_mm": 15.0}),
+    );
+    // the head moved 3 mm along base x since the registration
+    let moved = serde_json::json!([[0, -1, 0, 403], [1, 0, 0, 0], [0, 0, 1, 200], [0, 0, 0, 1]]);
+    let line = |k: usize, state: &str, t: &serde_json::Value| {
+        serde_json::json!({"frame": k, "t_s": k as f64 / 30.0, "state": state, "reason": "a target moved 3.00 mm (tolerance 1 mm)", "T_base_ct": t, "max_displacement_mm": 3.0}).to_string()
+    };
+    let stream = |lines: &[String]| std::fs::write(&track, lines.join("\n")).unwrap();
+    let args = |out: &std::path::Path, follow: bool| {
+        let mut v = vec![
+            "position".to_string(),
+            "--registration".into(),
+            s(&reg).into(),
+            "--tool".into(),
+            s(&tool).into(),
+            "--plan".into(),
+            s(&plan).into(),
+            "--tracking".into(),
+            s(&track).into(),
+            "--out".into(),
+            s(out).into(),
+        ];
+        if follow {
+            v.push("--follow".into());
+        }
+        v
+    };
+    let run = |a: Vec<String>| camreg(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    // still tracking: the registration's goal
+    stream(&[line(0, "tracking", &registered)]);
+    let out = d.join("g1.json");
+    let o = run(args(&out, false));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(read_json(&out)["followed_tracking"], false);
+    // moved: refused, nothing written; followed: the goal moves with the head, logged
+    stream(&[line(0, "tracking", &registered), line(1, "moved", &moved)]);
+    let out = d.join("g2.json");
+    let a = args(&out, false);
+    expect_error(
+        &a.iter().map(String::as_str).collect::<Vec<_>>(),
+        &out,
+        "says the patient moved at frame 1",
+    );
+    let o = run(args(&out, true));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--follow: taking the tracked pose of frame 1"),
+        "{}",
+        stderr(&o)
+    );
+    let g1 = read_json(&d.join("g1.json"));
+    let g2 = read_json(&out);
+    assert_eq!(g2["followed_tracking"], true);
+    let x = |g: &serde_json::Value| g["T_base_flange_goal"][0][3].as_f64().unwrap();
+    assert!(
+        (x(&g2) - x(&g1) - 3.0).abs() < 1e-9,
+        "{} {}",
+        x(&g1),
+        x(&g2)
+    );
+    // lost: refused even when following
+    stream(&[line(0, "tracking", &registered), serde_json::json!({"frame": 1, "state": "lost", "reason": "the head is hidden", "T_base_ct": null}).to_string()]);
+    let out = d.join("g3.json");
+    let a = args(&out, true);
+    expect_error(
+        &a.iter().map(String::as_str).collect::<Vec<_>>(),
+        &out,
+        "has lost the head at frame 1",
+    );
+}
