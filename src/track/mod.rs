@@ -389,11 +389,12 @@ impl Tracker {
             method: Method::PointToPlane,
             max_correspondence_mm: p.max_correspondence_mm,
             rejection: Rejection::MeanMultiple { factor: 2.5 },
-            // a thousandth of a mm: far below a frame's own noise (≈ 0.01 mm at the targets)
+            // a thousandth of the tolerance: far below what is judged (at the default 1 mm, a
+            // tenth of a frame's own jitter)
             criteria: crate::register::criteria::ConvergenceCriteria {
                 max_iterations: p.max_iterations,
                 rotation_tolerance_rad: 1e-5,
-                translation_tolerance_mm: 1e-3,
+                translation_tolerance_mm: 1e-3 * p.tolerance_mm,
             },
             ..Default::default()
         };
@@ -582,4 +583,76 @@ pub fn run(
     s.latency_ms = [q(0.5), q(0.95), q(0.99), q(1.0)];
     s.start_offset_mm = tracker.start_offset_mm();
     Ok(s)
+}
+
+/// The surface one depth frame sees, as a mesh in the base frame: every `stride`-th pixel
+/// back-projected, two triangles per grid cell whose corners all have depth and lie within
+/// `max_step` (relative) of each other's depth (no triangle across a depth edge). What a stream
+/// without a CT is tracked against: its own first frame as the reference surface.
+pub fn frame_surface(
+    f: &Frame,
+    intrinsics: &Intrinsics,
+    stride: usize,
+    max_step: f64,
+) -> Result<TriangleMesh> {
+    let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
+    if (f.width as usize, f.height as usize) != (w, h) || f.z.len() != w * h {
+        return Err(Error::invalid(
+            format!("frame {}", f.index),
+            format!("is {}×{}, the camera {w}×{h}", f.width, f.height),
+        ));
+    }
+    if stride == 0 || !(max_step.is_finite() && max_step > 0.0) {
+        return Err(Error::param(
+            "stride/max_step",
+            format!("{stride}/{max_step}"),
+            "must be positive",
+        ));
+    }
+    let table = intrinsics.undistortion_table();
+    let (gw, gh) = (w.div_ceil(stride), h.div_ceil(stride));
+    let mut index = vec![u32::MAX; gw * gh];
+    let mut vertices = Vec::new();
+    for gy in 0..gh {
+        for gx in 0..gw {
+            let i = gy * stride * w + gx * stride;
+            let z = f.z[i];
+            if z > 0.0 && z.is_finite() {
+                let (xn, yn) = table[i];
+                index[gy * gw + gx] = vertices.len() as u32;
+                vertices.push(f.base_from_cam.iso() * Point3::new(xn * z, yn * z, z));
+            }
+        }
+    }
+    let zg = |gx: usize, gy: usize| f.z[gy * stride * w + gx * stride];
+    let mut faces = Vec::new();
+    for gy in 0..gh.saturating_sub(1) {
+        for gx in 0..gw.saturating_sub(1) {
+            let c = [(gx, gy), (gx + 1, gy), (gx, gy + 1), (gx + 1, gy + 1)];
+            let ids = c.map(|(x, y)| index[y * gw + x]);
+            if ids.contains(&u32::MAX) {
+                continue;
+            }
+            let zs = c.map(|(x, y)| zg(x, y));
+            let (lo, hi) = zs
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |a, &z| (a.0.min(z), a.1.max(z)));
+            if hi - lo > max_step * lo {
+                continue;
+            }
+            faces.push([ids[0], ids[2], ids[1]]);
+            faces.push([ids[1], ids[2], ids[3]]);
+        }
+    }
+    if faces.is_empty() {
+        return Err(Error::invalid(
+            format!("frame {}", f.index),
+            "has no surface: too few neighbouring pixels with depth",
+        ));
+    }
+    Ok(TriangleMesh {
+        vertices,
+        faces,
+        vertex_normals: None,
+    })
 }

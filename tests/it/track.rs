@@ -365,3 +365,68 @@ fn eval_tracking_scores_every_sequence_against_the_truth() {
     let html = std::fs::read_to_string(out.join("index.html")).unwrap();
     assert_eq!(html.matches("<svg").count(), 5, "a plot per sequence");
 }
+
+/// Open3D's five real PrimeSense frames (1–2.7 m, the camera moving, its poses from Open3D's
+/// own reconstruction) played as a stream, tracked against the surface of the first frame:
+/// every frame found, none lost, and the scene where the poses put it.
+#[test]
+fn the_real_open3d_frames_track_against_their_own_first_frame() {
+    use camreg::track::source::CaptureFrames;
+    let Some(shared) = crate::common::shared_data() else {
+        return;
+    };
+    let data = shared.join("open3d-rgbd");
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("cap");
+    let o = crate::common::camreg(&[
+        "capture",
+        "--backend",
+        "files",
+        "--images",
+        crate::common::s(&data.join("color")),
+        "--depth",
+        crate::common::s(&data.join("depth")),
+        "--camera",
+        crate::common::s(&data.join("camera_primesense.json")),
+        "--poses",
+        crate::common::s(&data.join("trajectory.log")),
+        "--out",
+        crate::common::s(&cap),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", crate::common::stderr(&o));
+    let capture = camreg::capture::Capture::open(&cap).unwrap();
+    let intrinsics = capture.manifest.intrinsics;
+    let frames: Vec<_> = CaptureFrames::new(capture, false)
+        .unwrap()
+        .map(|f| f.unwrap())
+        .collect();
+    let surface = camreg::track::frame_surface(&frames[0], &intrinsics, 2, 0.02).unwrap();
+    let targets = camreg::mesh::interior_points(&surface, 13);
+    let params = TrackParams {
+        // a room, not a head: a wider shell, and the poses' own error at 1–3 m in the tolerance
+        shell_mm: 15.0,
+        stride: 4,
+        sample_mm: 2.0,
+        max_correspondence_mm: 10.0,
+        tolerance_mm: 10.0,
+        max_rmse_mm: 5.0,
+        min_fitness: 0.7,
+        ..Default::default()
+    };
+    let mut tracker = Tracker::new(
+        &surface,
+        Pose::from_iso(camreg::geometry::Iso3::identity()),
+        &targets,
+        intrinsics,
+        params,
+    )
+    .unwrap();
+    let s = camreg::track::run(&mut tracker, frames.into_iter().map(Ok), |r| {
+        eprintln!("frame {}: {} ({} points, fitness {:.3}, RMSE {:.2} mm, {:.2} mm from the first, {:.1} ms) {}", r.frame, r.state.name(), r.points, r.fitness, r.rmse_mm, r.max_displacement_mm, r.latency_ms, r.reason.clone().unwrap_or_default());
+        Ok(())
+    })
+    .unwrap();
+    eprintln!("{}", s.line());
+    assert_eq!((s.frames, s.lost), (5, 0), "{}", s.line());
+}
