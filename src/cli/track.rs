@@ -99,20 +99,33 @@ pub fn run(a: TrackArgs, g: &Global) -> Result<i32> {
         }
         None => None,
     };
+    let mut igtl_lost = None;
     let pb = camreg::progress::bar(n as u64, "tracking", g.quiet);
     let mut lines = Vec::with_capacity(n + 1);
     let summary = camreg::track::run(&mut tracker, frames, |r| {
         if let Some(s) = igtl.as_mut() {
-            if let Some(t) = &r.base_from_ct {
-                let ras = camreg::igtl::base_from_ras_rows(t);
-                net::send(s, &Message::new("CTToBase", Body::transform(&ras)))
-                    .map_err(|e| camreg::Error::invalid("--igtl", e.to_string()))?;
+            let sent = r
+                .base_from_ct
+                .as_ref()
+                .map_or(Ok(()), |t| {
+                    let ras = camreg::igtl::base_from_ras_rows(t);
+                    net::send(s, &Message::new("CTToBase", Body::transform(&ras)))
+                })
+                .and_then(|()| {
+                    net::send(
+                        s,
+                        &Message::new("TrackingState", Body::string(r.state.name())),
+                    )
+                });
+            // a receiver that goes away does not stop the tracking (the file keeps every frame)
+            if let Err(e) = sent {
+                tracing::warn!(
+                    "--igtl: sending frame {} failed ({e}); tracking goes on without it",
+                    r.frame
+                );
+                igtl = None;
+                igtl_lost = Some(r.frame);
             }
-            net::send(
-                s,
-                &Message::new("TrackingState", Body::string(r.state.name())),
-            )
-            .map_err(|e| camreg::Error::invalid("--igtl", e.to_string()))?;
         }
         if r.state != State::Tracking {
             tracing::debug!(
@@ -140,6 +153,9 @@ pub fn run(a: TrackArgs, g: &Global) -> Result<i32> {
     println!("{}", summary.line());
     if let Some(o) = summary.start_offset_mm {
         println!("the first good frame lies {o:.2} mm from the registration (largest target)");
+    }
+    if let Some(k) = igtl_lost {
+        println!("the OpenIGTLink receiver was lost at frame {k}: later frames were not sent");
     }
     println!("-> {}", a.out.display());
     Ok(if summary.moved + summary.lost == 0 {

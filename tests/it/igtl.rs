@@ -493,13 +493,21 @@ fn camreg_track_streams_the_tracked_pose_and_state_to_pyigtl() {
     // the matrix is one frame's T_base_ct in Slicer's RAS, as the protocol's f32 carries it
     let m: [[f64; 4]; 4] = serde_json::from_value(result["matrix"].clone()).unwrap();
     let lines = common::read_json_lines(&out);
-    let sent = lines[..lines.len() - 1].iter().any(|l| {
-        let t = camreg::io::json::iso_from_value(&l["T_base_ct"], "tracked").unwrap();
-        let ras = camreg::igtl::base_from_ras_rows(&t);
-        ras.iter()
-            .flatten()
-            .zip(m.iter().flatten())
-            .all(|(a, b)| (*a as f32) as f64 == *b)
-    });
-    assert!(sent, "{m:?} is no frame's pose");
+    let off: Vec<f64> = lines[..lines.len() - 1]
+        .iter()
+        .map(|l| {
+            let t = camreg::io::json::iso_from_value(&l["T_base_ct"], "tracked").unwrap();
+            let ras = camreg::igtl::base_from_ras_rows(&t);
+            ras.iter()
+                .flatten()
+                .zip(m.iter().flatten())
+                .map(|(a, b)| ((*a as f32) as f64 - *b).abs())
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    // as f32 carries them (pyigtl rounds its own way in the last bits of a float64)
+    assert!(
+        off.iter().any(|&d| d < 1e-9),
+        "{m:?} is no frame's pose: {off:?}"
+    );
 }
