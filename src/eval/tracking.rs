@@ -60,6 +60,9 @@ pub struct ScoredFrame {
     pub error_mm: f64,
     pub occluded: f64,
     pub latency_ms: f64,
+    /// Why the tracker said `lost` or `moved`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
 }
 
 /// One sequence's figures.
@@ -263,6 +266,7 @@ fn one(
             error_mm,
             occluded,
             latency_ms: r.latency_ms,
+            reason: r.reason.clone(),
         });
         progress();
     }
