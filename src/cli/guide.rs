@@ -63,6 +63,13 @@ pub struct GuideArgs {
     /// The reading turns stale (the indicator grey) after this long without a pose (ms).
     #[arg(long, default_value_t = 500)]
     stale_ms: u64,
+    /// Listen here (HOST:PORT) for `camreg track --igtl`: while the tracker says `moved` or
+    /// `lost`, nothing is in tolerance, and the page says so at once.
+    #[arg(long)]
+    tracking: Option<String>,
+    /// With --tracking: read against the tracked head when it says `moved` (logged).
+    #[arg(long, requires = "tracking")]
+    follow: bool,
 }
 
 pub fn run(a: GuideArgs) -> Result<i32> {
@@ -168,6 +175,14 @@ pub fn run(a: GuideArgs) -> Result<i32> {
         &PageOptions::default(),
     )?;
 
+    let tracking_listener = match &a.tracking {
+        Some(hp) => {
+            let l = std::net::TcpListener::bind(hp)
+                .with_context(|| format!("--tracking {hp}: cannot listen there"))?;
+            Some(l)
+        }
+        None => None,
+    };
     let mut robot = IgtlRobot::connect(robot_host, robot_port, &a.robot_device)?;
     let server = Arc::new(serve::bind(&a.serve)?);
     let mut site = serve::Site::default();
@@ -184,12 +199,32 @@ pub fn run(a: GuideArgs) -> Result<i32> {
         "guiding at {}/ (events at /events; Ctrl-C to stop)",
         serve::url_of(&server)
     );
+    if let Some(l) = &tracking_listener {
+        tracing::info!(
+            "listening for the tracker at {} (camreg track --igtl){}",
+            l.local_addr().map_or("?".into(), |a| a.to_string()),
+            if a.follow {
+                "; following a moved head"
+            } else {
+                ""
+            }
+        );
+    }
     use std::io::Write;
     std::io::stdout().flush().ok();
     let opts = FollowOptions {
         stale_after: Duration::from_millis(a.stale_ms),
+        follow_tracking: a.follow,
     };
-    let err = match follow(&mut robot, &guide, &feed, &opts) {
+    let tracked = tracking_listener.map(|l| {
+        let shared = Arc::new(std::sync::Mutex::new(
+            camreg::guide::tracking::Tracked::default(),
+        ));
+        let (s, f) = (shared.clone(), feed.clone());
+        std::thread::spawn(move || camreg::guide::tracking::watch(l, s, f));
+        shared
+    });
+    let err = match follow(&mut robot, &guide, &feed, &opts, tracked.as_deref()) {
         Ok(()) => return Ok(0),
         Err(e) => e,
     };

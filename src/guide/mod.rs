@@ -4,9 +4,12 @@
 //! trajectory in CT (the translation still to go along and across the planned axis, the angle
 //! between the axes), the error the registration predicts at the target, and whether the tool is
 //! within tolerance. [`Guide::reading`] is pure; [`follow`] feeds the readings of a live robot
-//! link to a [`Feed`]. Nothing here sends the robot anything.
+//! link to a [`Feed`], and [`tracking::watch`] the tracker's word (`camreg track --igtl`), which
+//! takes every reading out of tolerance while it says the patient moved or was lost. Nothing
+//! here sends the robot anything.
 
 pub mod page;
+pub mod tracking;
 
 use std::time::{Duration, Instant};
 
@@ -91,6 +94,12 @@ pub struct Reading {
     /// The tool now, in CT: its origin and its z axis.
     pub tool_origin_ct: [f64; 3],
     pub tool_axis_ct: [f64; 3],
+    /// What the tracker says (`tracking`, `moved`, `lost`) when one streams to the guide;
+    /// the reading is never in tolerance unless it says `tracking`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<String>,
+    /// The reading is against the tracked head, not the registration (`--follow`).
+    pub followed: bool,
     /// The registration's predicted error at the target: RMS and 95 % bound (mm).
     pub predicted_mm: Option<f64>,
     pub bound95_mm: Option<f64>,
@@ -148,6 +157,8 @@ impl Guide {
             reachable: g.reachable,
             tool_origin_ct: origin.coords.into(),
             tool_axis_ct: axis.into(),
+            tracking: None,
+            followed: false,
             predicted_mm: self.predicted.as_ref().map(|p| p.predicted_mm),
             bound95_mm: self.predicted.as_ref().map(|p| p.bound95_mm),
         })
@@ -160,12 +171,15 @@ pub struct FollowOptions {
     /// With no pose for this long the feed says the reading is stale (the indicator must not
     /// stay green on an old pose).
     pub stale_after: Duration,
+    /// Read against the tracked head's pose when the tracker says `moved`.
+    pub follow_tracking: bool,
 }
 
 impl Default for FollowOptions {
     fn default() -> Self {
         FollowOptions {
             stale_after: Duration::from_millis(500),
+            follow_tracking: false,
         }
     }
 }
@@ -183,6 +197,7 @@ pub fn follow(
     guide: &Guide,
     feed: &Feed,
     opts: &FollowOptions,
+    tracked: Option<&std::sync::Mutex<tracking::Tracked>>,
 ) -> Result<()> {
     feed.publish(status("waiting", "no pose from the robot yet"));
     let mut seq = 0;
@@ -211,7 +226,27 @@ pub fn follow(
         seq += 1;
         stale = false;
         last_pose = Instant::now();
-        let r = guide.reading(&sample.pose, seq, sample.t_ns as f64 / 1e9)?;
+        let said = tracked.and_then(|t| t.lock().ok().map(|t| t.clone()));
+        let followed = match &said {
+            Some(t) if opts.follow_tracking && t.state.as_deref() == Some("moved") => {
+                t.base_from_ct
+            }
+            _ => None,
+        };
+        let mut r = match followed {
+            Some(p) => Guide {
+                base_from_ct: Pose::from_iso(p),
+                ..guide.clone()
+            }
+            .reading(&sample.pose, seq, sample.t_ns as f64 / 1e9)?,
+            None => guide.reading(&sample.pose, seq, sample.t_ns as f64 / 1e9)?,
+        };
+        if let Some(t) = &said {
+            r.tracking = t.state.clone();
+            r.followed = followed.is_some();
+            // a moved head followed is read against where it is; otherwise only tracking holds
+            r.in_tolerance &= t.holds() || r.followed;
+        }
         let text = serde_json::to_string(&r)
             .map_err(|e| Error::invalid("guide", format!("a reading as JSON: {e}")))?;
         feed.publish(text);

@@ -63,6 +63,7 @@ const STYLE: &str = "body{font-family:sans-serif;margin:1em 2em;color:#222}\
 border-radius:6px;background:#777}\
 #g-indicator[data-state=in]{background:#1a9e3a}\
 #g-indicator[data-state=out]{background:#c62828}\
+#g-indicator[data-state=moved],#g-indicator[data-state=tracking-lost]{background:#e65100}\
 #g-figures td{padding:2px 10px;font:16px monospace}\
 #g-figures td.n{text-align:right;font-weight:bold}";
 
@@ -122,13 +123,16 @@ const SCRIPT: &str = r#"(function () {
     put('g-reach', r.reachable ? 'inside the reach box' : 'OUTSIDE the reach box');
     put('g-time', r.robot_time_s.toFixed(3));
     put('g-seq', String(r.seq));
-    if (r.in_tolerance) indicate('in', 'IN TOLERANCE');
+    if (r.tracking === 'moved' && !r.followed) indicate('moved', 'PATIENT MOVED');
+    else if (r.tracking === 'lost') indicate('tracking-lost', 'TRACKING LOST');
+    else if (r.in_tolerance) indicate('in', r.followed ? 'IN TOLERANCE (tracked head)' : 'IN TOLERANCE');
     else indicate('out', 'NOT THERE: ' + f2(r.tip_mm) + ' mm, ' + f2(r.angle_deg) + '°');
     drawTool(r);
   }
   function status(m) {
     G.detail = m.detail;
-    var words = { waiting: 'WAITING for the robot', stale: 'STALE: no fresh pose', lost: 'LINK LOST' };
+    var words = { waiting: 'WAITING for the robot', stale: 'STALE: no fresh pose', lost: 'LINK LOST',
+                  moved: 'PATIENT MOVED', 'tracking-lost': 'TRACKING LOST' };
     indicate(m.state, words[m.state] || m.state);
     if (G.last) drawTool({ tool_origin_ct: G.last.tool_origin_ct, tool_axis_ct: G.last.tool_axis_ct, in_tolerance: false });
   }

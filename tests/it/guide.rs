@@ -481,3 +481,143 @@ fn the_guide_refuses_a_registration_that_is_not_ok() {
         assert!(stderr(&o).contains(says), "{bad:?}: {}", stderr(&o));
     }
 }
+
+/// A tracker on loopback speaking to the guide as `camreg track --igtl` does: `tracking` with
+/// the registered pose, then after `wait` `moved` with the head shifted `shift_mm` along base x.
+fn fake_tracker(
+    port: u16,
+    registered: Iso3,
+    shift_mm: f64,
+    acks: PathBuf,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let mut st = loop {
+            match TcpStream::connect(("127.0.0.1", port)) {
+                Ok(s) => break s,
+                Err(_) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(50))
+                }
+                Err(e) => panic!("no guide listening for the tracker: {e}"),
+            }
+        };
+        let say = |st: &mut TcpStream, state: &str, t: &Iso3| {
+            let ras = camreg::igtl::base_from_ras_rows(t);
+            send(st, &Message::new("CTToBase", Body::transform(&ras))).unwrap();
+            send(st, &Message::new("TrackingState", Body::string(state))).unwrap();
+        };
+        // tracking until the guide has shown an in-tolerance reading, then moved
+        while !acks.join("in").exists() && Instant::now() < deadline {
+            say(&mut st, "tracking", &registered);
+            std::thread::sleep(Duration::from_millis(30));
+        }
+        let moved = Translation3::new(shift_mm, 0.0, 0.0) * registered;
+        while !acks.join("done").exists() && Instant::now() < deadline {
+            say(&mut st, "moved", &moved);
+            std::thread::sleep(Duration::from_millis(30));
+        }
+    })
+}
+
+#[test]
+fn the_guide_shows_at_once_that_the_tracker_says_the_patient_moved() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let files = set_up(d, "ok");
+    let goal = iso(&position(d, 0, &files, None)["T_base_flange_goal"]);
+    let registered = iso(&read_json(&files.0)["T_base_ct"]);
+    for follow in [false, true] {
+        let acks = d.join(format!("acks-{follow}"));
+        std::fs::create_dir(&acks).unwrap();
+        let l = TcpListener::bind("127.0.0.1:0").unwrap();
+        let robot = format!("127.0.0.1:{}", l.local_addr().unwrap().port());
+        // the robot holds the tool on the plan until the test is done
+        let robot_thread = fake_robot(l, vec![goal], acks.clone());
+        let tport = TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let taddr = format!("127.0.0.1:{tport}");
+        let mut extra = vec!["--serve", "127.0.0.1:0", "--tracking", &taddr];
+        if follow {
+            extra.push("--follow");
+        }
+        let (mut child, url) = start_guide(&guide_args(&files, &robot, &extra));
+        let events = read_events(&url);
+        let tracker = fake_tracker(tport, registered, 3.0, acks.clone());
+        // wait for the in-tolerance reading under `tracking`, then for the move to be read
+        // the latest reading (GET /state); a connection the server cut short is asked again
+        let state = |url: &str| -> serde_json::Value {
+            let get = || -> std::io::Result<String> {
+                let mut st = TcpStream::connect(url.trim_start_matches("http://"))?;
+                st.write_all(b"GET /state HTTP/1.1\r\nHost: camreg\r\nConnection: close\r\n\r\n")?;
+                let mut body = String::new();
+                std::io::Read::read_to_string(&mut st, &mut body)?;
+                Ok(body)
+            };
+            get().ok().map_or(serde_json::Value::Null, |body| {
+                let json = body.split("\r\n\r\n").nth(1).unwrap_or("null");
+                serde_json::from_str(json).unwrap_or(serde_json::Value::Null)
+            })
+        };
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let until = |f: &dyn Fn(&serde_json::Value) -> bool| loop {
+            let s = state(&url);
+            if f(&s) {
+                return Some(s);
+            }
+            if Instant::now() > deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(30));
+        };
+        let mut fail = |what: &str| -> ! {
+            let _ = child.kill();
+            let mut e = String::new();
+            std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut e).unwrap();
+            panic!("the guide never showed {what}: {e}");
+        };
+        if until(&|s| {
+            s["kind"] == "reading" && s["tracking"] == "tracking" && s["in_tolerance"] == true
+        })
+        .is_none()
+        {
+            fail("an in-tolerance reading while tracking");
+        }
+        std::fs::write(acks.join("in"), "").unwrap();
+        let Some(after) = until(&|s| s["kind"] == "reading" && s["tracking"] == "moved") else {
+            fail("a reading after the move")
+        };
+        std::fs::write(acks.join("done"), "").unwrap();
+        std::fs::write(acks.join("ack0"), "").unwrap();
+        std::fs::write(acks.join("ack-stale"), "").unwrap();
+        tracker.join().unwrap();
+        robot_thread.join().unwrap();
+        let _ = child.wait();
+        let events = events.join().unwrap();
+        // the feed says moved (its status, or a reading that carries it: a feed sends the
+        // latest of each interval) and nothing after it is in tolerance
+        let moved = |e: &serde_json::Value| {
+            (e["kind"] == "status" && e["state"] == "moved") || e["tracking"] == "moved"
+        };
+        let at = events.iter().position(moved);
+        let at = at.unwrap_or_else(|| panic!("no moved in {} events", events.len()));
+        assert!(
+            events[at..].iter().all(|e| e["in_tolerance"] != true),
+            "{events:?}"
+        );
+        assert_eq!(after["in_tolerance"], false, "{after}");
+        if follow {
+            // read against the tracked head, 3 mm off the tool that stayed on the old plan
+            assert_eq!(after["followed"], true);
+            assert!(
+                (after["tip_mm"].as_f64().unwrap() - 3.0).abs() < 0.01,
+                "{after}"
+            );
+        } else {
+            assert_eq!(after["followed"], false);
+            assert!(after["tip_mm"].as_f64().unwrap() < 0.01, "{after}");
+        }
+    }
+}
