@@ -243,7 +243,7 @@ fn tracking(a: TrackingArgs, g: &super::Global) -> Result<i32> {
         frames: a.frames,
         fps: a.fps,
     };
-    let total = a.still_frames + 4 * a.frames;
+    let total = a.still_frames.saturating_add(a.frames.saturating_mul(4));
     let pb = camreg::progress::bar(total as u64, "frames", g.quiet);
     let e = run(&p, || pb.inc(1))?;
     pb.finish_and_clear();
@@ -386,7 +386,7 @@ fn stability(a: StabilityArgs, g: &super::Global) -> Result<i32> {
     // an experiment of more runs than a week holds is a typo
     camreg::limits::check_count("runs", a.runs, 1, 100_000)?;
     let pb = camreg::progress::bar(
-        (a.runs * a.positions.len()) as u64,
+        a.runs.saturating_mul(a.positions.len()) as u64,
         "mark variations",
         g.quiet,
     );
@@ -476,7 +476,11 @@ fn images(a: ImagesArgs, g: &super::Global) -> Result<i32> {
     for &v in &a.views {
         camreg::limits::check_count("views", v, 1, camreg::limits::MAX_FRAMES)?;
     }
-    let pb = camreg::progress::bar((a.views.len() * a.repeats) as u64, "captures", g.quiet);
+    let pb = camreg::progress::bar(
+        a.views.len().saturating_mul(a.repeats) as u64,
+        "captures",
+        g.quiet,
+    );
     let (rows, worst) = camreg::eval::images(&a.views, &p, || pb.inc(1))?;
     pb.finish_and_clear();
     // every output of the experiment, or none of them
@@ -781,7 +785,12 @@ fn error_budget(a: ErrorBudgetArgs, g: &super::Global) -> Result<i32> {
         rgb_width: a.rgb_width,
         rgb_height: a.rgb_height,
     };
-    let pb = camreg::progress::bar((a.runs * a.capture.paths().len()) as u64, "runs", g.quiet);
+    // the count is checked by the experiment; the bar only must not overflow first
+    let pb = camreg::progress::bar(
+        a.runs.saturating_mul(a.capture.paths().len()) as u64,
+        "runs",
+        g.quiet,
+    );
     let (runs, worst) = eb::error_budget(&p, || pb.inc(1))?;
     pb.finish_and_clear();
     let summaries = eb::summarise(&runs)?;

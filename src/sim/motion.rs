@@ -173,7 +173,15 @@ impl Sequence {
     /// from the head centre, above it and 25° off to the side.
     pub fn new(p: &RgbdParams, motion: HeadMotion, frames: usize, fps: f64) -> Result<Sequence> {
         motion.validate()?;
-        crate::limits::check_count("frames", frames, 1, 1_000_000)?;
+        // 100 000 frames: about an hour at 30 frames/s
+        crate::limits::check_count("frames", frames, 1, 100_000)?;
+        if !(p.distance_mm.is_finite() && (50.0..=5000.0).contains(&p.distance_mm)) {
+            return Err(Error::param(
+                "distance_mm",
+                p.distance_mm,
+                "the camera must stand 50 to 5000 mm from the head",
+            ));
+        }
         if !(fps.is_finite() && (0.1..=1000.0).contains(&fps)) {
             return Err(Error::param("fps", fps, "must be within 0.1..1000"));
         }

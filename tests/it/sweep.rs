@@ -252,6 +252,33 @@ fn sweep(values: Values, half: Option<usize>) {
         "-q",
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // a short tracking stream of the same head, and a registration of it (its true pose, ok)
+    let stream = d.join("stream");
+    let o = common::camreg(&[
+        "simulate",
+        "--out",
+        s(&stream),
+        "--rgbd",
+        "--frames",
+        "3",
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--step-mm",
+        "2",
+        "--step-at-s",
+        "0.05",
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let tracked_reg = json(
+        &d.join("tracked_reg.json"),
+        serde_json::json!({
+            "T_base_ct": common::read_json(&stream.join("truth.json"))["T_base_ct"],
+            "verdict": "ok",
+        }),
+    );
     // hand-eye pose pairs, pivot poses and a bracket cloud for the other calibrations
     let set = camreg::sim::handeye::handeye_set(5, 12, 0.0, 0.0);
     let (robot, target) = (d.join("robot.txt"), d.join("target.txt"));
@@ -666,6 +693,38 @@ fn sweep(values: Values, half: Option<usize>) {
                 s(&d.join("sim")),
             ]),
             d.join("sim/representation.json"),
+        ),
+        (
+            vec!["track"],
+            c(&[
+                "--registration",
+                s(&tracked_reg),
+                "--ct",
+                s(&stream.join("ct_skin.ply")),
+                "--targets",
+                s(&stream.join("targets_ct.csv")),
+                "--capture",
+                s(&stream),
+                "--out",
+                s(&d.join("track.jsonl")),
+            ]),
+            d.join("track.jsonl"),
+        ),
+        (
+            vec!["eval", "tracking"],
+            c(&[
+                "--still-frames",
+                "2",
+                "--frames",
+                "2",
+                "--width",
+                "96",
+                "--height",
+                "72",
+                "--out",
+                s(&d.join("sim")),
+            ]),
+            d.join("sim/tracking.json"),
         ),
         (
             vec!["eval", "error-budget"],
