@@ -27,12 +27,12 @@ pub struct Frame {
 }
 
 /// The frames of an RGB-D capture folder in order, read with the fusion's depth range and
-/// edge test (flying pixels out); with `realtime`, each is handed out no earlier than its
-/// time stamp after the first (`t_ns`), as a camera would deliver it.
+/// edge test (flying pixels out) by a reader thread that stays two frames ahead, so decoding
+/// the next frame overlaps tracking this one; with `realtime`, each is handed out no earlier
+/// than its time stamp after the first (`t_ns`), as a camera would deliver it.
 pub struct CaptureFrames {
     capture: Capture,
-    params: FusionParams,
-    next: usize,
+    frames: std::sync::mpsc::Receiver<(usize, Result<crate::reconstruct::rgbd::DepthFrame>)>,
     realtime: Option<Instant>,
     t0_ns: u64,
 }
@@ -50,10 +50,21 @@ impl CaptureFrames {
             capture.base_from_cam(0)?;
         }
         let t0_ns = capture.manifest.frames.first().map_or(0, |f| f.t_ns);
+        let (tx, rx) = std::sync::mpsc::sync_channel(2);
+        let reader = capture.clone();
+        std::thread::spawn(move || {
+            let p = FusionParams::default();
+            for i in 0..reader.manifest.frames.len() {
+                let f = crate::reconstruct::rgbd::load_frame(&reader, &p, i);
+                // the stream was dropped: stop reading
+                if tx.send((i, f)).is_err() {
+                    return;
+                }
+            }
+        });
         Ok(CaptureFrames {
             capture,
-            params: FusionParams::default(),
-            next: 0,
+            frames: rx,
             realtime: realtime.then(Instant::now),
             t0_ns,
         })
@@ -76,26 +87,25 @@ impl Iterator for CaptureFrames {
     type Item = Result<Frame>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        let i = self.next;
-        let f = self.capture.manifest.frames.get(i)?;
-        self.next += 1;
-        let t_s = f.t_ns.saturating_sub(self.t0_ns) as f64 * 1e-9;
+        let (i, loaded) = self.frames.recv().ok()?;
+        let t_s = self.capture.manifest.frames[i]
+            .t_ns
+            .saturating_sub(self.t0_ns) as f64
+            * 1e-9;
         if let Some(start) = self.realtime {
             let due = Duration::from_secs_f64(t_s);
             if let Some(wait) = due.checked_sub(start.elapsed()) {
                 std::thread::sleep(wait);
             }
         }
-        Some(
-            crate::reconstruct::rgbd::load_frame(&self.capture, &self.params, i).map(|d| Frame {
-                index: i,
-                t_s,
-                width: d.width,
-                height: d.height,
-                z: d.z,
-                base_from_cam: d.base_from_cam,
-            }),
-        )
+        Some(loaded.map(|d| Frame {
+            index: i,
+            t_s,
+            width: d.width,
+            height: d.height,
+            z: d.z,
+            base_from_cam: d.base_from_cam,
+        }))
     }
 }
 
