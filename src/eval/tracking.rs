@@ -12,7 +12,7 @@ use crate::geometry::{Iso3, Pose};
 use crate::sim::motion::{Breathing, HeadMotion, Occluder, Sequence, Step};
 use crate::sim::rgbd::RgbdParams;
 use crate::track::source::SimFrames;
-use crate::track::{State, TrackParams, Tracker};
+use crate::track::{displacement, largest, latency_quantiles, State, TrackParams, Tracker};
 use crate::Result;
 
 /// A frame whose true displacement is this close to the tolerance (mm) is neither a false nor
@@ -208,14 +208,6 @@ fn describe(m: &HeadMotion) -> String {
     }
 }
 
-/// The largest target distance (mm) between two poses.
-fn apart(a: &Iso3, b: &Iso3, targets: &[crate::geometry::Point3]) -> f64 {
-    targets
-        .iter()
-        .map(|t| (a * t - b * t).norm())
-        .fold(0.0, f64::max)
-}
-
 fn one(
     p: &TrackingEvalParams,
     name: &str,
@@ -242,11 +234,10 @@ fn one(
         let (truth, occluded) = (t.base_from_ct, t.occluded);
         let r = tracker.update(&frame)?;
         let t0 = *first_truth.get_or_insert(truth);
-        let true_d = apart(truth.iso(), t0.iso(), &targets);
-        let error_mm = r
-            .base_from_ct
-            .as_ref()
-            .map_or(f64::NAN, |t| apart(t, truth.iso(), &targets));
+        let true_d = largest(&displacement(&truth, &t0, &targets));
+        let error_mm = r.base_from_ct.map_or(f64::NAN, |t| {
+            largest(&displacement(&Pose::from_iso(t), &truth, &targets))
+        });
         match r.state {
             State::Moved if true_d < tol - AT_TOLERANCE_MM => false_moved += 1,
             State::Tracking if true_d > tol + AT_TOLERANCE_MM => missed_moved += 1,
@@ -292,9 +283,8 @@ fn one(
         series[after..].iter().position(|f| f.state == State::Moved)
     });
     let mut lat: Vec<f64> = series.iter().map(|f| f.latency_ms).collect();
-    lat.sort_by(f64::total_cmp);
-    let q = |f: f64| lat[((lat.len() - 1) as f64 * f).round() as usize];
-    let mean_ms = lat.iter().sum::<f64>() / lat.len() as f64;
+    let mean_ms = lat.iter().sum::<f64>() / lat.len().max(1) as f64;
+    let latency_ms = latency_quantiles(&mut lat);
     Ok(SequenceResult {
         name: name.into(),
         motion: describe(&motion),
@@ -311,7 +301,7 @@ fn one(
         wrong_tracking,
         step_delay_frames,
         rate_fps: 1000.0 / mean_ms.max(1e-9),
-        latency_ms: [q(0.5), q(0.95), q(0.99), q(1.0)],
+        latency_ms,
         series,
     })
 }

@@ -31,16 +31,6 @@ impl Tracked {
     }
 }
 
-/// `T_base_ct` (LPS) of a `T_base_ras` as `camreg track` sends it.
-fn lps_of_ras(rows: &[[f64; 4]; 4]) -> Option<Iso3> {
-    let mut m = *rows;
-    for row in m.iter_mut().take(3) {
-        row[0] = -row[0];
-        row[1] = -row[1];
-    }
-    crate::io::json::iso_from_value(&serde_json::json!(m), "CTToBase").ok()
-}
-
 /// Serves the tracker's connections on `listener` (one at a time, for ever): every message
 /// updates `shared`; a change to `moved` or `lost` is published on `feed` at once, as a
 /// status. Returns only when the listener fails.
@@ -79,7 +69,12 @@ pub fn watch(listener: TcpListener, shared: Arc<Mutex<Tracked>>, feed: Feed) {
                     }
                 }
                 (Body::Transform(_), "CTToBase") => {
-                    if let Some(p) = m.body.matrix().as_ref().and_then(lps_of_ras) {
+                    if let Some(p) = m
+                        .body
+                        .matrix()
+                        .as_ref()
+                        .and_then(crate::igtl::base_from_ct_of_ras)
+                    {
                         t.base_from_ct = Some(p);
                     }
                 }
@@ -106,7 +101,7 @@ mod tests {
             crate::geometry::Vector3::new(5.0, -3.0, 20.0),
             crate::geometry::Vector3::new(0.1, 0.2, -0.3),
         );
-        let back = lps_of_ras(&crate::igtl::base_from_ras_rows(&t)).unwrap();
+        let back = crate::igtl::base_from_ct_of_ras(&crate::igtl::base_from_ras_rows(&t)).unwrap();
         assert!((back.to_homogeneous() - t.to_homogeneous()).norm() < 1e-12);
         let mut k = Tracked::default();
         assert!(k.holds());

@@ -184,6 +184,17 @@ pub fn base_from_ras_rows(base_from_ct: &crate::geometry::Iso3) -> [[f64; 4]; 4]
     ras
 }
 
+/// `T_base_ct` (LPS) of the rows [`base_from_ras_rows`] gives; `None` when they are not a
+/// rigid transform.
+pub fn base_from_ct_of_ras(rows: &[[f64; 4]; 4]) -> Option<crate::geometry::Iso3> {
+    let mut m = *rows;
+    for row in m.iter_mut().take(3) {
+        row[0] = -row[0];
+        row[1] = -row[1];
+    }
+    crate::io::json::iso_from_value(&serde_json::json!(m), "T_base_ras").ok()
+}
+
 /// A whole message.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Message {

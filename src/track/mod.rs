@@ -454,7 +454,7 @@ impl Tracker {
             predict_error_shared(&residuals, &self.targets_ct, reference.patch_points)
                 .map_or(f64::NAN, |e| e.tre_mm);
         report.displacement_mm = displacement(&reference.base_from_ct, &pose, &self.targets_ct);
-        report.max_displacement_mm = report.displacement_mm.iter().copied().fold(0.0, f64::max);
+        report.max_displacement_mm = largest(&report.displacement_mm);
         report.base_from_ct = Some(*pose.iso());
         self.last = pose;
         if report.max_displacement_mm > p.tolerance_mm {
@@ -475,9 +475,11 @@ impl Tracker {
     /// them. `None` before the first good frame.
     pub fn start_offset_mm(&self) -> Option<f64> {
         self.reference.map(|r| {
-            displacement(&self.registered, &r.base_from_ct, &self.targets_ct)
-                .into_iter()
-                .fold(0.0, f64::max)
+            largest(&displacement(
+                &self.registered,
+                &r.base_from_ct,
+                &self.targets_ct,
+            ))
         })
     }
 }
@@ -488,6 +490,22 @@ pub fn displacement(a: &Pose<Base, Ct>, b: &Pose<Base, Ct>, targets_ct: &[Point3
         .iter()
         .map(|t| (a.iso() * t - b.iso() * t).norm())
         .collect()
+}
+
+/// The largest of non-negative values (0 for none).
+pub fn largest(v: &[f64]) -> f64 {
+    v.iter().copied().fold(0.0, f64::max)
+}
+
+/// Median, 95th and 99th percentile and maximum of `latencies_ms` (sorted in place); zeros
+/// for none.
+pub fn latency_quantiles(latencies_ms: &mut [f64]) -> [f64; 4] {
+    if latencies_ms.is_empty() {
+        return [0.0; 4];
+    }
+    latencies_ms.sort_by(f64::total_cmp);
+    let n = latencies_ms.len() - 1;
+    [0.5, 0.95, 0.99, 1.0].map(|f| latencies_ms[(n as f64 * f).round() as usize])
 }
 
 /// A camera frame's pose, for [`Frame`]s built by hand.
@@ -585,9 +603,7 @@ pub fn run(
     let elapsed = wall.elapsed().as_secs_f64();
     s.duration_s = times.last().copied().unwrap_or(0.0) - times[0];
     s.rate_fps = s.frames as f64 / elapsed.max(1e-9);
-    latencies.sort_by(f64::total_cmp);
-    let q = |f: f64| latencies[((latencies.len() - 1) as f64 * f).round() as usize];
-    s.latency_ms = [q(0.5), q(0.95), q(0.99), q(1.0)];
+    s.latency_ms = latency_quantiles(&mut latencies);
     s.start_offset_mm = tracker.start_offset_mm();
     Ok(s)
 }

@@ -62,29 +62,7 @@ fn a_still_head_jitters_less_than_the_surface_guided_systems_figures() {
     // jitter: each target's spread about its mean position over the frames, RMS
     let poses: Vec<camreg::geometry::Iso3> =
         out.iter().map(|(r, _)| r.base_from_ct.unwrap()).collect();
-    let mut ss = 0.0;
-    for t in &ts {
-        let ps: Vec<_> = poses.iter().map(|p| p * t).collect();
-        let mean = ps
-            .iter()
-            .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
-            / ps.len() as f64;
-        ss += ps
-            .iter()
-            .map(|p| (p.coords - mean).norm_squared())
-            .sum::<f64>()
-            / ps.len() as f64;
-    }
-    let jitter = (ss / ts.len() as f64).sqrt();
-    let rot: Vec<f64> = poses
-        .windows(2)
-        .map(|w| {
-            (w[0].rotation.inverse() * w[1].rotation)
-                .angle()
-                .to_degrees()
-        })
-        .collect();
-    let rot_rms = (rot.iter().map(|r| r * r).sum::<f64>() / rot.len() as f64).sqrt() / 2f64.sqrt();
+    let (jitter, rot_rms) = camreg::eval::tracking::jitter(&poses, &ts);
     let worst = out
         .iter()
         .map(|(r, t)| error_mm(r, t, &ts))
