@@ -432,7 +432,7 @@ fn register<'py>(
             let scan = match source {
                 Source::Cloud(c) => Scan::of_cloud(c),
                 Source::File(p) => Scan::of_cloud(camreg::io::read_cloud(&p, unit)?),
-                Source::Capture(p) => Scan::of_capture(&p, quiet)?,
+                Source::Capture(p) => Scan::of_capture(&p, quiet, &pp.mark.colour)?,
             };
             let scan = match &manifest {
                 Some(m) => scan.with_manifest(m)?,

@@ -68,7 +68,7 @@ pub fn run(a: DemoArgs, g: &Global) -> Result<i32> {
     rows.push(("simulate", t.elapsed().as_secs_f64()));
     pb.inc(1);
 
-    let scan = Scan::of_capture(&a.out, true)?;
+    let scan = Scan::of_capture(&a.out, true, &Default::default())?;
     rows.push(("reconstruct", scan.reconstruct_s));
     pb.inc(1);
 

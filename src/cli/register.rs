@@ -134,6 +134,7 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
         .map(|p| io::points::read_points(p))
         .transpose()?;
     run::check_max_tre_mm(a.max_tre_mm).context("--max-tre-mm")?;
+    let colour = MarkColour::parse(&a.mark_colour)?;
     let scan = match (&a.cloud, &a.capture) {
         (Some(c), _) => {
             let scan = Scan::of_cloud(super::read_cloud(c, a.unit)?);
@@ -144,11 +145,10 @@ pub fn run(a: RegisterArgs, g: &Global) -> Result<i32> {
                 None => scan,
             }
         }
-        (None, Some(dir)) => Scan::of_capture(dir, g.quiet)
+        (None, Some(dir)) => Scan::of_capture(dir, g.quiet, &colour)
             .with_context(|| format!("reconstructing capture {}", dir.display()))?,
         (None, None) => anyhow::bail!("register needs --capture or --cloud"),
     };
-    let colour = MarkColour::parse(&a.mark_colour)?;
     let skin = ct_skin(&a.ct, a.skin_threshold)?;
     let pb = camreg::progress::spinner("registering", g.quiet);
     let pp = PipelineParams {

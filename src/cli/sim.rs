@@ -376,7 +376,7 @@ pub fn run_simulation(
 
 /// Multi-view stereo of an RGB capture.
 fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result<i32> {
-    use camreg::reconstruct::mvs::{reconstruct, MvsParams};
+    use camreg::reconstruct::mvs::{reconstruct_with_views, MvsParams};
     if a.min_depth_mm.is_some()
         || a.max_depth_mm.is_some()
         || a.min_support.is_some()
@@ -406,6 +406,10 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
         ..Default::default()
     };
     p.check()?;
+    let ink = match a.paint.as_str() {
+        "none" => None,
+        c => Some(camreg::register::mark::MarkColour::parse(c).context("--paint")?),
+    };
     camreg::limits::check_count("threads", a.threads, 0, camreg::limits::MAX_THREADS)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(a.threads)
@@ -413,7 +417,10 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
         .context("starting the worker threads")?;
     let t = Instant::now();
     let pb = camreg::progress::spinner("multi-view stereo", g.quiet);
-    let (cloud, stats) = pool.install(|| reconstruct(capture, &p))?;
+    let (cloud, _, stats) = pool.install(|| match &ink {
+        Some(k) => reconstruct_with_views(capture, &p, Some(&|c| k.matches(c))),
+        None => reconstruct_with_views(capture, &p, None),
+    })?;
     pb.finish_and_clear();
     let secs = t.elapsed().as_secs_f64();
     if cloud.is_empty() {
@@ -466,7 +473,7 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
         }
         println!(
         "stereo of {} views{} at level {}: {} features, {} seeds, patches per round {:?} → {:?}{}, \
-         {} points in {secs:.2} s: {}{}",
+         {} points{} in {secs:.2} s: {}{}",
         stats.views,
         match stats.masked_views {
             0 => String::new(),
@@ -479,6 +486,10 @@ fn reconstruct_rgb(a: &ReconstructArgs, capture: &Capture, g: &Global) -> Result
         stats.filtered,
         two_view_summary(&stats, p.two_view),
         cloud.len(),
+        match stats.painted {
+            0 => String::new(),
+            n => format!(" ({n} of them ink pixels painted on the surface)"),
+        },
         a.out.display(),
         if stats.suspect_views.is_empty() {
             String::new()
@@ -647,6 +658,11 @@ pub struct ReconstructArgs {
     /// depth noise averaged out); 0 for the raw patches.
     #[arg(long, default_value_t = 24)]
     mls_neighbours: usize,
+    /// Paint the pixels of a drawn mark's colour (violet, purple, blue, green or #RRGGBB; `none`
+    /// for none) onto the stereo's surface at pixel resolution, as `register --capture` does: its
+    /// lines are narrower than the stereo's cells (RGB).
+    #[arg(long, default_value = "violet")]
+    paint: String,
     /// Write the stereo's statistics (patches per round, seconds per stage, per-view
     /// consistency) as JSON.
     #[arg(long)]

@@ -500,7 +500,7 @@ fn one_run(
         };
         let truth = simulate_rgbd(dir, &cp, false)?;
         // 3. reconstruct and register as `camreg register --capture` does, and predict
-        let scan = Scan::of_capture(dir, true)?;
+        let scan = Scan::of_capture(dir, true, &Default::default())?;
         let pp = PipelineParams {
             seed,
             position: Some(position),

@@ -120,6 +120,9 @@ pub struct MarkParams {
     /// The largest piece must hold this many points and be this long to count as a mark.
     pub min_points: usize,
     pub min_length_mm: f64,
+    /// …and this wide across its long line: the mark is a cross, and a piece of one line alone
+    /// (the rest out of view or not reconstructed) gives no frame to align by.
+    pub min_width_mm: f64,
 }
 
 impl Default for MarkParams {
@@ -129,6 +132,7 @@ impl Default for MarkParams {
             cluster_tolerance_mm: 6.0,
             min_points: 30,
             min_length_mm: 40.0,
+            min_width_mm: 15.0,
         }
     }
 }
@@ -265,6 +269,13 @@ pub fn extract_mark(cloud: &PointCloud, inside: &Point3, p: &MarkParams) -> Resu
             p.min_length_mm
         )));
     }
+    let width_mm = hi1 - lo1;
+    if width_mm < p.min_width_mm {
+        return Err(no_mark(format!(
+            "the largest piece of ink is one line ({length_mm:.0} mm long, {width_mm:.0} mm across; need {:.0} across): the cross's other line is not in it",
+            p.min_width_mm
+        )));
+    }
     let centre = frame.centroid + a0 * 0.5 * (lo0 + hi0) + a1 * 0.5 * (lo1 + hi1);
     Ok(Mark {
         ink_points_total: ink.len(),
@@ -272,7 +283,7 @@ pub fn extract_mark(cloud: &PointCloud, inside: &Point3, p: &MarkParams) -> Resu
         centre: centre.coords.into(),
         axes: [a0.into(), a1.into(), a2.into()],
         length_mm,
-        width_mm: hi1 - lo1,
+        width_mm,
     })
 }
 
@@ -386,5 +397,19 @@ mod tests {
         cloud.colors = None;
         let e = extract_mark(&cloud, &Point3::origin(), &MarkParams::default()).unwrap_err();
         assert!(e.to_string().contains("no colours"), "{e}");
+    }
+
+    #[test]
+    fn one_line_of_the_cross_alone_is_no_mark() {
+        // the short line out of view: 80 mm of the long line, well over the length and count
+        let mut cloud = sphere_with_cross();
+        let skin = [219, 171, 143];
+        for (q, c) in cloud.points.iter().zip(cloud.colors.as_mut().unwrap()) {
+            if q.x.abs() < 10.0 {
+                *c = skin;
+            }
+        }
+        let e = extract_mark(&cloud, &Point3::origin(), &MarkParams::default()).unwrap_err();
+        assert!(e.to_string().contains("is one line"), "{e}");
     }
 }

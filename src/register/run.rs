@@ -59,8 +59,14 @@ impl Scan {
     }
 
     /// A capture folder reconstructed with `camreg reconstruct`'s defaults: leaf fusion of the
-    /// depth frames (RGB-D) or multi-view stereo (RGB), each half apart as well.
-    pub fn of_capture(dir: &Path, quiet: bool) -> Result<Scan> {
+    /// depth frames (RGB-D) or multi-view stereo (RGB), each half apart as well; on RGB the
+    /// pixels of the `ink` colour painted onto the stereo's surface (the mark's lines are
+    /// narrower than its cells: `reconstruct::mvs::paint`).
+    pub fn of_capture(
+        dir: &Path,
+        quiet: bool,
+        ink: &crate::register::mark::MarkColour,
+    ) -> Result<Scan> {
         let t = Instant::now();
         let cap = Capture::open(dir)?;
         let mut geometry = Some((cap.views()?, cap.manifest.uncertainty.clone()));
@@ -76,21 +82,36 @@ impl Scan {
         } else {
             let pb = crate::progress::spinner("multi-view stereo", quiet);
             let p = crate::reconstruct::mvs::MvsParams::default();
+            let wanted = |c| ink.matches(c);
             let (cloud, matched, stats) =
-                crate::reconstruct::mvs::reconstruct_with_views(&cap, &p)?;
+                crate::reconstruct::mvs::reconstruct_with_views(&cap, &p, Some(&wanted))?;
             pb.finish_and_clear();
+            // the surface without the painted pixels (they stay in the cloud for the mark)
+            let surface = crate::reconstruct::mvs::painted_mask(&cloud)
+                .map(|m| m.iter().map(|&x| !x).collect::<Vec<bool>>());
+            let (points, matched): (Vec<_>, Vec<_>) = cloud
+                .points
+                .iter()
+                .zip(matched)
+                .enumerate()
+                .filter(|(i, _)| surface.as_ref().is_none_or(|s| s[*i]))
+                .map(|(_, (p, m))| (*p, m))
+                .unzip();
             // the budget triangulates each point from the views its patch was matched in
-            if let (Some((views, _)), false) = (geometry.as_mut(), cloud.is_empty()) {
+            if let (Some((views, _)), false) = (geometry.as_mut(), points.is_empty()) {
                 views.patches = Some(std::sync::Arc::new(PatchViews::new(
-                    &cloud.points,
+                    &points,
                     matched,
                     PATCH_REACH_MM,
                 )?));
             }
             // each half's patches by their reference view
-            let halves = match cap.halves() {
-                Some(h) => crate::reconstruct::mvs::split_by_reference(&cloud, &h)?,
-                None => Vec::new(),
+            let halves = match (cap.halves(), &surface) {
+                (Some(h), Some(s)) => {
+                    crate::reconstruct::mvs::split_by_reference(&cloud.filter(s), &h)?
+                }
+                (Some(h), None) => crate::reconstruct::mvs::split_by_reference(&cloud, &h)?,
+                (None, _) => Vec::new(),
             };
             if !stats.suspect_views.is_empty() {
                 tracing::warn!(

@@ -20,13 +20,15 @@
 //!
 //! The stages: [`features`], `grow` (seeds and expansion), `filter` (the filters after each
 //! round, the final surface test and quadric fit), `pieces` (the rim pieces); `cells` is the
-//! per-view image grid they share, [`patch`] the photometry, [`views`] the loaded images. This
-//! module holds the parameters and runs the rounds.
+//! per-view image grid they share, [`patch`] the photometry, [`views`] the loaded images;
+//! [`paint`] casts the pixels of a mark's colour onto the finished surface. This module holds the
+//! parameters and runs the rounds.
 
 mod cells;
 pub mod features;
 mod filter;
 mod grow;
+pub mod paint;
 pub mod patch;
 mod pieces;
 pub mod views;
@@ -213,6 +215,8 @@ pub struct MvsStats {
     pub pose_agreement_px: Option<f64>,
     pub two_view_baseline_deg: Option<f64>,
     pub patches: usize,
+    /// Pixels of a wanted colour painted onto the patches' surface ([`paint`]).
+    pub painted: usize,
     pub seconds_load: f64,
     pub seconds_features: f64,
     pub seconds_matching: f64,
@@ -259,7 +263,7 @@ fn round_params(p: &MvsParams, two_view: Option<&MvsParams>, round: usize) -> Mv
 /// Runs the whole stereo on loaded views. Deterministic for any thread count.
 pub fn reconstruct_views(views: &[View], p: &MvsParams) -> Result<(PointCloud, MvsStats)> {
     let (kept, st) = patches(views, p)?;
-    Ok((to_cloud(views, &kept), st))
+    Ok((to_cloud(views, &kept, &[]), st))
 }
 
 /// The stereo's patches (centre, normal, the views that see them) and what each stage did.
@@ -436,11 +440,17 @@ pub fn patches(views: &[View], p: &MvsParams) -> Result<(Vec<Patch>, MvsStats)> 
     Ok((kept, st))
 }
 
-/// Oriented points of the patches, coloured from their reference views, with a `confidence`
-/// (mean NCC over the views that see them).
-fn to_cloud(views: &[View], kept: &[Patch]) -> PointCloud {
-    let mut cloud = PointCloud::from_points(kept.iter().map(|a| a.centre).collect());
-    cloud.normals = Some(kept.iter().map(|a| a.normal).collect::<Vec<Vector3>>());
+/// Oriented points of the patches, coloured from their reference views, then the painted
+/// pixels (each with its patch's normal), with a `confidence` (mean NCC over the views that see
+/// the patch), the patch's reference view and whether the point is painted.
+fn to_cloud(views: &[View], kept: &[Patch], painted: &[paint::Painted]) -> PointCloud {
+    let owner = |k: usize| &kept[painted[k - kept.len()].patch];
+    let patch_of = |k: usize| if k < kept.len() { &kept[k] } else { owner(k) };
+    let n = kept.len() + painted.len();
+    let mut points: Vec<crate::geometry::Point3> = kept.iter().map(|a| a.centre).collect();
+    points.extend(painted.iter().map(|q| q.point));
+    let mut cloud = PointCloud::from_points(points);
+    cloud.normals = Some((0..n).map(|k| patch_of(k).normal).collect::<Vec<Vector3>>());
     cloud.colors = Some(
         kept.iter()
             .map(|a| {
@@ -448,17 +458,33 @@ fn to_cloud(views: &[View], kept: &[Patch]) -> PointCloud {
                 let (u, w) = v.project(&a.centre).unwrap_or((0.0, 0.0));
                 v.colour(u, w)
             })
+            .chain(painted.iter().map(|q| q.colour))
             .collect(),
     );
     cloud.scalars.push((
         "confidence".into(),
-        kept.iter().map(|a| 1.0 - a.score).collect(),
+        (0..n).map(|k| 1.0 - patch_of(k).score).collect(),
     ));
     cloud.scalars.push((
         REFERENCE_VIEW.into(),
-        kept.iter().map(|a| a.views[0] as f64).collect(),
+        (0..n).map(|k| patch_of(k).views[0] as f64).collect(),
+    ));
+    cloud.scalars.push((
+        PAINTED.into(),
+        (0..n).map(|k| (k >= kept.len()) as u8 as f64).collect(),
     ));
     cloud
+}
+
+/// The scalar of a reconstructed cloud that is 1 on the painted pixels ([`paint`]): colour for
+/// the mark, not surface (the registration leaves them out of its geometry).
+pub const PAINTED: &str = "painted";
+
+/// Which points of `cloud` are painted pixels (none without the scalar).
+pub fn painted_mask(cloud: &PointCloud) -> Option<Vec<bool>> {
+    cloud
+        .scalar(PAINTED)
+        .map(|s| s.iter().map(|&v| v > 0.5).collect())
 }
 
 /// The scalar of a reconstructed cloud holding each patch's reference view (its frame index).
@@ -491,22 +517,37 @@ pub fn reconstruct(
     capture: &crate::capture::Capture,
     p: &MvsParams,
 ) -> Result<(PointCloud, MvsStats)> {
-    reconstruct_with_views(capture, p).map(|(cloud, _, st)| (cloud, st))
+    reconstruct_with_views(capture, p, None).map(|(cloud, _, st)| (cloud, st))
 }
 
+/// A colour to paint onto the surface at pixel resolution ([`paint`]): a drawn mark's ink.
+pub type Wanted<'a> = &'a (dyn Fn([u8; 3]) -> bool + Sync);
+
 /// [`reconstruct`], with the views each point's patch was matched in (capture frame indices,
-/// its reference first), for the error budget's triangulation.
+/// its reference first), for the error budget's triangulation; the pixels of the `paint`
+/// colour, when given, added on the patches' surface ([`paint`]: each with its patch's views).
 pub fn reconstruct_with_views(
     capture: &crate::capture::Capture,
     p: &MvsParams,
+    paint: Option<Wanted>,
 ) -> Result<(PointCloud, Vec<Vec<usize>>, MvsStats)> {
     let t = Instant::now();
     let views = views::load_views(capture, p.level)?;
     let load = t.elapsed().as_secs_f64();
     let (kept, mut st) = patches(&views, p)?;
     st.seconds_load = load;
-    let cloud = to_cloud(&views, &kept);
-    Ok((cloud, kept.into_iter().map(|a| a.views).collect(), st))
+    let painted = match paint {
+        Some(wanted) => paint::paint(&views, &kept, p.cell, p.max_angle_deg.to_radians(), wanted),
+        None => Vec::new(),
+    };
+    st.painted = painted.len();
+    let cloud = to_cloud(&views, &kept, &painted);
+    let mut matched: Vec<Vec<usize>> = painted
+        .iter()
+        .map(|q| kept[q.patch].views.clone())
+        .collect();
+    matched.splice(0..0, kept.into_iter().map(|a| a.views));
+    Ok((cloud, matched, st))
 }
 
 #[cfg(test)]

@@ -30,7 +30,25 @@ pub(super) fn mark_hypotheses(
     target: &CloudTarget,
     p: &PipelineParams,
 ) -> Result<(Mark, Vec<Hypothesis>)> {
-    let mark = extract_mark(&head.fine, &head.inside, &p.mark)?;
+    let with_ink;
+    let coloured = match &head.ink {
+        Some(ink) => {
+            with_ink = crate::cloud::PointCloud {
+                colors: head
+                    .fine
+                    .colors
+                    .as_ref()
+                    .zip(ink.colors.as_ref())
+                    .map(|(a, b)| [a.as_slice(), b].concat()),
+                ..crate::cloud::PointCloud::from_points(
+                    [&head.fine.points[..], &ink.points].concat(),
+                )
+            };
+            &with_ink
+        }
+        None => &head.fine,
+    };
+    let mark = extract_mark(coloured, &head.inside, &p.mark)?;
     let pts = &head.coarse.points;
     let without = |what: &str| Error::invalid(what.to_string(), "has no normals");
     let normals = head

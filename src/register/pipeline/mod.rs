@@ -399,111 +399,20 @@ pub fn register_prepared(
     };
     timings.push(("coarse".to_string(), t.elapsed().as_secs_f64()));
 
-    // 2. the hypotheses that fit best as they are, refined on the whole head at the coarse
-    // leaf size against the CT cloud of that leaf size; equal ones kept once
     let t = Instant::now();
-    let wide = IcpParams {
-        max_correspondence_mm: 4.0 * p.global.voxel_mm,
-        ..p.fine
-    };
-    // as they are, scored by the truncated squared distance (see `cost` below)
-    let tau = wide.max_correspondence_mm;
-    let first_cost: Vec<f64> = hyps
-        .iter()
-        .map(|h| {
-            let f = evaluate(&head.coarse.points, &ct_target, &h.ct_from_base, tau);
-            f.fitness * f.inlier_rmse_mm.powi(2) + (1.0 - f.fitness) * tau * tau
-        })
-        .collect();
-    let best_first = first_cost.iter().cloned().fold(f64::INFINITY, f64::min);
-    // best first, so that of hypotheses refining to the same pose the best coarse one is kept
-    let mut order: Vec<(Hypothesis, f64)> = hyps.into_iter().zip(first_cost).collect();
-    order.sort_by(|a, b| a.1.total_cmp(&b.1));
-    let mut candidates: Vec<Candidate> = Vec::new();
-    for (h, c0) in order {
-        if c0 > 3.0 * best_first {
-            continue;
-        }
-        let Ok(r) = icp(&head.coarse.points, &ct_target, &h.ct_from_base, &wide) else {
-            continue;
-        };
-        let same = candidates.iter().any(|c| {
-            crate::metrics::max_displacement(
-                &c.wide.target_from_source,
-                &r.target_from_source,
-                &head.coarse.points,
-            ) < p.global.voxel_mm
-        });
-        if !same {
-            candidates.push(Candidate {
-                method: h.method,
-                label: h.label,
-                template: h.template,
-                coarse: h.ct_from_base,
-                wide: r,
-                fine: None,
-            });
-        }
-    }
-    if candidates.is_empty() {
-        return Err(Error::Numerical {
-            what: "registration",
-            message: "no coarse candidate could be refined: does the cloud show the head?".into(),
-        });
-    }
-    timings.push(("whole_head_coarse".to_string(), t.elapsed().as_secs_f64()));
-    let t = Instant::now();
-    // 3. fine ICP for the best and every rival that fits nearly as well
-    // a truncated squared distance per source point: unmatched points cost the full
-    // correspondence distance, so overlap and accuracy weigh in one number (fitness alone
-    // saturates near 1 for any roughly aligned head)
-    let cost = |r: &Registration| {
-        let tau2 = r.max_correspondence_mm * r.max_correspondence_mm;
-        r.fitness * r.inlier_rmse_mm * r.inlier_rmse_mm + (1.0 - r.fitness) * tau2
-    };
-    let rank = |rs: &[Option<&Registration>]| {
-        rs.iter()
-            .enumerate()
-            .filter_map(|(i, r)| r.map(|r| (i, cost(r))))
-            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
-            .map(|(i, _)| i)
-    };
+    let refined = refine(&head, hyps, &ct_target, target_mesh, p)?;
+    let Refined {
+        candidates,
+        partners,
+        chosen,
+        fine,
+    } = refined;
     let close = |r: &Registration, best: &Registration| {
         r.fitness >= best.fitness - 0.02
             && r.inlier_rmse_mm <= best.inlier_rmse_mm * p.ambiguity_rmse_ratio
     };
-    let wides: Vec<Option<&Registration>> = candidates.iter().map(|c| Some(&c.wide)).collect();
-    let Some(best_wide) = rank(&wides).map(|i| candidates[i].wide.clone()) else {
-        return Err(Error::Numerical {
-            what: "registration",
-            message: "no coarse candidate to refine".into(),
-        });
-    };
-    // the final partners of each fine ICP give the chosen one's residuals without a new search
-    let mut partners = vec![Vec::new(); candidates.len()];
-    for (c, part) in candidates.iter_mut().zip(partners.iter_mut()) {
-        if cost(&c.wide) <= 4.0 * cost(&best_wide) {
-            if let Ok((r, found)) = icp_with_partners(
-                &head.fine.points,
-                target_mesh,
-                &c.wide.target_from_source,
-                &p.fine,
-            ) {
-                c.fine = Some(r);
-                *part = found;
-            }
-        }
-    }
-    let fines: Vec<Option<&Registration>> = candidates.iter().map(|c| c.fine.as_ref()).collect();
-    let Some((chosen, fine)) =
-        rank(&fines).and_then(|i| candidates[i].fine.clone().map(|f| (i, f)))
-    else {
-        return Err(Error::Numerical {
-            what: "registration",
-            message: "fine ICP failed from every coarse candidate".into(),
-        });
-    };
-    timings.push(("fine".to_string(), t.elapsed().as_secs_f64()));
+    let tau = 4.0 * p.global.voxel_mm;
+    timings.push(("refine".to_string(), t.elapsed().as_secs_f64()));
     let best = &candidates[chosen];
     let ambiguous = candidates.iter().filter_map(|c| c.fine.as_ref()).any(|r| {
         let apart = r
@@ -604,6 +513,128 @@ pub fn register_prepared(
     };
     r.combine_verdicts(&[]);
     Ok(r)
+}
+
+/// A truncated squared distance per source point: unmatched points cost the full
+/// correspondence distance, so overlap and accuracy weigh in one number (fitness alone
+/// saturates near 1 for any roughly aligned head).
+fn cost(r: &Registration) -> f64 {
+    let tau2 = r.max_correspondence_mm * r.max_correspondence_mm;
+    r.fitness * r.inlier_rmse_mm * r.inlier_rmse_mm + (1.0 - r.fitness) * tau2
+}
+
+/// The candidates refined from a set of coarse hypotheses, and the one that fits best.
+struct Refined {
+    candidates: Vec<Candidate>,
+    /// The final partners of each candidate's fine ICP (empty where it had none).
+    partners: Vec<Vec<(Point3, crate::register::target::Correspondence)>>,
+    chosen: usize,
+    fine: Registration,
+}
+
+/// The hypotheses that fit best as they are, refined on the whole head at the coarse leaf size
+/// against the CT cloud of that leaf size (equal ones kept once), then fine ICP against the
+/// CT mesh for the best and every rival that fits nearly as well.
+fn refine(
+    head: &Head,
+    hyps: Vec<Hypothesis>,
+    ct_target: &CloudTarget,
+    target_mesh: &MeshTarget,
+    p: &PipelineParams,
+) -> Result<Refined> {
+    let wide = IcpParams {
+        max_correspondence_mm: 4.0 * p.global.voxel_mm,
+        ..p.fine
+    };
+    // as they are, scored by the truncated squared distance (see `cost` below)
+    let tau = wide.max_correspondence_mm;
+    let first_cost: Vec<f64> = hyps
+        .iter()
+        .map(|h| {
+            let f = evaluate(&head.coarse.points, ct_target, &h.ct_from_base, tau);
+            f.fitness * f.inlier_rmse_mm.powi(2) + (1.0 - f.fitness) * tau * tau
+        })
+        .collect();
+    let best_first = first_cost.iter().cloned().fold(f64::INFINITY, f64::min);
+    // best first, so that of hypotheses refining to the same pose the best coarse one is kept
+    let mut order: Vec<(Hypothesis, f64)> = hyps.into_iter().zip(first_cost).collect();
+    order.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let mut candidates: Vec<Candidate> = Vec::new();
+    for (h, c0) in order {
+        if c0 > 3.0 * best_first {
+            continue;
+        }
+        let Ok(r) = icp(&head.coarse.points, ct_target, &h.ct_from_base, &wide) else {
+            continue;
+        };
+        let same = candidates.iter().any(|c| {
+            crate::metrics::max_displacement(
+                &c.wide.target_from_source,
+                &r.target_from_source,
+                &head.coarse.points,
+            ) < p.global.voxel_mm
+        });
+        if !same {
+            candidates.push(Candidate {
+                method: h.method,
+                label: h.label,
+                template: h.template,
+                coarse: h.ct_from_base,
+                wide: r,
+                fine: None,
+            });
+        }
+    }
+    if candidates.is_empty() {
+        return Err(Error::Numerical {
+            what: "registration",
+            message: "no coarse candidate could be refined: does the cloud show the head?".into(),
+        });
+    }
+    let rank = |rs: &[Option<&Registration>]| {
+        rs.iter()
+            .enumerate()
+            .filter_map(|(i, r)| r.map(|r| (i, cost(r))))
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+            .map(|(i, _)| i)
+    };
+    let wides: Vec<Option<&Registration>> = candidates.iter().map(|c| Some(&c.wide)).collect();
+    let Some(best_wide) = rank(&wides).map(|i| candidates[i].wide.clone()) else {
+        return Err(Error::Numerical {
+            what: "registration",
+            message: "no coarse candidate to refine".into(),
+        });
+    };
+    // the final partners of each fine ICP give the chosen one's residuals without a new search
+    let mut partners = vec![Vec::new(); candidates.len()];
+    for (c, part) in candidates.iter_mut().zip(partners.iter_mut()) {
+        if cost(&c.wide) <= 4.0 * cost(&best_wide) {
+            if let Ok((r, found)) = icp_with_partners(
+                &head.fine.points,
+                target_mesh,
+                &c.wide.target_from_source,
+                &p.fine,
+            ) {
+                c.fine = Some(r);
+                *part = found;
+            }
+        }
+    }
+    let fines: Vec<Option<&Registration>> = candidates.iter().map(|c| c.fine.as_ref()).collect();
+    let Some((chosen, fine)) =
+        rank(&fines).and_then(|i| candidates[i].fine.clone().map(|f| (i, f)))
+    else {
+        return Err(Error::Numerical {
+            what: "registration",
+            message: "fine ICP failed from every coarse candidate".into(),
+        });
+    };
+    Ok(Refined {
+        candidates,
+        partners,
+        chosen,
+        fine,
+    })
 }
 
 impl HeadRegistration {
