@@ -87,14 +87,13 @@ impl Scan {
                 crate::reconstruct::mvs::reconstruct_with_views(&cap, &p, Some(&wanted))?;
             pb.finish_and_clear();
             // the surface without the painted pixels (they stay in the cloud for the mark)
-            let surface = crate::reconstruct::mvs::painted_mask(&cloud)
-                .map(|m| m.iter().map(|&x| !x).collect::<Vec<bool>>());
+            let painted = crate::reconstruct::mvs::painted_mask(&cloud);
             let (points, matched): (Vec<_>, Vec<_>) = cloud
                 .points
                 .iter()
                 .zip(matched)
                 .enumerate()
-                .filter(|(i, _)| surface.as_ref().is_none_or(|s| s[*i]))
+                .filter(|(i, _)| painted.as_ref().is_none_or(|m| !m[*i]))
                 .map(|(_, (p, m))| (*p, m))
                 .unzip();
             // the budget triangulates each point from the views its patch was matched in
@@ -106,12 +105,12 @@ impl Scan {
                 )?));
             }
             // each half's patches by their reference view
-            let halves = match (cap.halves(), &surface) {
-                (Some(h), Some(s)) => {
-                    crate::reconstruct::mvs::split_by_reference(&cloud.filter(s), &h)?
-                }
-                (Some(h), None) => crate::reconstruct::mvs::split_by_reference(&cloud, &h)?,
-                (None, _) => Vec::new(),
+            let halves = match cap.halves() {
+                Some(h) => crate::reconstruct::mvs::split_by_reference(
+                    &crate::reconstruct::mvs::surface_of(&cloud),
+                    &h,
+                )?,
+                None => Vec::new(),
             };
             if !stats.suspect_views.is_empty() {
                 tracing::warn!(

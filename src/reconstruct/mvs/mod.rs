@@ -480,11 +480,22 @@ fn to_cloud(views: &[View], kept: &[Patch], painted: &[paint::Painted]) -> Point
 /// the mark, not surface (the registration leaves them out of its geometry).
 pub const PAINTED: &str = "painted";
 
-/// Which points of `cloud` are painted pixels (none without the scalar).
+/// Which points of `cloud` are painted pixels; `None` without the scalar or without one.
 pub fn painted_mask(cloud: &PointCloud) -> Option<Vec<bool>> {
     cloud
         .scalar(PAINTED)
-        .map(|s| s.iter().map(|&v| v > 0.5).collect())
+        .map(|s| s.iter().map(|&v| v > 0.5).collect::<Vec<bool>>())
+        .filter(|m| m.contains(&true))
+}
+
+/// `cloud` without its painted pixels (itself when it has none): the surface.
+pub fn surface_of(cloud: &PointCloud) -> std::borrow::Cow<'_, PointCloud> {
+    match painted_mask(cloud) {
+        Some(m) => {
+            std::borrow::Cow::Owned(cloud.filter(&m.iter().map(|&x| !x).collect::<Vec<_>>()))
+        }
+        None => std::borrow::Cow::Borrowed(cloud),
+    }
 }
 
 /// The scalar of a reconstructed cloud holding each patch's reference view (its frame index).
@@ -542,12 +553,12 @@ pub fn reconstruct_with_views(
     };
     st.painted = painted.len();
     let cloud = to_cloud(&views, &kept, &painted);
-    let mut matched: Vec<Vec<usize>> = painted
+    let painted_views: Vec<Vec<usize>> = painted
         .iter()
         .map(|q| kept[q.patch].views.clone())
         .collect();
-    matched.splice(0..0, kept.into_iter().map(|a| a.views));
-    Ok((cloud, matched, st))
+    let matched = kept.into_iter().map(|a| a.views).chain(painted_views);
+    Ok((cloud, matched.collect(), st))
 }
 
 #[cfg(test)]

@@ -51,15 +51,9 @@ fn table_band_mm(points: &[Point3], table: &Plane, threshold_mm: f64) -> f64 {
 /// radius of a RANSAC sphere fitted to the cluster.
 pub(super) fn clean(input: &PointCloud, p: &PipelineParams) -> Result<Head> {
     // the stereo's painted pixels are colour for the mark, not surface
-    let painted = crate::reconstruct::mvs::painted_mask(input).filter(|m| m.contains(&true));
-    let split;
-    let cloud = match &painted {
-        Some(m) => {
-            split = input.filter(&m.iter().map(|&x| !x).collect::<Vec<bool>>());
-            &split
-        }
-        None => input,
-    };
+    let painted = crate::reconstruct::mvs::painted_mask(input);
+    let surface = crate::reconstruct::mvs::surface_of(input);
+    let cloud: &PointCloud = &surface;
     // one pass over the input per leaf size: the plane is found on the coarse leaves, and the
     // leaves of both sizes are judged by it (a leaf whose centroid lies on the table goes)
     let mut coarse_all = leaf_centroids(cloud, p.global.voxel_mm)?;
@@ -170,27 +164,21 @@ pub(super) fn clean(input: &PointCloud, p: &PipelineParams) -> Result<Head> {
     let fine_all = leaf_centroids(cloud, p.fine_voxel_mm)?;
     let tree = crate::cloud::KdTree::new(&coarse.points)?;
     let near = 2.0 * p.global.voxel_mm;
-    let keep: Vec<bool> = fine_all
-        .points
-        .par_iter()
-        .zip(off_table(&fine_all))
-        .map(|(q, off)| off && tree.nearest_within(q, near).is_some())
-        .collect();
-    // the painted pixels near the head's surface, off the table
-    let ink = painted.map(|m| {
-        let ink = input.filter(&m);
-        let keep: Vec<bool> = ink
+    // what lies near the head's coarse surface, off the table
+    let near_head = |c: &PointCloud| -> PointCloud {
+        let keep: Vec<bool> = c
             .points
             .par_iter()
-            .zip(off_table(&ink))
+            .zip(off_table(c))
             .map(|(q, off)| off && tree.nearest_within(q, near).is_some())
             .collect();
-        ink.filter(&keep)
-    });
+        c.filter(&keep)
+    };
     Ok(Head {
         coarse,
-        fine: fine_all.filter(&keep),
-        ink,
+        fine: near_head(&fine_all),
+        // the painted pixels there
+        ink: painted.map(|m| near_head(&input.filter(&m))),
         inside,
         table_removed,
     })
